@@ -1,0 +1,66 @@
+"""fieldcount: count and map orchard trees from UAV video and MAVLink telemetry.
+
+The public API; everything the command line does is reachable from here.
+"""
+
+from ._version import __version__
+from .config import (
+    CameraConfig,
+    DetectionConfig,
+    GeolocationConfig,
+    MountConfig,
+    OutputConfig,
+    Settings,
+    SurveyConfig,
+    TrackingConfig,
+    load_camera,
+    load_settings,
+)
+from .errors import (
+    ConfigError,
+    EvaluationError,
+    FieldcountError,
+    GeometryError,
+    InputFileError,
+    ScenarioError,
+    SyncError,
+    TelemetryError,
+    VideoError,
+)
+from .evaluate import Evaluation, TrackScores, TreeScores, evaluate, score_tracks, score_trees
+from .geo import Camera, LocalFrame
+from .sim import Scenario, load_scenario, simulate
+
+__all__ = [
+    "__version__",
+    "Camera",
+    "CameraConfig",
+    "ConfigError",
+    "DetectionConfig",
+    "Evaluation",
+    "EvaluationError",
+    "FieldcountError",
+    "GeolocationConfig",
+    "GeometryError",
+    "InputFileError",
+    "LocalFrame",
+    "MountConfig",
+    "OutputConfig",
+    "Scenario",
+    "ScenarioError",
+    "Settings",
+    "SurveyConfig",
+    "SyncError",
+    "TelemetryError",
+    "TrackScores",
+    "TrackingConfig",
+    "TreeScores",
+    "VideoError",
+    "evaluate",
+    "load_camera",
+    "load_scenario",
+    "load_settings",
+    "score_tracks",
+    "score_trees",
+    "simulate",
+]

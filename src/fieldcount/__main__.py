@@ -1,0 +1,5 @@
+"""``python -m fieldcount``."""
+
+from .cli import main
+
+main()

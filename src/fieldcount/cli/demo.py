@@ -1,0 +1,57 @@
+"""``fieldcount demo``: the main job on the embedded default flight.
+
+Simulates the shipped ``demo`` scenario into the output folder (unless an identical simulation
+is already there) and prints what was simulated. Processing and scoring join it with the
+post-flight pipeline.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import click
+
+from ._progress import frame_progress
+
+
+def _is_current(out: Path, scenario_toml: str) -> bool:
+    needed = ("flight.mp4", "flight.tlog", "truth.csv", "frames_truth.csv", "scenario.json",
+              "scenario.toml")
+    if not all((out / n).exists() for n in needed):
+        return False
+    return (out / "scenario.toml").read_text() == scenario_toml
+
+
+@click.command("demo")
+@click.option("--out", "out_dir", default="demo", show_default=True, type=click.Path(file_okay=False),
+              help="Folder for the demo flight and its results.")
+@click.option("--scenario", default="demo", show_default=True, help="Scenario to run instead.")
+@click.option("--quiet", is_flag=True, help="No progress bars.")
+def demo_cmd(out_dir: str, scenario: str, quiet: bool) -> None:
+    """Simulate the demo flight if it is not there, process it, print the count and score."""
+    from ..sim import load_scenario, scenario_path, simulate
+
+    path = scenario_path(scenario)
+    sc = load_scenario(path)
+    out = Path(out_dir)
+    flight_dir = out / "flight"
+    if _is_current(flight_dir, sc.to_toml()):
+        click.echo(f"demo flight already simulated in {flight_dir}")
+        meta = json.loads((flight_dir / "scenario.json").read_text())
+    else:
+        with frame_progress(f"simulate {sc.name}", quiet) as progress:
+            meta = simulate(sc, flight_dir, progress=progress, base_dir=path.parent)
+    t, v, tl = meta["truth"], meta["video"], meta["telemetry"]
+    click.echo(
+        f"simulated '{sc.name}': {t['trees']} trees ({t['trees_fully_seen']} fully seen), "
+        f"{t['gaps']} missing, classes {t['size_classes']}; {v['frames']} frames "
+        f"{v['width']}x{v['height']} @ {v['fps']:g} fps from {v['start_utc']}; "
+        f"tlog link latency median {tl['link_latency_s']['median']:.2f} s, "
+        f"max {tl['link_latency_s']['max']:.2f} s"
+    )
+    # The post-flight pipeline (issue 7) is not built yet: there is no count to score.
+    click.echo(
+        "post-flight processing (fieldcount process) is not in this version yet, so there is "
+        f"no count to score; the flight, its .tlog and its truth are in {flight_dir}"
+    )

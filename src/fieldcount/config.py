@@ -1,0 +1,497 @@
+"""Settings: frozen dataclasses, loaded from TOML and validated.
+
+Every setting is a field made with :func:`setting`, which records its allowed range or choices.
+Validation runs on construction (``__post_init__``), so a Python caller building a dataclass by
+hand gets the same checks as a TOML file. :func:`from_mapping` turns a parsed TOML table into a
+dataclass, refusing unknown keys and naming the file and the dotted key in every message.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+from .errors import ConfigError, InputFileError
+
+__all__ = [
+    "setting",
+    "Validated",
+    "from_mapping",
+    "read_toml",
+    "to_toml",
+    "MountConfig",
+    "BoresightConfig",
+    "CameraConfig",
+    "DetectionConfig",
+    "TrackingConfig",
+    "GeolocationConfig",
+    "SurveyConfig",
+    "OutputConfig",
+    "Settings",
+    "load_settings",
+    "load_camera",
+    "resource_path",
+]
+
+T = TypeVar("T")
+
+
+def setting(
+    default: Any = dataclasses.MISSING,
+    *,
+    lo: float | None = None,
+    hi: float | None = None,
+    choices: tuple[Any, ...] | None = None,
+    length: tuple[int, ...] | None = None,
+    doc: str = "",
+) -> Any:
+    """A dataclass field with validation metadata.
+
+    ``lo``/``hi`` bound numbers (inclusive; for tuples, every element), ``choices`` lists the
+    allowed values (for tuples, of every element), ``length`` the allowed tuple lengths.
+    """
+    meta = {"lo": lo, "hi": hi, "choices": choices, "length": length, "doc": doc}
+    if isinstance(default, list | dict):
+        raise TypeError("use a tuple or a default_factory for mutable defaults")
+    return field(default=default, metadata=meta)
+
+
+class _Problem(ConfigError):
+    """A field-level problem; the loader adds the file name and the key's full path."""
+
+    def __init__(self, key: str, expected: str, got: Any):
+        self.key, self.expected, self.got = key, expected, got
+        super().__init__(f"key '{key}': expected {expected}, got {got!r}")
+
+
+def _describe_range(meta: dict[str, Any]) -> str:
+    lo, hi = meta.get("lo"), meta.get("hi")
+    if lo is not None and hi is not None:
+        return f" in [{lo}, {hi}]"
+    if lo is not None:
+        return f" >= {lo}"
+    if hi is not None:
+        return f" <= {hi}"
+    return ""
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if origin is tuple:
+        return "an array"
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    return {bool: "true or false", int: "an integer", float: "a number", str: "a string"}.get(
+        tp, str(tp)
+    )
+
+
+def _strip_optional(tp: Any) -> tuple[Any, bool]:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(args) == 1:
+            return args[0], True
+    return tp, False
+
+
+def _check_scalar(key: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
+    """Check (and normalise: int to float) one scalar value; returns the value to store."""
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        allowed = typing.get_args(tp)
+        if value not in allowed or isinstance(value, bool) != isinstance(allowed[0], bool):
+            raise _Problem(key, "one of " + ", ".join(repr(a) for a in allowed), value)
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise _Problem(key, "true or false", value)
+        return value
+    if tp is int:
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise _Problem(key, "an integer" + _describe_range(meta), value)
+    elif tp is float:
+        if not isinstance(value, int | float) or isinstance(value, bool):
+            raise _Problem(key, "a number" + _describe_range(meta), value)
+        value = float(value)
+        if not math.isfinite(value):
+            raise _Problem(key, "a finite number" + _describe_range(meta), value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise _Problem(key, "a string", value)
+    if tp in (int, float):
+        lo, hi = meta.get("lo"), meta.get("hi")
+        if (lo is not None and value < lo) or (hi is not None and value > hi):
+            kind = "an integer" if tp is int else "a number"
+            raise _Problem(key, kind + _describe_range(meta), value)
+    choices = meta.get("choices")
+    if choices is not None and value not in choices:
+        raise _Problem(key, "one of " + ", ".join(repr(c) for c in choices), value)
+    return value
+
+
+def _check_value(key: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
+    tp, optional = _strip_optional(tp)
+    if value is None:
+        if optional:
+            return None
+        raise _Problem(key, _type_name(tp), value)
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, tp):
+            raise _Problem(key, f"a {tp.__name__}", value)
+        return value
+    if typing.get_origin(tp) is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, tuple | list):
+            raise _Problem(key, "an array", value)
+        value = tuple(value)
+        if len(args) == 2 and args[1] is Ellipsis:
+            elem_types = [args[0]] * len(value)
+            allowed = meta.get("length")
+            if allowed is not None and len(value) not in allowed:
+                lens = " or ".join(str(n) for n in allowed)
+                raise _Problem(key, f"an array of {lens} values", list(value))
+        else:
+            if len(value) != len(args):
+                raise _Problem(key, f"an array of {len(args)} values", list(value))
+            elem_types = list(args)
+        out = []
+        for i, (et, v) in enumerate(zip(elem_types, value, strict=True)):
+            out.append(_check_scalar(f"{key}[{i}]", et, v, meta))
+        return tuple(out)
+    return _check_scalar(key, tp, value, meta)
+
+
+class Validated:
+    """Mixin for frozen settings dataclasses: checks every field on construction.
+
+    Subclasses may define ``_check(self)`` for rules across fields; raise :func:`problem`.
+    """
+
+    def __post_init__(self) -> None:
+        hints = typing.get_type_hints(type(self))
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            checked = _check_value(f.name, hints[f.name], value, dict(f.metadata))
+            if checked is not value:
+                object.__setattr__(self, f.name, checked)
+        check = getattr(self, "_check", None)
+        if check is not None:
+            check()
+
+
+def problem(key: str, expected: str, got: Any) -> ConfigError:
+    """The error for a rule across fields, for ``_check`` methods to raise."""
+    return _Problem(key, expected, got)
+
+
+def from_mapping(cls: type[T], data: Any, *, source: str = "<settings>", prefix: str = "") -> T:
+    """Build the dataclass ``cls`` from a parsed TOML table, validating everything.
+
+    Raises ConfigError with one line: ``SOURCE: key 'a.b': expected ..., got ...`` or
+    ``SOURCE: unknown key 'a.c' (allowed: ...)``.
+    """
+    where = prefix.rstrip(".")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: key '{where}': expected a table, got {data!r}")
+    parse_hook = getattr(cls, "_parse", None)
+    if parse_hook is not None:
+        data = parse_hook(data, source=source, prefix=prefix)
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        allowed = ", ".join(sorted(fields))
+        raise ConfigError(f"{source}: unknown key '{prefix}{unknown[0]}' (allowed: {allowed})")
+    kwargs: dict[str, Any] = {}
+    for name, value in data.items():
+        tp, _ = _strip_optional(hints[name])
+        if dataclasses.is_dataclass(tp) and not isinstance(value, tp):
+            kwargs[name] = from_mapping(tp, value, source=source, prefix=f"{prefix}{name}.")
+        else:
+            kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except _Problem as exc:
+        raise ConfigError(
+            f"{source}: key '{prefix}{exc.key}': expected {exc.expected}, got {exc.got!r}"
+        ) from None
+    except TypeError as exc:  # a required key is missing
+        missing = [n for n, f in fields.items() if _is_required(f) and n not in kwargs]
+        if missing:
+            raise ConfigError(
+                f"{source}: missing key '{prefix}{missing[0]}' ({_type_name(hints[missing[0]])})"
+            ) from None
+        raise ConfigError(f"{source}: table '{where}': {exc}") from None
+
+
+def _is_required(f: dataclasses.Field[Any]) -> bool:
+    return f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+
+
+def read_toml(path: str | Path) -> dict[str, Any]:
+    """Parse a TOML file; a missing file or bad syntax is one line naming the file."""
+    p = Path(path)
+    try:
+        with p.open("rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError:
+        raise InputFileError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{p}: is a directory, expected a TOML file") from None
+    except OSError as exc:
+        raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+    except UnicodeDecodeError:
+        raise ConfigError(f"{p}: not valid TOML (not UTF-8 text)") from None
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int | float):
+        return repr(value)
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, tuple | list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def to_toml(obj: Any, table: str = "") -> str:
+    """Write a settings dataclass as TOML that :func:`from_mapping` reads back to an equal one.
+
+    ``None`` fields are left out (TOML has no null; absent means None on reading).
+    """
+    scalars, tables = [], []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if value is None:
+            continue
+        if dataclasses.is_dataclass(value):
+            tables.append(to_toml(value, f"{table}.{f.name}" if table else f.name))
+        else:
+            scalars.append(f"{f.name} = {_toml_value(value)}")
+    head = [f"[{table}]"] if table and scalars else []
+    parts = ["\n".join(head + scalars)] if scalars else []
+    return "\n\n".join(parts + [t for t in tables if t]) + ("\n" if not table else "")
+
+
+# ---------------------------------------------------------------------------------------------
+# The pipeline's settings
+
+
+@dataclass(frozen=True)
+class MountConfig(Validated):
+    """How the camera is held. Angles follow the MAVLink gimbal convention, relative to the
+    body: a frame whose x axis is the optical axis, rotated from the body by ZYX (yaw, pitch,
+    roll); pitch -90 deg looks straight down with the image top toward the nose (= nadir)."""
+
+    kind: Literal["nadir", "fixed", "gimbal"] = "nadir"
+    roll_deg: float = setting(0.0, lo=-180.0, hi=180.0)
+    pitch_deg: float = setting(-90.0, lo=-180.0, hi=180.0)
+    yaw_deg: float = setting(0.0, lo=-180.0, hi=180.0)
+
+    @classmethod
+    def _parse(cls, data: dict[str, Any], **_: Any) -> dict[str, Any]:
+        # a table with angles and no kind is a fixed mount
+        if "kind" not in data and data:
+            return {"kind": "fixed", **data}
+        return data
+
+    def _check(self) -> None:
+        if self.kind != "fixed" and (self.roll_deg, self.pitch_deg, self.yaw_deg) != (
+            0.0,
+            -90.0,
+            0.0,
+        ):
+            raise problem("kind", "'fixed' when mount angles are given", self.kind)
+
+
+@dataclass(frozen=True)
+class BoresightConfig(Validated):
+    """Small misalignment of the camera in its mount (degrees, same axes as the mount)."""
+
+    roll_deg: float = setting(0.0, lo=-10.0, hi=10.0)
+    pitch_deg: float = setting(0.0, lo=-10.0, hi=10.0)
+    yaw_deg: float = setting(0.0, lo=-10.0, hi=10.0)
+
+
+@dataclass(frozen=True)
+class CameraConfig(Validated):
+    """A camera profile: image size, intrinsics, distortion, mount (DESIGN contract)."""
+
+    width: int = setting(lo=16, hi=20000, doc="pixels")
+    height: int = setting(lo=16, hi=20000, doc="pixels")
+    hfov_deg: float | None = setting(None, lo=1.0, hi=175.0)
+    fx: float | None = setting(None, lo=1.0, hi=1e6)
+    fy: float | None = setting(None, lo=1.0, hi=1e6)
+    cx: float | None = setting(None, lo=-1e5, hi=1e5)
+    cy: float | None = setting(None, lo=-1e5, hi=1e5)
+    distortion: tuple[float, ...] = setting((), lo=-10.0, hi=10.0, length=(0, 4, 5, 8))
+    mount: MountConfig = field(default_factory=MountConfig)
+    boresight: BoresightConfig = field(default_factory=BoresightConfig)
+    name: str = ""
+    source: str = setting("", doc="where the sensor figures come from")
+
+    @classmethod
+    def _parse(cls, data: dict[str, Any], *, source: str, prefix: str) -> dict[str, Any]:
+        mount = data.get("mount")
+        if isinstance(mount, str):
+            if mount not in ("nadir", "gimbal"):
+                raise ConfigError(
+                    f"{source}: key '{prefix}mount': expected 'nadir', 'gimbal' or a table "
+                    f"with roll_deg/pitch_deg/yaw_deg, got {mount!r}"
+                )
+            data = {**data, "mount": {"kind": mount}}
+        return data
+
+    def _check(self) -> None:
+        if self.hfov_deg is None and self.fx is None:
+            raise problem("hfov_deg", "hfov_deg or fx (one of them)", None)
+        if self.hfov_deg is not None and self.fx is not None:
+            raise problem("fx", "either hfov_deg or fx, not both", self.fx)
+        if self.fx is None and any(v is not None for v in (self.fy, self.cx, self.cy)):
+            raise problem("fx", "fx when fy, cx or cy are given", None)
+
+
+@dataclass(frozen=True)
+class DetectionConfig(Validated):
+    """Canopy detection (ExG segmentation, morphology, canopy separation)."""
+
+    index: Literal["exg", "exgr", "cive", "vari"] = "exg"
+    threshold: Literal["otsu", "fixed"] = "otsu"
+    threshold_value: float = setting(0.05, lo=-2.0, hi=2.0, doc="index units, for 'fixed'")
+    clahe: bool = True
+    clahe_clip: float = setting(2.0, lo=0.1, hi=40.0)
+    denoise_ksize: int = setting(3, lo=0, hi=15, doc="median filter size, 0 = off")
+    work_scale: float = setting(0.5, lo=0.05, hi=1.0, doc="resolution of the heavy steps")
+    separation: Literal["watershed", "blob", "none"] = "watershed"
+    min_diameter_m: float = setting(0.5, lo=0.02, hi=50.0)
+    max_diameter_m: float = setting(8.0, lo=0.05, hi=100.0)
+    min_circularity: float = setting(0.3, lo=0.0, hi=1.0)
+    min_solidity: float = setting(0.6, lo=0.0, hi=1.0)
+    edge_margin_px: int = setting(2, lo=0, hi=200)
+
+    def _check(self) -> None:
+        if self.min_diameter_m >= self.max_diameter_m:
+            raise problem("max_diameter_m", f"> min_diameter_m ({self.min_diameter_m})",
+                          self.max_diameter_m)
+
+
+@dataclass(frozen=True)
+class TrackingConfig(Validated):
+    """Kalman filter bank, association and track life cycle."""
+
+    motion: Literal["telemetry", "image", "both", "none"] = "both"
+    process_noise_px: float = setting(2.0, lo=0.0, hi=1000.0, doc="white-noise accel, px/s^2")
+    measurement_sigma_px: float = setting(1.5, lo=0.01, hi=1000.0)
+    gate: Literal["mahalanobis", "metric"] = "mahalanobis"
+    gate_chi2: float = setting(13.8, lo=0.1, hi=1000.0, doc="2-dof chi-square gate")
+    gate_px: float = setting(40.0, lo=0.5, hi=5000.0, doc="for gate = 'metric'")
+    max_skipped: int = setting(8, lo=0, hi=10000)
+    min_hits: int = setting(3, lo=1, hi=1000)
+
+
+@dataclass(frozen=True)
+class GeolocationConfig(Validated):
+    """Ground model and the error budget of each geotag."""
+
+    ground: Literal["flat", "constant", "dem"] = "flat"
+    ground_alt_amsl_m: float | None = setting(None, lo=-500.0, hi=9000.0)
+    dem_path: str = ""
+    attitude_sigma_deg: float = setting(0.5, lo=0.0, hi=20.0)
+    sync_sigma_s: float = setting(0.02, lo=0.0, hi=10.0)
+    height_sigma_m: float = setting(0.3, lo=0.0, hi=100.0)
+    max_pose_gap_s: float = setting(0.5, lo=0.01, hi=60.0)
+
+    def _check(self) -> None:
+        if self.ground == "constant" and self.ground_alt_amsl_m is None:
+            raise problem("ground_alt_amsl_m", "a value when ground = 'constant'", None)
+        if self.ground == "dem" and not self.dem_path:
+            raise problem("dem_path", "a GeoTIFF path when ground = 'dem'", "")
+
+
+@dataclass(frozen=True)
+class SurveyConfig(Validated):
+    """Trees from tracks, size classes, merging, grids."""
+
+    small_max_m: float = setting(1.5, lo=0.05, hi=50.0, doc="below: 'small'")
+    young_max_m: float = setting(2.5, lo=0.05, hi=50.0, doc="below: 'young', else 'large'")
+    merge_radius_m: float | None = setting(None, lo=0.01, hi=50.0, doc="None: from uncertainty")
+    min_observations: int = setting(3, lo=1, hi=100000)
+    density_cell_m: float = setting(10.0, lo=0.5, hi=10000.0)
+
+    def _check(self) -> None:
+        if self.small_max_m >= self.young_max_m:
+            raise problem("young_max_m", f"> small_max_m ({self.small_max_m})", self.young_max_m)
+
+
+OUTPUT_FORMATS = ("geojson", "csv", "gpkg", "kml", "geotiff", "html")
+
+
+@dataclass(frozen=True)
+class OutputConfig(Validated):
+    """Which files the export writes."""
+
+    formats: tuple[str, ...] = setting(OUTPUT_FORMATS, choices=OUTPUT_FORMATS)
+    footprint_every: int = setting(5, lo=1, hi=100000, doc="write every Nth frame's footprint")
+
+
+@dataclass(frozen=True)
+class Settings(Validated):
+    """All pipeline settings (a preset file); the camera comes from its own profile."""
+
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    tracking: TrackingConfig = field(default_factory=TrackingConfig)
+    geolocation: GeolocationConfig = field(default_factory=GeolocationConfig)
+    survey: SurveyConfig = field(default_factory=SurveyConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
+
+
+def resource_path(*parts: str) -> Path:
+    """A file shipped with fieldcount (``configs/...``, ``sim_logs/...``).
+
+    Looks in the installed package data first, then in the source checkout.
+    """
+    pkg = Path(__file__).resolve().parent
+    for base in (pkg / "_data", pkg.parent.parent):
+        candidate = base.joinpath(*parts)
+        if candidate.exists():
+            return candidate
+    return pkg.parent.parent.joinpath(*parts)
+
+
+def load_settings(path: str | Path | None = None) -> Settings:
+    """Load a pipeline preset (TOML); ``None`` gives the defaults."""
+    if path is None:
+        return Settings()
+    return from_mapping(Settings, read_toml(path), source=str(path))
+
+
+def load_camera(path_or_name: str | Path) -> CameraConfig:
+    """Load a camera profile from a TOML file with a ``[camera]`` table, or by the name of a
+    profile shipped in ``configs/cameras/`` (for example ``sony_dsc_h90``)."""
+    p = Path(path_or_name)
+    if not p.exists() and p.suffix == "" and len(p.parts) == 1:
+        shipped = resource_path("configs", "cameras", f"{p.name}.toml")
+        if shipped.exists():
+            p = shipped
+    data = read_toml(p)
+    if set(data) != {"camera"}:
+        extra = sorted(set(data) - {"camera"})
+        raise ConfigError(
+            f"{p}: expected one [camera] table"
+            + (f", found unknown key '{extra[0]}'" if extra else ", found none")
+        )
+    return from_mapping(CameraConfig, data["camera"], source=str(p), prefix="camera.")

@@ -1,0 +1,361 @@
+"""Scores of a result against the simulator's truth (or any truth in the same format).
+
+Trees: one-to-one matching of output trees to truth trees within a radius (Hungarian on the
+horizontal distance in the flight's ENU frame), then precision, recall, F1, count error,
+geolocation RMSE and CE90, mean bias east and north, diameter MAE and the size-class
+confusion. A truth tree that was never fully inside a frame is *optional*: finding it is not
+rewarded and an output tree matched to it is not a false positive.
+
+Tracks: MOTA, IDF1 and ID switches from ``tracks.csv`` against ``frames_truth.csv`` with
+motmetrics, a hypothesis matching a truth tree within ``gate_fraction`` of its canopy radius.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from .errors import EvaluationError, InputFileError
+from .geo.frames import LocalFrame
+
+__all__ = [
+    "TreeScores",
+    "TrackScores",
+    "Evaluation",
+    "match_points",
+    "score_trees",
+    "score_tracks",
+    "evaluate",
+    "read_table",
+]
+
+SIZE_CLASSES = ("small", "young", "large")
+
+
+def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Read a CSV file into columns (as strings); names the file and a missing column."""
+    try:
+        with open(path, newline="") as fh:
+            reader = csv.DictReader(fh)
+            header = reader.fieldnames or []
+            missing = [c for c in required if c not in header]
+            if missing:
+                raise EvaluationError(
+                    f"{path}: line 1: missing column '{missing[0]}' (expected {', '.join(required)})"
+                )
+            cols: dict[str, list[str]] = {c: [] for c in header}
+            for row in reader:
+                for c in header:
+                    cols[c].append(row[c])
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such file") from None
+    except UnicodeDecodeError:
+        raise EvaluationError(f"{path}: not a text CSV file") from None
+    return {c: np.asarray(v, dtype=object) for c, v in cols.items()}
+
+
+def _floats(path: Path, table: dict[str, np.ndarray], col: str, allow_empty: bool = False) -> np.ndarray:
+    out = np.empty(len(table[col]))
+    for i, text in enumerate(table[col]):
+        if allow_empty and (text is None or text == ""):
+            out[i] = np.nan
+            continue
+        try:
+            out[i] = float(text)
+        except (TypeError, ValueError):
+            raise EvaluationError(
+                f"{path}: line {i + 2}: column '{col}': expected a number, got {text!r}"
+            ) from None
+    return out
+
+
+def match_points(pred_xy: np.ndarray, truth_xy: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matching minimising total distance, pairs only within ``radius_m``.
+
+    Returns index arrays (i_pred, i_truth) of the matched pairs. Sparse: only pairs within
+    the radius enter the assignment, so it scales to large orchards.
+    """
+    pred_xy, truth_xy = np.asarray(pred_xy, float).reshape(-1, 2), np.asarray(truth_xy, float).reshape(-1, 2)
+    if len(pred_xy) == 0 or len(truth_xy) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    pairs = cKDTree(pred_xy).query_ball_tree(cKDTree(truth_xy), radius_m)
+    rows, cols = [], []
+    for i, js in enumerate(pairs):
+        rows.extend([i] * len(js))
+        cols.extend(js)
+    if not rows:
+        return np.zeros(0, int), np.zeros(0, int)
+    rows_a, cols_a = np.asarray(rows), np.asarray(cols)
+    # solve on the connected sub-problem only (pred and truth involved in some pair)
+    up, ri = np.unique(rows_a, return_inverse=True)
+    ut, ci = np.unique(cols_a, return_inverse=True)
+    big = 1e6 * (1.0 + radius_m)
+    cost = np.full((len(up), len(ut)), big)
+    cost[ri, ci] = np.linalg.norm(pred_xy[rows_a] - truth_xy[cols_a], axis=1)
+    r, c = linear_sum_assignment(cost)
+    ok = cost[r, c] < big
+    return up[r[ok]], ut[c[ok]]
+
+
+@dataclass(frozen=True)
+class TreeScores:
+    radius_m: float
+    n_truth: int
+    n_optional: int
+    n_pred: int
+    tp: int
+    fp: int
+    fn: int
+    precision: float
+    recall: float
+    f1: float
+    count_error_pct: float
+    rmse_m: float
+    ce90_m: float
+    bias_east_m: float
+    bias_north_m: float
+    diameter_mae_m: float
+    class_accuracy: float
+    class_confusion: dict[str, dict[str, int]] = field(default_factory=dict)
+
+
+def score_trees(
+    pred_xy: np.ndarray,
+    truth_xy: np.ndarray,
+    *,
+    radius_m: float,
+    required: np.ndarray | None = None,
+    pred_diameter_m: np.ndarray | None = None,
+    truth_diameter_m: np.ndarray | None = None,
+    pred_class: np.ndarray | None = None,
+    truth_class: np.ndarray | None = None,
+) -> TreeScores:
+    """Score output trees against truth (ENU metres, (N, 2) and (M, 2))."""
+    pred_xy = np.asarray(pred_xy, float).reshape(-1, 2)
+    truth_xy = np.asarray(truth_xy, float).reshape(-1, 2)
+    req = np.ones(len(truth_xy), bool) if required is None else np.asarray(required, bool)
+    ip, it = match_points(pred_xy, truth_xy, radius_m)
+    on_req = req[it]
+    ip_r, it_r = ip[on_req], it[on_req]
+    ignored = len(ip) - len(ip_r)  # matched to optional truth trees
+    tp = len(ip_r)
+    n_counted = len(pred_xy) - ignored
+    fp = n_counted - tp
+    n_truth = int(req.sum())
+    fn = n_truth - tp
+    precision = tp / n_counted if n_counted else (1.0 if n_truth == 0 else 0.0)
+    recall = tp / n_truth if n_truth else 1.0
+    f1 = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    count_err = 100.0 * (n_counted - n_truth) / n_truth if n_truth else math.nan
+    d = pred_xy[ip_r] - truth_xy[it_r]
+    dist = np.hypot(d[:, 0], d[:, 1])
+    nan = math.nan
+    rmse = float(np.sqrt(np.mean(dist**2))) if tp else nan
+    ce90 = float(np.percentile(dist, 90)) if tp else nan
+    bias = d.mean(axis=0) if tp else np.array([nan, nan])
+    dmae = nan
+    if pred_diameter_m is not None and truth_diameter_m is not None and tp:
+        dd = np.asarray(pred_diameter_m, float)[ip_r] - np.asarray(truth_diameter_m, float)[it_r]
+        dd = dd[np.isfinite(dd)]
+        dmae = float(np.mean(np.abs(dd))) if len(dd) else nan
+    confusion: dict[str, dict[str, int]] = {}
+    acc = nan
+    if pred_class is not None and truth_class is not None and tp:
+        pc, tc = np.asarray(pred_class, object)[ip_r], np.asarray(truth_class, object)[it_r]
+        labels = sorted(set(SIZE_CLASSES) | set(pc) | set(tc), key=lambda s: (s not in SIZE_CLASSES, s))
+        confusion = {t: {p: int(np.sum((tc == t) & (pc == p))) for p in labels} for t in labels}
+        acc = float(np.mean(pc == tc))
+    return TreeScores(
+        radius_m=radius_m, n_truth=n_truth, n_optional=int((~req).sum()), n_pred=int(n_counted),
+        tp=tp, fp=int(fp), fn=int(fn), precision=precision, recall=recall, f1=f1,
+        count_error_pct=count_err, rmse_m=rmse, ce90_m=ce90, bias_east_m=float(bias[0]),
+        bias_north_m=float(bias[1]), diameter_mae_m=dmae, class_accuracy=acc, class_confusion=confusion,
+    )
+
+
+@dataclass(frozen=True)
+class TrackScores:
+    gate_fraction: float
+    frames: int
+    truth_observations: int
+    mota: float
+    motp_px: float
+    idf1: float
+    id_switches: int
+    fragmentations: int
+    false_positives: int
+    misses: int
+    mostly_tracked: int
+    num_unique_objects: int
+
+
+def score_tracks(
+    truth_frame: np.ndarray,
+    truth_id: np.ndarray,
+    truth_uv: np.ndarray,
+    truth_radius_px: np.ndarray,
+    hyp_frame: np.ndarray,
+    hyp_id: np.ndarray,
+    hyp_uv: np.ndarray,
+    *,
+    gate_fraction: float = 0.5,
+    min_gate_px: float = 2.0,
+) -> TrackScores:
+    """CLEAR-MOT and identity scores with motmetrics; Euclidean distance in pixels, each truth
+    tree gated at ``gate_fraction`` of its canopy radius (at least ``min_gate_px``)."""
+    try:
+        import motmetrics as mm
+    except ImportError:  # pragma: no cover - depends on the installed extras
+        raise EvaluationError(
+            "tracking scores need motmetrics: pip install 'fieldcount[test]'"
+        ) from None
+    acc = mm.MOTAccumulator(auto_id=False)
+    t_order, h_order = np.argsort(truth_frame, kind="stable"), np.argsort(hyp_frame, kind="stable")
+    tf, hf = truth_frame[t_order], hyp_frame[h_order]
+    frames = np.union1d(np.unique(tf), np.unique(hf))
+    t_start = np.searchsorted(tf, frames, "left")
+    t_end = np.searchsorted(tf, frames, "right")
+    h_start = np.searchsorted(hf, frames, "left")
+    h_end = np.searchsorted(hf, frames, "right")
+    for k, fr in enumerate(frames):
+        ti = t_order[t_start[k]:t_end[k]]
+        hi = h_order[h_start[k]:h_end[k]]
+        if len(ti) and len(hi):
+            d = np.linalg.norm(truth_uv[ti, None, :] - hyp_uv[None, hi, :], axis=2)
+            gate = np.maximum(gate_fraction * truth_radius_px[ti], min_gate_px)
+            d = np.where(d <= gate[:, None], d, np.nan)
+        else:
+            d = np.empty((len(ti), len(hi)))
+        acc.update(truth_id[ti].tolist(), hyp_id[hi].tolist(), d, frameid=int(fr))
+    mh = mm.metrics.create()
+    names = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "num_false_positives",
+             "num_misses", "mostly_tracked", "num_unique_objects"]
+    summary = mh.compute(acc, metrics=names, name="all")
+    row = summary.loc["all"]
+
+    def num(x: Any) -> float:
+        return float(x) if x is not None and np.isfinite(float(x)) else math.nan
+
+    return TrackScores(
+        gate_fraction=gate_fraction, frames=len(frames), truth_observations=int(len(truth_frame)),
+        mota=num(row["mota"]), motp_px=num(row["motp"]), idf1=num(row["idf1"]),
+        id_switches=int(row["num_switches"]), fragmentations=int(row["num_fragmentations"]),
+        false_positives=int(row["num_false_positives"]), misses=int(row["num_misses"]),
+        mostly_tracked=int(row["mostly_tracked"]), num_unique_objects=int(row["num_unique_objects"]),
+    )
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    results: str
+    truth: str
+    trees: TreeScores
+    tracks: TrackScores | None
+    notes: tuple[str, ...] = ()
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def table(self) -> str:
+        t = self.trees
+
+        def f(x: float, nd: int = 3) -> str:
+            return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.{nd}f}"
+
+        lines = [
+            f"trees        truth {t.n_truth} (+{t.n_optional} optional)   output {t.n_pred}   "
+            f"matched within {t.radius_m:.2f} m",
+            f"  TP {t.tp}  FP {t.fp}  FN {t.fn}   precision {f(t.precision)}  recall {f(t.recall)}  "
+            f"F1 {f(t.f1)}",
+            f"  count error {f(t.count_error_pct, 2)} %",
+            f"  position RMSE {f(t.rmse_m)} m  CE90 {f(t.ce90_m)} m  bias E {f(t.bias_east_m)} m  "
+            f"N {f(t.bias_north_m)} m",
+            f"  diameter MAE {f(t.diameter_mae_m)} m   size class accuracy {f(t.class_accuracy)}",
+        ]
+        if t.class_confusion:
+            labels = list(t.class_confusion)
+            lines.append("  size classes (rows truth, columns output): " + " ".join(f"{c:>6}" for c in labels))
+            for tr in labels:
+                lines.append(f"    {tr:>8} " + " ".join(f"{t.class_confusion[tr][p]:>6}" for p in labels))
+        if self.tracks is not None:
+            k = self.tracks
+            lines.append(
+                f"tracks       MOTA {f(k.mota)}  IDF1 {f(k.idf1)}  ID switches {k.id_switches}  "
+                f"FP {k.false_positives}  misses {k.misses}  over {k.frames} frames"
+            )
+        lines.extend(f"note: {n}" for n in self.notes)
+        return "\n".join(lines)
+
+
+def _truth_frame(truth_dir: Path, lat: np.ndarray, lon: np.ndarray) -> LocalFrame:
+    meta = truth_dir / "scenario.json"
+    if meta.exists():
+        try:
+            home = json.loads(meta.read_text())["home"]
+            return LocalFrame(float(home["lat"]), float(home["lon"]), float(home["alt_amsl_m"]))
+        except (ValueError, KeyError, TypeError):
+            raise EvaluationError(f"{meta}: expected a JSON object with home.lat/lon/alt_amsl_m") from None
+    return LocalFrame(float(np.mean(lat)), float(np.mean(lon)), 0.0)
+
+
+def evaluate(
+    results_dir: str | Path,
+    truth_dir: str | Path,
+    *,
+    radius_m: float | None = None,
+    gate_fraction: float = 0.5,
+) -> Evaluation:
+    """Score ``RESULTS/trees.csv`` (and ``tracks.csv`` when present) against a truth folder."""
+    res, tru = Path(results_dir), Path(truth_dir)
+    for d in (res, tru):
+        if not d.is_dir():
+            raise InputFileError(f"{d}: no such folder")
+    tpath, ppath = tru / "truth.csv", res / "trees.csv"
+    truth = read_table(tpath, ("id", "lat", "lon", "diameter_m", "size_class"))
+    pred = read_table(ppath, ("id", "lat", "lon", "diameter_m", "size_class"))
+    tlat, tlon = _floats(tpath, truth, "lat"), _floats(tpath, truth, "lon")
+    frame = _truth_frame(tru, tlat, tlon)
+    txy = frame.to_enu(tlat, tlon)[:, :2] if len(tlat) else np.zeros((0, 2))
+    plat, plon = _floats(ppath, pred, "lat"), _floats(ppath, pred, "lon")
+    pxy = frame.to_enu(plat, plon)[:, :2] if len(plat) else np.zeros((0, 2))
+    required = None
+    if "frames_full" in truth:
+        required = _floats(tpath, truth, "frames_full") > 0
+    if radius_m is None:
+        radius_m = 1.0
+        if len(txy) > 1:
+            nn = cKDTree(txy).query(txy, k=2)[0][:, 1]
+            radius_m = float(min(1.0, 0.4 * np.median(nn)))
+    notes: list[str] = []
+    trees = score_trees(
+        pxy, txy, radius_m=radius_m, required=required,
+        pred_diameter_m=_floats(ppath, pred, "diameter_m", allow_empty=True),
+        truth_diameter_m=_floats(tpath, truth, "diameter_m"),
+        pred_class=pred["size_class"], truth_class=truth["size_class"],
+    )
+    tracks = None
+    tr_path, ft_path = res / "tracks.csv", tru / "frames_truth.csv"
+    if tr_path.exists() and ft_path.exists():
+        th = read_table(tr_path, ("frame", "track_id", "u", "v"))
+        ft = read_table(ft_path, ("frame", "tree_id", "u", "v", "radius_px"))
+        tracks = score_tracks(
+            _floats(ft_path, ft, "frame").astype(int), _floats(ft_path, ft, "tree_id").astype(int),
+            np.column_stack([_floats(ft_path, ft, "u"), _floats(ft_path, ft, "v")]),
+            _floats(ft_path, ft, "radius_px"),
+            _floats(tr_path, th, "frame").astype(int), _floats(tr_path, th, "track_id").astype(int),
+            np.column_stack([_floats(tr_path, th, "u"), _floats(tr_path, th, "v")]),
+            gate_fraction=gate_fraction,
+        )
+    elif not tr_path.exists():
+        notes.append(f"{tr_path} not found: no tracking scores")
+    else:
+        notes.append(f"{ft_path} not found: no tracking scores")
+    return Evaluation(str(res), str(tru), trees, tracks, tuple(notes))

@@ -1,0 +1,31 @@
+"""Geometry: local frames, attitude conventions, camera model, pixel to ground."""
+
+from .camera import (
+    Camera,
+    footprint_polygon,
+    ground_to_pixel_homography,
+    gsd_at_centre,
+    pixel_to_ground,
+    pixel_to_ray_enu,
+    world_to_camera,
+    world_to_pixel,
+)
+from .frames import LocalFrame, utm_crs_for
+from .rotation import body_to_enu, euler_zyx_to_matrix, matrix_to_euler_zyx, mount_to_body
+
+__all__ = [
+    "Camera",
+    "LocalFrame",
+    "body_to_enu",
+    "euler_zyx_to_matrix",
+    "footprint_polygon",
+    "ground_to_pixel_homography",
+    "gsd_at_centre",
+    "matrix_to_euler_zyx",
+    "mount_to_body",
+    "pixel_to_ground",
+    "pixel_to_ray_enu",
+    "utm_crs_for",
+    "world_to_camera",
+    "world_to_pixel",
+]

@@ -1,0 +1,31 @@
+"""Synthetic orchards and flights with ground truth: video, MAVLink .tlog, truth files."""
+
+from .scenario import (
+    FlightConfig,
+    GnssConfig,
+    OrchardConfig,
+    Scenario,
+    SizeMix,
+    SunConfig,
+    TelemetrySimConfig,
+    VideoSimConfig,
+    load_scenario,
+    scenario_path,
+)
+from .simulate import SimulatedFlight, prepare, simulate
+
+__all__ = [
+    "FlightConfig",
+    "GnssConfig",
+    "OrchardConfig",
+    "Scenario",
+    "SimulatedFlight",
+    "SizeMix",
+    "SunConfig",
+    "TelemetrySimConfig",
+    "VideoSimConfig",
+    "load_scenario",
+    "prepare",
+    "scenario_path",
+    "simulate",
+]

@@ -1,0 +1,174 @@
+"""The ground texture: an orthophoto of the simulated field at a few centimetres per pixel.
+
+Texture pixel (i, j) is centred at ENU (x0 + j * res, y0 - i * res) on the ground plane: rows
+run north to south. Frames are rendered from it by a perspective warp (see render.py), so a
+tree drawn here appears in each frame exactly where its position projects with the true pose.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..errors import ScenarioError
+from .orchard import Orchard, outline_polygon
+from .scenario import OrchardConfig, SunConfig
+
+__all__ = ["GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
+
+MAX_TEXTURE_PIXELS = 160e6
+_SHIFT = 4  # fixed-point bits for sub-pixel polygon filling
+
+
+@dataclass(frozen=True)
+class GroundTexture:
+    """BGR uint8 image pyramid (level 0 full resolution) and its placement in ENU."""
+
+    levels: tuple[np.ndarray, ...]
+    x0: float
+    y0: float
+    res_m: float
+
+    def texture_to_enu(self, level: int = 0) -> np.ndarray:
+        """3x3 matrix from level-``level`` pixel (j, i, 1) to ground ENU (x, y, 1)."""
+        f = float(2**level)
+        off = (f - 1.0) / 2.0  # pyrDown pixel j covers level-0 pixels f*j .. f*j + f - 1
+        r = self.res_m
+        return np.array([[r * f, 0.0, self.x0 + r * off], [0.0, -r * f, self.y0 - r * off], [0, 0, 1]])
+
+    def to_px(self, xy_enu: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy_enu, float)
+        return np.stack([(xy[..., 0] - self.x0) / self.res_m, (self.y0 - xy[..., 1]) / self.res_m], -1)
+
+
+def _noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> np.ndarray:
+    """Smooth unit-variance noise with features of about ``scale_px`` pixels (float32)."""
+    h, w = shape
+    sh, sw = max(2, int(h / scale_px) + 2), max(2, int(w / scale_px) + 2)
+    small = rng.standard_normal((sh, sw), dtype=np.float32)
+    big = cv2.resize(small, (w, h), interpolation=cv2.INTER_CUBIC)
+    return big / max(float(big.std()), 1e-6)
+
+
+def _fill(img: np.ndarray, poly_px: np.ndarray, colour, aa: bool = True) -> None:
+    pts = np.round(poly_px * (1 << _SHIFT)).astype(np.int32).reshape(1, -1, 2)
+    cv2.fillPoly(img, pts, colour, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
+
+
+def render_ground(
+    orchard: Orchard,
+    ocfg: OrchardConfig,
+    sun: SunConfig,
+    extent: tuple[float, float, float, float],
+    res_m: float,
+    rng: np.random.Generator,
+) -> GroundTexture:
+    """Render the field over ``extent`` = (xmin, xmax, ymin, ymax) ENU metres at ``res_m``."""
+    xmin, xmax, ymin, ymax = extent
+    w = int(math.ceil((xmax - xmin) / res_m)) + 1
+    h = int(math.ceil((ymax - ymin) / res_m)) + 1
+    if w * h > MAX_TEXTURE_PIXELS:
+        raise ScenarioError(
+            f"scenario: the surveyed area ({xmax - xmin:.0f} x {ymax - ymin:.0f} m) at "
+            f"{res_m * 100:.1f} cm per texel needs {w * h / 1e6:.0f} MP of ground texture "
+            f"(at most {MAX_TEXTURE_PIXELS / 1e6:.0f}): fly higher or shrink the field"
+        )
+    tex = GroundTexture((), xmin, ymax, res_m)
+    px_per_m = 1.0 / res_m
+
+    # soil: tone variation at several scales, and grain
+    soil = np.asarray(ocfg.soil_rgb[::-1], np.float32)  # RGB setting, BGR image
+    shade = 1.0 + 0.05 * _noise(rng, (h, w), 8.0 * px_per_m) + 0.04 * _noise(rng, (h, w), 1.5 * px_per_m)
+    shade += 0.06 * _noise(rng, (h, w), max(2.0, 0.25 * px_per_m))  # clods
+    shade += 0.07 * _noise(rng, (h, w), max(1.5, 0.06 * px_per_m))  # grain
+    img = shade[..., None] * soil
+    redness = 0.04 * _noise(rng, (h, w), 10.0 * px_per_m)
+    img[..., 2] *= 1.0 + redness
+    img[..., 0] *= 1.0 - redness
+    img += rng.normal(0.0, 4.0, (h, w, 1)).astype(np.float32)
+
+    jj, ii = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
+    if ocfg.cover_crop:
+        # strips of grass in the inter-rows, ragged at the edges
+        x = xmin + jj * res_m - orchard.centre[0]
+        y = ymax - ii * res_m - orchard.centre[1]
+        c = x * orchard.across[0] + y * orchard.across[1]
+        s = ocfg.row_spacing_m
+        rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
+        edge = np.abs(rel) * s - ocfg.cover_crop_width_m / 2.0 + 0.15 * _noise(rng, (h, w), 0.4 * px_per_m)
+        grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
+        grass *= np.clip(0.75 + 0.35 * _noise(rng, (h, w), 0.3 * px_per_m), 0.0, 1.0)
+        grass_bgr = np.array([70.0, 142.0, 118.0], np.float32)
+        blades = 1.0 + 0.18 * _noise(rng, (h, w), max(1.5, 0.04 * px_per_m))
+        g = (ocfg.cover_crop_greenness * grass)[..., None]
+        img = img * (1.0 - g) + g * grass_bgr * blades[..., None]
+        del x, y, c, rel, edge, grass, blades, g
+    del jj, ii, shade, redness
+
+    # shadows of the canopies (and trunks), away from the sun, soft-edged
+    az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
+    to_sun = np.array([math.sin(az), math.cos(az)])
+    mask = np.zeros((h, w), np.uint8)
+    for k in range(orchard.n_trees):
+        off = -to_sun * orchard.height_m[k] / math.tan(el)
+        for f in (0.35, 0.6, 0.8, 1.0):
+            _fill(mask, tex.to_px(orchard.outlines[k] + f * off), 255, aa=False)
+        a, b = tex.to_px(orchard.xy_enu[k]), tex.to_px(orchard.xy_enu[k] + 0.35 * off)
+        cv2.line(mask, tuple(int(v) for v in a), tuple(int(v) for v in b), 255,
+                 max(1, int(0.15 * px_per_m)))
+    mask = cv2.GaussianBlur(mask, (0, 0), max(0.5, 0.04 * px_per_m))
+    img *= 1.0 - sun.shadow_strength * (mask.astype(np.float32) / 255.0)[..., None]
+    del mask
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    del img
+
+    # weeds: small irregular green patches, half of them in clumps
+    area_ha = (xmax - xmin) * (ymax - ymin) / 1e4
+    n_weeds = int(rng.poisson(ocfg.weeds_per_ha * area_ha))
+    n_clumped = n_weeds // 2
+    centres = rng.uniform([xmin, ymin], [xmax, ymax], (max(1, n_clumped // 5), 2))
+    pos = np.concatenate([
+        rng.uniform([xmin, ymin], [xmax, ymax], (n_weeds - n_clumped, 2)),
+        centres[rng.integers(0, len(centres), n_clumped)] + rng.normal(0, 0.6, (n_clumped, 2)),
+    ])
+    dmin, dmax = ocfg.weed_diameter_m
+    for p in pos:
+        poly = outline_polygon(rng, rng.uniform(dmin, dmax) / 2.0, 0.3, n=24) + p
+        g = rng.uniform(0.8, 1.25)
+        colour = (float(np.clip(55 * rng.uniform(0.7, 1.3), 0, 255)), float(np.clip(130 * g, 0, 255)),
+                  float(np.clip(95 * rng.uniform(0.8, 1.4), 0, 255)))
+        _fill(out, tex.to_px(poly), colour)
+
+    # canopies: dome shading toward the sun, leafy texture, soft anti-aliased edge
+    light = np.array([math.cos(el) * to_sun[0], math.cos(el) * to_sun[1], math.sin(el)])
+    for k in range(orchard.n_trees):
+        poly = tex.to_px(orchard.outlines[k])
+        j0, i0 = np.floor(poly.min(axis=0)).astype(int) - 2
+        j1, i1 = np.ceil(poly.max(axis=0)).astype(int) + 3
+        j0, i0, j1, i1 = max(j0, 0), max(i0, 0), min(j1, w), min(i1, h)
+        if j1 <= j0 or i1 <= i0:
+            continue
+        bh, bw = i1 - i0, j1 - j0
+        alpha = np.zeros((bh, bw), np.uint8)
+        _fill(alpha, poly - [j0, i0], 255)
+        r_px = orchard.diameter_m[k] / 2.0 * px_per_m
+        cj, ci = tex.to_px(orchard.xy_enu[k]) - [j0, i0]
+        jj, ii = np.meshgrid(np.arange(bw, dtype=np.float32), np.arange(bh, dtype=np.float32))
+        ox, oy = (jj - cj) / r_px, -(ii - ci) / r_px
+        oz = np.sqrt(np.clip(1.0 - ox * ox - oy * oy, 0.04, 1.0))
+        lam = np.clip((ox * light[0] + oy * light[1] + oz * light[2]) / np.sqrt(ox * ox + oy * oy + oz * oz), 0, 1)
+        leaf = 1.0 + 0.22 * _noise(rng, (bh, bw), max(1.5, 0.07 * px_per_m)) + 0.08 * rng.standard_normal(
+            (bh, bw), dtype=np.float32)
+        shading = (0.45 + 0.7 * lam) * leaf
+        colour = shading[..., None] * orchard.tone_bgr[k].astype(np.float32)
+        a = (alpha.astype(np.float32) / 255.0)[..., None]
+        patch = out[i0:i1, j0:j1].astype(np.float32)
+        out[i0:i1, j0:j1] = np.clip(patch * (1.0 - a) + colour * a, 0, 255).astype(np.uint8)
+
+    levels = [out]
+    while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
+        levels.append(cv2.pyrDown(levels[-1]))
+    return GroundTexture(tuple(levels), xmin, ymax, res_m)

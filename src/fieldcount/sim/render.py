@@ -1,0 +1,150 @@
+"""Frames from the ground texture with the TRUE pose, and each frame's tree truth.
+
+A frame is the perspective warp of the ground texture through the ground-to-image homography
+of the true pose (with the camera's distortion applied by remapping when it has any), then the
+camera's own faults: motion blur, exposure drift, vignetting and sensor noise.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geo.camera import Camera, ground_to_pixel_homography, pixel_to_ground, world_to_pixel
+from .ground import GroundTexture
+from .orchard import Orchard, polygon_area_centroid
+from .scenario import VideoSimConfig
+
+__all__ = ["FrameRenderer", "FrameTruth", "TreeProjector"]
+
+
+@dataclass
+class FrameRenderer:
+    camera: Camera
+    texture: GroundTexture
+    cfg: VideoSimConfig
+    rng: np.random.Generator
+    _vignette: np.ndarray = field(init=False, repr=False)
+    _noise: list[tuple[np.ndarray, np.ndarray]] = field(init=False, repr=False)
+    _ideal: np.ndarray | None = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        cam = self.camera
+        h, w = cam.height, cam.width
+        yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+        r2 = ((xx - cam.cx) ** 2 + (yy - cam.cy) ** 2) / float(cam.cx**2 + cam.cy**2)
+        vig = np.clip(255.0 * (1.0 - self.cfg.vignetting * r2), 0, 255).astype(np.uint8)
+        self._vignette = cv2.merge([vig, vig, vig])
+        self._noise = []
+        if self.cfg.noise_sigma > 0:
+            for _ in range(6):
+                n = self.rng.normal(0.0, self.cfg.noise_sigma, (h, w, 3)).astype(np.float32)
+                self._noise.append((np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)))
+        self._ideal = None
+        if cam.dist:
+            # each distorted output pixel looks along the ray of this undistorted pixel
+            pix = np.stack([xx.ravel(), yy.ravel()], axis=1)
+            xy = cam.normalise(pix)
+            self._ideal = np.stack(
+                [cam.fx * xy[:, 0] + cam.cx, cam.fy * xy[:, 1] + cam.cy, np.ones(len(xy))], axis=0
+            )
+
+    def _level(self, gsd_m: float) -> int:
+        ratio = gsd_m / self.texture.res_m
+        return int(np.clip(math.floor(math.log2(max(ratio, 1.0))), 0, len(self.texture.levels) - 1))
+
+    def render(
+        self,
+        C_enu: np.ndarray,
+        R_enu_cam: np.ndarray,
+        gsd_m: float,
+        gain: float = 1.0,
+        blur_px: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """One BGR uint8 frame (H, W, 3). ``blur_px`` is the image motion during the exposure."""
+        cam = self.camera
+        level = self._level(gsd_m)
+        M = ground_to_pixel_homography(C_enu, R_enu_cam, cam) @ self.texture.texture_to_enu(level)
+        src = self.texture.levels[level]
+        if self._ideal is None:
+            frame = cv2.warpPerspective(src, M, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
+                                        borderMode=cv2.BORDER_REPLICATE)
+        else:
+            t = np.linalg.inv(M) @ self._ideal
+            mx = (t[0] / t[2]).astype(np.float32).reshape(cam.height, cam.width)
+            my = (t[1] / t[2]).astype(np.float32).reshape(cam.height, cam.width)
+            frame = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        if blur_px is not None:
+            length = float(np.hypot(*blur_px))
+            if length >= 1.0:
+                k = int(math.ceil(length)) | 1
+                kernel = np.zeros((k, k), np.float32)
+                c = (k - 1) / 2.0
+                d = np.asarray(blur_px, float) / 2.0
+                cv2.line(kernel, (round(c - d[0]), round(c - d[1])), (round(c + d[0]), round(c + d[1])),
+                         1.0, 1, cv2.LINE_AA)
+                frame = cv2.filter2D(frame, -1, kernel / kernel.sum())
+        frame = cv2.multiply(frame, self._vignette, scale=gain / 255.0)
+        if self._noise:
+            pos, neg = self._noise[int(self.rng.integers(len(self._noise)))]
+            frame = cv2.subtract(cv2.add(frame, pos), neg)
+        return frame
+
+
+@dataclass(frozen=True)
+class FrameTruth:
+    """Trees whose centroid is inside one frame: index into the orchard, pixel centroid,
+    equivalent radius in pixels, and whether the whole canopy is inside the image."""
+
+    tree: np.ndarray
+    uv: np.ndarray
+    radius_px: np.ndarray
+    full: np.ndarray
+
+
+class TreeProjector:
+    """Projects the orchard's true canopies into frames, quickly (KD-tree preselection)."""
+
+    def __init__(self, orchard: Orchard, camera: Camera):
+        self.orchard = orchard
+        self.camera = camera
+        self._kd = cKDTree(orchard.xy_enu) if orchard.n_trees else None
+        self._rmax = float(np.max(np.linalg.norm(orchard.outlines - orchard.xy_enu[:, None], axis=2))) \
+            if orchard.n_trees else 0.0
+        w, h = camera.width - 1.0, camera.height - 1.0
+        self._corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+
+    def __call__(self, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> FrameTruth:
+        empty = FrameTruth(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
+        if self._kd is None:
+            return empty
+        cam = self.camera
+        corners, ok = pixel_to_ground(self._corners, C_enu, R_enu_cam, cam)
+        if not ok.all():
+            return empty
+        centre = corners[:, :2].mean(axis=0)
+        radius = float(np.max(np.linalg.norm(corners[:, :2] - centre, axis=1))) + self._rmax + 0.5
+        idx = np.asarray(self._kd.query_ball_point(centre, radius), dtype=int)
+        if idx.size == 0:
+            return empty
+        o = self.orchard
+        pts = np.column_stack([o.xy_enu[idx], np.zeros(len(idx))])
+        uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
+        inside = front & (uv[:, 0] >= -0.5) & (uv[:, 0] < cam.width - 0.5) & \
+            (uv[:, 1] >= -0.5) & (uv[:, 1] < cam.height - 0.5)
+        idx, uv = idx[inside], uv[inside]
+        if idx.size == 0:
+            return empty
+        V = o.outlines.shape[1]
+        ring = o.outlines[idx].reshape(-1, 2)
+        ring_uv, ring_front = world_to_pixel(np.column_stack([ring, np.zeros(len(ring))]), C_enu, R_enu_cam, cam)
+        ring_uv = ring_uv.reshape(len(idx), V, 2)
+        ring_ok = ring_front.reshape(len(idx), V).all(axis=1)
+        full = ring_ok & (ring_uv[..., 0] >= 0).all(1) & (ring_uv[..., 0] <= cam.width - 1).all(1) \
+            & (ring_uv[..., 1] >= 0).all(1) & (ring_uv[..., 1] <= cam.height - 1).all(1)
+        area_px, _ = polygon_area_centroid(np.nan_to_num(ring_uv))
+        return FrameTruth(idx, uv, np.sqrt(area_px / np.pi), full)
