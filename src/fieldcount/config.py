@@ -63,7 +63,7 @@ def setting(
     return field(default=default, metadata=meta)
 
 
-class _Problem(ConfigError):
+class _FieldError(ConfigError):
     """A field-level problem; the loader adds the file name and the key's full path."""
 
     def __init__(self, key: str, expected: str, got: Any):
@@ -110,32 +110,31 @@ def _check_scalar(key: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
     if origin is Literal:
         allowed = typing.get_args(tp)
         if value not in allowed or isinstance(value, bool) != isinstance(allowed[0], bool):
-            raise _Problem(key, "one of " + ", ".join(repr(a) for a in allowed), value)
+            raise _FieldError(key, "one of " + ", ".join(repr(a) for a in allowed), value)
         return value
     if tp is bool:
         if not isinstance(value, bool):
-            raise _Problem(key, "true or false", value)
+            raise _FieldError(key, "true or false", value)
         return value
     if tp is int:
         if not isinstance(value, int) or isinstance(value, bool):
-            raise _Problem(key, "an integer" + _describe_range(meta), value)
+            raise _FieldError(key, "an integer" + _describe_range(meta), value)
     elif tp is float:
         if not isinstance(value, int | float) or isinstance(value, bool):
-            raise _Problem(key, "a number" + _describe_range(meta), value)
+            raise _FieldError(key, "a number" + _describe_range(meta), value)
         value = float(value)
         if not math.isfinite(value):
-            raise _Problem(key, "a finite number" + _describe_range(meta), value)
-    elif tp is str:
-        if not isinstance(value, str):
-            raise _Problem(key, "a string", value)
+            raise _FieldError(key, "a finite number" + _describe_range(meta), value)
+    elif tp is str and not isinstance(value, str):
+        raise _FieldError(key, "a string", value)
     if tp in (int, float):
         lo, hi = meta.get("lo"), meta.get("hi")
         if (lo is not None and value < lo) or (hi is not None and value > hi):
             kind = "an integer" if tp is int else "a number"
-            raise _Problem(key, kind + _describe_range(meta), value)
+            raise _FieldError(key, kind + _describe_range(meta), value)
     choices = meta.get("choices")
     if choices is not None and value not in choices:
-        raise _Problem(key, "one of " + ", ".join(repr(c) for c in choices), value)
+        raise _FieldError(key, "one of " + ", ".join(repr(c) for c in choices), value)
     return value
 
 
@@ -144,25 +143,25 @@ def _check_value(key: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
     if value is None:
         if optional:
             return None
-        raise _Problem(key, _type_name(tp), value)
+        raise _FieldError(key, _type_name(tp), value)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, tp):
-            raise _Problem(key, f"a {tp.__name__}", value)
+            raise _FieldError(key, f"a {tp.__name__}", value)
         return value
     if typing.get_origin(tp) is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, tuple | list):
-            raise _Problem(key, "an array", value)
+            raise _FieldError(key, "an array", value)
         value = tuple(value)
         if len(args) == 2 and args[1] is Ellipsis:
             elem_types = [args[0]] * len(value)
             allowed = meta.get("length")
             if allowed is not None and len(value) not in allowed:
                 lens = " or ".join(str(n) for n in allowed)
-                raise _Problem(key, f"an array of {lens} values", list(value))
+                raise _FieldError(key, f"an array of {lens} values", list(value))
         else:
             if len(value) != len(args):
-                raise _Problem(key, f"an array of {len(args)} values", list(value))
+                raise _FieldError(key, f"an array of {len(args)} values", list(value))
             elem_types = list(args)
         out = []
         for i, (et, v) in enumerate(zip(elem_types, value, strict=True)):
@@ -191,7 +190,7 @@ class Validated:
 
 def problem(key: str, expected: str, got: Any) -> ConfigError:
     """The error for a rule across fields, for ``_check`` methods to raise."""
-    return _Problem(key, expected, got)
+    return _FieldError(key, expected, got)
 
 
 def from_mapping(cls: type[T], data: Any, *, source: str = "<settings>", prefix: str = "") -> T:
@@ -221,7 +220,7 @@ def from_mapping(cls: type[T], data: Any, *, source: str = "<settings>", prefix:
             kwargs[name] = value
     try:
         return cls(**kwargs)
-    except _Problem as exc:
+    except _FieldError as exc:
         raise ConfigError(
             f"{source}: key '{prefix}{exc.key}': expected {exc.expected}, got {exc.got!r}"
         ) from None
@@ -385,8 +384,9 @@ class DetectionConfig(Validated):
 
     def _check(self) -> None:
         if self.min_diameter_m >= self.max_diameter_m:
-            raise problem("max_diameter_m", f"> min_diameter_m ({self.min_diameter_m})",
-                          self.max_diameter_m)
+            raise problem(
+                "max_diameter_m", f"> min_diameter_m ({self.min_diameter_m})", self.max_diameter_m
+            )
 
 
 @dataclass(frozen=True)

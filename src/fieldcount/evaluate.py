@@ -62,7 +62,9 @@ def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     return {c: np.asarray(v, dtype=object) for c, v in cols.items()}
 
 
-def _floats(path: Path, table: dict[str, np.ndarray], col: str, allow_empty: bool = False) -> np.ndarray:
+def _floats(
+    path: Path, table: dict[str, np.ndarray], col: str, allow_empty: bool = False
+) -> np.ndarray:
     out = np.empty(len(table[col]))
     for i, text in enumerate(table[col]):
         if allow_empty and (text is None or text == ""):
@@ -77,13 +79,18 @@ def _floats(path: Path, table: dict[str, np.ndarray], col: str, allow_empty: boo
     return out
 
 
-def match_points(pred_xy: np.ndarray, truth_xy: np.ndarray, radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+def match_points(
+    pred_xy: np.ndarray, truth_xy: np.ndarray, radius_m: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One-to-one matching minimising total distance, pairs only within ``radius_m``.
 
     Returns index arrays (i_pred, i_truth) of the matched pairs. Sparse: only pairs within
     the radius enter the assignment, so it scales to large orchards.
     """
-    pred_xy, truth_xy = np.asarray(pred_xy, float).reshape(-1, 2), np.asarray(truth_xy, float).reshape(-1, 2)
+    pred_xy, truth_xy = (
+        np.asarray(pred_xy, float).reshape(-1, 2),
+        np.asarray(truth_xy, float).reshape(-1, 2),
+    )
     if len(pred_xy) == 0 or len(truth_xy) == 0:
         return np.zeros(0, int), np.zeros(0, int)
     pairs = cKDTree(pred_xy).query_ball_tree(cKDTree(truth_xy), radius_m)
@@ -170,14 +177,30 @@ def score_trees(
     acc = nan
     if pred_class is not None and truth_class is not None and tp:
         pc, tc = np.asarray(pred_class, object)[ip_r], np.asarray(truth_class, object)[it_r]
-        labels = sorted(set(SIZE_CLASSES) | set(pc) | set(tc), key=lambda s: (s not in SIZE_CLASSES, s))
+        labels = sorted(
+            set(SIZE_CLASSES) | set(pc) | set(tc), key=lambda s: (s not in SIZE_CLASSES, s)
+        )
         confusion = {t: {p: int(np.sum((tc == t) & (pc == p))) for p in labels} for t in labels}
         acc = float(np.mean(pc == tc))
     return TreeScores(
-        radius_m=radius_m, n_truth=n_truth, n_optional=int((~req).sum()), n_pred=int(n_counted),
-        tp=tp, fp=int(fp), fn=int(fn), precision=precision, recall=recall, f1=f1,
-        count_error_pct=count_err, rmse_m=rmse, ce90_m=ce90, bias_east_m=float(bias[0]),
-        bias_north_m=float(bias[1]), diameter_mae_m=dmae, class_accuracy=acc, class_confusion=confusion,
+        radius_m=radius_m,
+        n_truth=n_truth,
+        n_optional=int((~req).sum()),
+        n_pred=int(n_counted),
+        tp=tp,
+        fp=int(fp),
+        fn=int(fn),
+        precision=precision,
+        recall=recall,
+        f1=f1,
+        count_error_pct=count_err,
+        rmse_m=rmse,
+        ce90_m=ce90,
+        bias_east_m=float(bias[0]),
+        bias_north_m=float(bias[1]),
+        diameter_mae_m=dmae,
+        class_accuracy=acc,
+        class_confusion=confusion,
     )
 
 
@@ -226,8 +249,8 @@ def score_tracks(
     h_start = np.searchsorted(hf, frames, "left")
     h_end = np.searchsorted(hf, frames, "right")
     for k, fr in enumerate(frames):
-        ti = t_order[t_start[k]:t_end[k]]
-        hi = h_order[h_start[k]:h_end[k]]
+        ti = t_order[t_start[k] : t_end[k]]
+        hi = h_order[h_start[k] : h_end[k]]
         if len(ti) and len(hi):
             d = np.linalg.norm(truth_uv[ti, None, :] - hyp_uv[None, hi, :], axis=2)
             gate = np.maximum(gate_fraction * truth_radius_px[ti], min_gate_px)
@@ -236,8 +259,17 @@ def score_tracks(
             d = np.empty((len(ti), len(hi)))
         acc.update(truth_id[ti].tolist(), hyp_id[hi].tolist(), d, frameid=int(fr))
     mh = mm.metrics.create()
-    names = ["mota", "motp", "idf1", "num_switches", "num_fragmentations", "num_false_positives",
-             "num_misses", "mostly_tracked", "num_unique_objects"]
+    names = [
+        "mota",
+        "motp",
+        "idf1",
+        "num_switches",
+        "num_fragmentations",
+        "num_false_positives",
+        "num_misses",
+        "mostly_tracked",
+        "num_unique_objects",
+    ]
     summary = mh.compute(acc, metrics=names, name="all")
     row = summary.loc["all"]
 
@@ -245,11 +277,18 @@ def score_tracks(
         return float(x) if x is not None and np.isfinite(float(x)) else math.nan
 
     return TrackScores(
-        gate_fraction=gate_fraction, frames=len(frames), truth_observations=int(len(truth_frame)),
-        mota=num(row["mota"]), motp_px=num(row["motp"]), idf1=num(row["idf1"]),
-        id_switches=int(row["num_switches"]), fragmentations=int(row["num_fragmentations"]),
-        false_positives=int(row["num_false_positives"]), misses=int(row["num_misses"]),
-        mostly_tracked=int(row["mostly_tracked"]), num_unique_objects=int(row["num_unique_objects"]),
+        gate_fraction=gate_fraction,
+        frames=len(frames),
+        truth_observations=int(len(truth_frame)),
+        mota=num(row["mota"]),
+        motp_px=num(row["motp"]),
+        idf1=num(row["idf1"]),
+        id_switches=int(row["num_switches"]),
+        fragmentations=int(row["num_fragmentations"]),
+        false_positives=int(row["num_false_positives"]),
+        misses=int(row["num_misses"]),
+        mostly_tracked=int(row["mostly_tracked"]),
+        num_unique_objects=int(row["num_unique_objects"]),
     )
 
 
@@ -282,9 +321,14 @@ class Evaluation:
         ]
         if t.class_confusion:
             labels = list(t.class_confusion)
-            lines.append("  size classes (rows truth, columns output): " + " ".join(f"{c:>6}" for c in labels))
+            lines.append(
+                "  size classes (rows truth, columns output): "
+                + " ".join(f"{c:>6}" for c in labels)
+            )
             for tr in labels:
-                lines.append(f"    {tr:>8} " + " ".join(f"{t.class_confusion[tr][p]:>6}" for p in labels))
+                lines.append(
+                    f"    {tr:>8} " + " ".join(f"{t.class_confusion[tr][p]:>6}" for p in labels)
+                )
         if self.tracks is not None:
             k = self.tracks
             lines.append(
@@ -302,7 +346,9 @@ def _truth_frame(truth_dir: Path, lat: np.ndarray, lon: np.ndarray) -> LocalFram
             home = json.loads(meta.read_text())["home"]
             return LocalFrame(float(home["lat"]), float(home["lon"]), float(home["alt_amsl_m"]))
         except (ValueError, KeyError, TypeError):
-            raise EvaluationError(f"{meta}: expected a JSON object with home.lat/lon/alt_amsl_m") from None
+            raise EvaluationError(
+                f"{meta}: expected a JSON object with home.lat/lon/alt_amsl_m"
+            ) from None
     return LocalFrame(float(np.mean(lat)), float(np.mean(lon)), 0.0)
 
 
@@ -336,10 +382,14 @@ def evaluate(
             radius_m = float(min(1.0, 0.4 * np.median(nn)))
     notes: list[str] = []
     trees = score_trees(
-        pxy, txy, radius_m=radius_m, required=required,
+        pxy,
+        txy,
+        radius_m=radius_m,
+        required=required,
         pred_diameter_m=_floats(ppath, pred, "diameter_m", allow_empty=True),
         truth_diameter_m=_floats(tpath, truth, "diameter_m"),
-        pred_class=pred["size_class"], truth_class=truth["size_class"],
+        pred_class=pred["size_class"],
+        truth_class=truth["size_class"],
     )
     tracks = None
     tr_path, ft_path = res / "tracks.csv", tru / "frames_truth.csv"
@@ -347,10 +397,12 @@ def evaluate(
         th = read_table(tr_path, ("frame", "track_id", "u", "v"))
         ft = read_table(ft_path, ("frame", "tree_id", "u", "v", "radius_px"))
         tracks = score_tracks(
-            _floats(ft_path, ft, "frame").astype(int), _floats(ft_path, ft, "tree_id").astype(int),
+            _floats(ft_path, ft, "frame").astype(int),
+            _floats(ft_path, ft, "tree_id").astype(int),
             np.column_stack([_floats(ft_path, ft, "u"), _floats(ft_path, ft, "v")]),
             _floats(ft_path, ft, "radius_px"),
-            _floats(tr_path, th, "frame").astype(int), _floats(tr_path, th, "track_id").astype(int),
+            _floats(tr_path, th, "frame").astype(int),
+            _floats(tr_path, th, "track_id").astype(int),
             np.column_stack([_floats(tr_path, th, "u"), _floats(tr_path, th, "v")]),
             gate_fraction=gate_fraction,
         )

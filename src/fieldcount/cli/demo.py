@@ -16,16 +16,28 @@ from ._progress import frame_progress
 
 
 def _is_current(out: Path, scenario_toml: str) -> bool:
-    needed = ("flight.mp4", "flight.tlog", "truth.csv", "frames_truth.csv", "scenario.json",
-              "scenario.toml")
+    needed = (
+        "flight.mp4",
+        "flight.tlog",
+        "truth.csv",
+        "frames_truth.csv",
+        "scenario.json",
+        "scenario.toml",
+    )
     if not all((out / n).exists() for n in needed):
         return False
     return (out / "scenario.toml").read_text() == scenario_toml
 
 
 @click.command("demo")
-@click.option("--out", "out_dir", default="demo", show_default=True, type=click.Path(file_okay=False),
-              help="Folder for the demo flight and its results.")
+@click.option(
+    "--out",
+    "out_dir",
+    default="demo",
+    show_default=True,
+    type=click.Path(file_okay=False),
+    help="Folder for the demo flight and its results.",
+)
 @click.option("--scenario", default="demo", show_default=True, help="Scenario to run instead.")
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def demo_cmd(out_dir: str, scenario: str, quiet: bool) -> None:

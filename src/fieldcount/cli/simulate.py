@@ -9,8 +9,13 @@ from ._progress import frame_progress
 
 @click.command("simulate")
 @click.argument("scenario")
-@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False),
-              help="Folder for the video, the .tlog and the truth.")
+@click.option(
+    "--out",
+    "out_dir",
+    required=True,
+    type=click.Path(file_okay=False),
+    help="Folder for the video, the .tlog and the truth.",
+)
 @click.option("--seed", type=int, default=None, help="Override the scenario's seed.")
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 def simulate_cmd(scenario: str, out_dir: str, seed: int | None, quiet: bool) -> None:

@@ -50,7 +50,9 @@ class Camera:
 
     def __post_init__(self) -> None:
         if self.R_body_cam is None:
-            object.__setattr__(self, "R_body_cam", euler_zyx_to_matrix(0, -np.pi / 2, 0) @ R_MOUNT_CAM)
+            object.__setattr__(
+                self, "R_body_cam", euler_zyx_to_matrix(0, -np.pi / 2, 0) @ R_MOUNT_CAM
+            )
 
     @classmethod
     def from_config(cls, cfg: CameraConfig) -> Camera:
@@ -89,8 +91,14 @@ class Camera:
         """The same camera delivering frames of another size (a resize of every frame)."""
         sx, sy = width / self.width, height / self.height
         return Camera(
-            width, height, self.fx * sx, self.fy * sy,
-            (self.cx + 0.5) * sx - 0.5, (self.cy + 0.5) * sy - 0.5, self.dist, self.R_body_cam,
+            width,
+            height,
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            self.dist,
+            self.R_body_cam,
         )
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
@@ -210,9 +218,13 @@ def footprint_polygon(
     return shapely.Polygon(pts[:, :2])
 
 
-def gsd_at_centre(C_enu: np.ndarray, R_enu_cam: np.ndarray, camera: Camera, ground_z: float = 0.0) -> float:
+def gsd_at_centre(
+    C_enu: np.ndarray, R_enu_cam: np.ndarray, camera: Camera, ground_z: float = 0.0
+) -> float:
     """Ground sampling distance (metres per pixel) at the principal point."""
-    uv = np.array([[camera.cx, camera.cy], [camera.cx + 1.0, camera.cy], [camera.cx, camera.cy + 1.0]])
+    uv = np.array(
+        [[camera.cx, camera.cy], [camera.cx + 1.0, camera.cy], [camera.cx, camera.cy + 1.0]]
+    )
     pts, ok = pixel_to_ground(uv, C_enu, R_enu_cam, camera, ground_z)
     if not ok.all():
         raise GeometryError("gsd: the principal ray does not meet the ground")

@@ -47,8 +47,12 @@ class TrueStates:
         """Linear interpolation of every state at times ``t_boot_s`` (M,)."""
         t = np.atleast_1d(np.asarray(t_boot_s, float))
         out = {
-            "pos_enu": np.stack([np.interp(t, self.t_boot_s, self.pos_enu[:, i]) for i in range(3)], 1),
-            "vel_enu": np.stack([np.interp(t, self.t_boot_s, self.vel_enu[:, i]) for i in range(3)], 1),
+            "pos_enu": np.stack(
+                [np.interp(t, self.t_boot_s, self.pos_enu[:, i]) for i in range(3)], 1
+            ),
+            "vel_enu": np.stack(
+                [np.interp(t, self.t_boot_s, self.vel_enu[:, i]) for i in range(3)], 1
+            ),
         }
         for name in ("roll_rad", "pitch_rad", "yaw_rad"):
             out[name] = np.interp(t, self.t_boot_s, getattr(self, name))
@@ -90,7 +94,9 @@ def _polyline(points: list[np.ndarray], step: float) -> np.ndarray:
     return np.concatenate(out)
 
 
-def _path(orchard: Orchard, cfg: FlightConfig, offsets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _path(
+    orchard: Orchard, cfg: FlightConfig, offsets: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Dense 3-D path (P, 3), target speed (P,), and a survey flag (P,) for the passes."""
     step = 0.05
     h = cfg.altitude_m
@@ -109,8 +115,14 @@ def _path(orchard: Orchard, cfg: FlightConfig, offsets: np.ndarray) -> tuple[np.
     direction = 1.0
     for j, c in enumerate(offsets):
         a0, a1 = -half * direction, half * direction
-        segs.append((_polyline([to3(np.array([a0, c]), h)[0], to3(np.array([a1, c]), h)[0]], step),
-                     cfg.speed_mps, True, j + 1 == len(offsets)))
+        segs.append(
+            (
+                _polyline([to3(np.array([a0, c]), h)[0], to3(np.array([a1, c]), h)[0]], step),
+                cfg.speed_mps,
+                True,
+                j + 1 == len(offsets),
+            )
+        )
         if j + 1 < len(offsets):
             c_next = offsets[j + 1]
             r = abs(c_next - c) / 2.0
@@ -191,7 +203,9 @@ def fly(
     pos = pos + fade[:, None] * np.stack([east_n, north_n, up_n], axis=1)
     vel = np.gradient(pos, dt, axis=0)
     vel_s = gaussian_filter1d(vel, sigma=0.15 * STATE_HZ, axis=0, mode="nearest")
-    acc = gaussian_filter1d(np.gradient(vel_s, dt, axis=0), sigma=0.1 * STATE_HZ, axis=0, mode="nearest")
+    acc = gaussian_filter1d(
+        np.gradient(vel_s, dt, axis=0), sigma=0.1 * STATE_HZ, axis=0, mode="nearest"
+    )
 
     # yaw follows the horizontal course, rate-limited; held when hovering
     speed_h = np.hypot(vel_s[:, 0], vel_s[:, 1])
@@ -232,8 +246,15 @@ def fly(
     pitch[on_ground] = 0.0
 
     return TrueStates(
-        t_boot_s=t, pos_enu=pos, vel_enu=vel_s, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
-        airborne=airborne, survey_start_s=float(survey_t[0]), survey_end_s=float(survey_t[-1]),
+        t_boot_s=t,
+        pos_enu=pos,
+        vel_enu=vel_s,
+        roll_rad=roll,
+        pitch_rad=pitch,
+        yaw_rad=yaw,
+        airborne=airborne,
+        survey_start_s=float(survey_t[0]),
+        survey_end_s=float(survey_t[-1]),
     )
 
 

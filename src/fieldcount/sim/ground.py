@@ -37,11 +37,15 @@ class GroundTexture:
         f = float(2**level)
         off = (f - 1.0) / 2.0  # pyrDown pixel j covers level-0 pixels f*j .. f*j + f - 1
         r = self.res_m
-        return np.array([[r * f, 0.0, self.x0 + r * off], [0.0, -r * f, self.y0 - r * off], [0, 0, 1]])
+        return np.array(
+            [[r * f, 0.0, self.x0 + r * off], [0.0, -r * f, self.y0 - r * off], [0, 0, 1]]
+        )
 
     def to_px(self, xy_enu: np.ndarray) -> np.ndarray:
         xy = np.asarray(xy_enu, float)
-        return np.stack([(xy[..., 0] - self.x0) / self.res_m, (self.y0 - xy[..., 1]) / self.res_m], -1)
+        return np.stack(
+            [(xy[..., 0] - self.x0) / self.res_m, (self.y0 - xy[..., 1]) / self.res_m], -1
+        )
 
 
 def _noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) -> np.ndarray:
@@ -81,7 +85,11 @@ def render_ground(
 
     # soil: tone variation at several scales, and grain
     soil = np.asarray(ocfg.soil_rgb[::-1], np.float32)  # RGB setting, BGR image
-    shade = 1.0 + 0.05 * _noise(rng, (h, w), 8.0 * px_per_m) + 0.04 * _noise(rng, (h, w), 1.5 * px_per_m)
+    shade = (
+        1.0
+        + 0.05 * _noise(rng, (h, w), 8.0 * px_per_m)
+        + 0.04 * _noise(rng, (h, w), 1.5 * px_per_m)
+    )
     shade += 0.06 * _noise(rng, (h, w), max(2.0, 0.25 * px_per_m))  # clods
     shade += 0.07 * _noise(rng, (h, w), max(1.5, 0.06 * px_per_m))  # grain
     img = shade[..., None] * soil
@@ -98,7 +106,11 @@ def render_ground(
         c = x * orchard.across[0] + y * orchard.across[1]
         s = ocfg.row_spacing_m
         rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
-        edge = np.abs(rel) * s - ocfg.cover_crop_width_m / 2.0 + 0.15 * _noise(rng, (h, w), 0.4 * px_per_m)
+        edge = (
+            np.abs(rel) * s
+            - ocfg.cover_crop_width_m / 2.0
+            + 0.15 * _noise(rng, (h, w), 0.4 * px_per_m)
+        )
         grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
         grass *= np.clip(0.75 + 0.35 * _noise(rng, (h, w), 0.3 * px_per_m), 0.0, 1.0)
         grass_bgr = np.array([70.0, 142.0, 118.0], np.float32)
@@ -117,8 +129,13 @@ def render_ground(
         for f in (0.35, 0.6, 0.8, 1.0):
             _fill(mask, tex.to_px(orchard.outlines[k] + f * off), 255, aa=False)
         a, b = tex.to_px(orchard.xy_enu[k]), tex.to_px(orchard.xy_enu[k] + 0.35 * off)
-        cv2.line(mask, tuple(int(v) for v in a), tuple(int(v) for v in b), 255,
-                 max(1, int(0.15 * px_per_m)))
+        cv2.line(
+            mask,
+            tuple(int(v) for v in a),
+            tuple(int(v) for v in b),
+            255,
+            max(1, int(0.15 * px_per_m)),
+        )
     mask = cv2.GaussianBlur(mask, (0, 0), max(0.5, 0.04 * px_per_m))
     img *= 1.0 - sun.shadow_strength * (mask.astype(np.float32) / 255.0)[..., None]
     del mask
@@ -130,16 +147,21 @@ def render_ground(
     n_weeds = int(rng.poisson(ocfg.weeds_per_ha * area_ha))
     n_clumped = n_weeds // 2
     centres = rng.uniform([xmin, ymin], [xmax, ymax], (max(1, n_clumped // 5), 2))
-    pos = np.concatenate([
-        rng.uniform([xmin, ymin], [xmax, ymax], (n_weeds - n_clumped, 2)),
-        centres[rng.integers(0, len(centres), n_clumped)] + rng.normal(0, 0.6, (n_clumped, 2)),
-    ])
+    pos = np.concatenate(
+        [
+            rng.uniform([xmin, ymin], [xmax, ymax], (n_weeds - n_clumped, 2)),
+            centres[rng.integers(0, len(centres), n_clumped)] + rng.normal(0, 0.6, (n_clumped, 2)),
+        ]
+    )
     dmin, dmax = ocfg.weed_diameter_m
     for p in pos:
         poly = outline_polygon(rng, rng.uniform(dmin, dmax) / 2.0, 0.3, n=24) + p
         g = rng.uniform(0.8, 1.25)
-        colour = (float(np.clip(55 * rng.uniform(0.7, 1.3), 0, 255)), float(np.clip(130 * g, 0, 255)),
-                  float(np.clip(95 * rng.uniform(0.8, 1.4), 0, 255)))
+        colour = (
+            float(np.clip(55 * rng.uniform(0.7, 1.3), 0, 255)),
+            float(np.clip(130 * g, 0, 255)),
+            float(np.clip(95 * rng.uniform(0.8, 1.4), 0, 255)),
+        )
         _fill(out, tex.to_px(poly), colour)
 
     # canopies: dome shading toward the sun, leafy texture, soft anti-aliased edge
@@ -159,9 +181,16 @@ def render_ground(
         jj, ii = np.meshgrid(np.arange(bw, dtype=np.float32), np.arange(bh, dtype=np.float32))
         ox, oy = (jj - cj) / r_px, -(ii - ci) / r_px
         oz = np.sqrt(np.clip(1.0 - ox * ox - oy * oy, 0.04, 1.0))
-        lam = np.clip((ox * light[0] + oy * light[1] + oz * light[2]) / np.sqrt(ox * ox + oy * oy + oz * oz), 0, 1)
-        leaf = 1.0 + 0.22 * _noise(rng, (bh, bw), max(1.5, 0.07 * px_per_m)) + 0.08 * rng.standard_normal(
-            (bh, bw), dtype=np.float32)
+        lam = np.clip(
+            (ox * light[0] + oy * light[1] + oz * light[2]) / np.sqrt(ox * ox + oy * oy + oz * oz),
+            0,
+            1,
+        )
+        leaf = (
+            1.0
+            + 0.22 * _noise(rng, (bh, bw), max(1.5, 0.07 * px_per_m))
+            + 0.08 * rng.standard_normal((bh, bw), dtype=np.float32)
+        )
         shading = (0.45 + 0.7 * lam) * leaf
         colour = shading[..., None] * orchard.tone_bgr[k].astype(np.float32)
         a = (alpha.astype(np.float32) / 255.0)[..., None]

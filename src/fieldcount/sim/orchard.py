@@ -81,10 +81,19 @@ def outline_polygon(
     theta = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     r = np.ones(n)
     for k in range(2, 7):
-        r += irregularity * rng.normal(0.0, 1.0) / k**0.9 * np.cos(k * theta + rng.uniform(0, 2 * np.pi))
+        r += (
+            irregularity
+            * rng.normal(0.0, 1.0)
+            / k**0.9
+            * np.cos(k * theta + rng.uniform(0, 2 * np.pi))
+        )
     for k in range(9, 24, 3):
-        r += 0.25 * irregularity * rng.normal(0.0, 1.0) / k**0.5 * np.cos(
-            k * theta + rng.uniform(0, 2 * np.pi)
+        r += (
+            0.25
+            * irregularity
+            * rng.normal(0.0, 1.0)
+            / k**0.5
+            * np.cos(k * theta + rng.uniform(0, 2 * np.pi))
         )
     r = np.clip(r, 0.55, 1.6) * radius_m
     return np.stack([r * np.cos(theta), r * np.sin(theta)], axis=1)
@@ -130,7 +139,9 @@ def make_orchard(cfg: OrchardConfig, rng: np.random.Generator) -> Orchard:
     outlines = np.empty((n, OUTLINE_VERTICES, 2))
     tones = np.empty((n, 3))
     for i in range(n):
-        outlines[i] = outline_polygon(rng, nominal_d[i] / 2.0, cfg.outline_irregularity) + drawn_xy[i]
+        outlines[i] = (
+            outline_polygon(rng, nominal_d[i] / 2.0, cfg.outline_irregularity) + drawn_xy[i]
+        )
         tones[i] = _tone(rng, SIZE_CLASSES[cls_idx[i]], cfg.colour_variation)
     area, centroid = polygon_area_centroid(outlines)
     diameter = 2.0 * np.sqrt(area / np.pi)

@@ -43,7 +43,9 @@ class FrameRenderer:
         if self.cfg.noise_sigma > 0:
             for _ in range(6):
                 n = self.rng.normal(0.0, self.cfg.noise_sigma, (h, w, 3)).astype(np.float32)
-                self._noise.append((np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8)))
+                self._noise.append(
+                    (np.clip(n, 0, 255).astype(np.uint8), np.clip(-n, 0, 255).astype(np.uint8))
+                )
         self._ideal = None
         if cam.dist:
             # each distorted output pixel looks along the ray of this undistorted pixel
@@ -71,8 +73,13 @@ class FrameRenderer:
         M = ground_to_pixel_homography(C_enu, R_enu_cam, cam) @ self.texture.texture_to_enu(level)
         src = self.texture.levels[level]
         if self._ideal is None:
-            frame = cv2.warpPerspective(src, M, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
-                                        borderMode=cv2.BORDER_REPLICATE)
+            frame = cv2.warpPerspective(
+                src,
+                M,
+                (cam.width, cam.height),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_REPLICATE,
+            )
         else:
             t = np.linalg.inv(M) @ self._ideal
             mx = (t[0] / t[2]).astype(np.float32).reshape(cam.height, cam.width)
@@ -85,8 +92,14 @@ class FrameRenderer:
                 kernel = np.zeros((k, k), np.float32)
                 c = (k - 1) / 2.0
                 d = np.asarray(blur_px, float) / 2.0
-                cv2.line(kernel, (round(c - d[0]), round(c - d[1])), (round(c + d[0]), round(c + d[1])),
-                         1.0, 1, cv2.LINE_AA)
+                cv2.line(
+                    kernel,
+                    (round(c - d[0]), round(c - d[1])),
+                    (round(c + d[0]), round(c + d[1])),
+                    1.0,
+                    1,
+                    cv2.LINE_AA,
+                )
                 frame = cv2.filter2D(frame, -1, kernel / kernel.sum())
         frame = cv2.multiply(frame, self._vignette, scale=gain / 255.0)
         if self._noise:
@@ -113,8 +126,11 @@ class TreeProjector:
         self.orchard = orchard
         self.camera = camera
         self._kd = cKDTree(orchard.xy_enu) if orchard.n_trees else None
-        self._rmax = float(np.max(np.linalg.norm(orchard.outlines - orchard.xy_enu[:, None], axis=2))) \
-            if orchard.n_trees else 0.0
+        self._rmax = (
+            float(np.max(np.linalg.norm(orchard.outlines - orchard.xy_enu[:, None], axis=2)))
+            if orchard.n_trees
+            else 0.0
+        )
         w, h = camera.width - 1.0, camera.height - 1.0
         self._corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
 
@@ -134,17 +150,29 @@ class TreeProjector:
         o = self.orchard
         pts = np.column_stack([o.xy_enu[idx], np.zeros(len(idx))])
         uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
-        inside = front & (uv[:, 0] >= -0.5) & (uv[:, 0] < cam.width - 0.5) & \
-            (uv[:, 1] >= -0.5) & (uv[:, 1] < cam.height - 0.5)
+        inside = (
+            front
+            & (uv[:, 0] >= -0.5)
+            & (uv[:, 0] < cam.width - 0.5)
+            & (uv[:, 1] >= -0.5)
+            & (uv[:, 1] < cam.height - 0.5)
+        )
         idx, uv = idx[inside], uv[inside]
         if idx.size == 0:
             return empty
         V = o.outlines.shape[1]
         ring = o.outlines[idx].reshape(-1, 2)
-        ring_uv, ring_front = world_to_pixel(np.column_stack([ring, np.zeros(len(ring))]), C_enu, R_enu_cam, cam)
+        ring_uv, ring_front = world_to_pixel(
+            np.column_stack([ring, np.zeros(len(ring))]), C_enu, R_enu_cam, cam
+        )
         ring_uv = ring_uv.reshape(len(idx), V, 2)
         ring_ok = ring_front.reshape(len(idx), V).all(axis=1)
-        full = ring_ok & (ring_uv[..., 0] >= 0).all(1) & (ring_uv[..., 0] <= cam.width - 1).all(1) \
-            & (ring_uv[..., 1] >= 0).all(1) & (ring_uv[..., 1] <= cam.height - 1).all(1)
+        full = (
+            ring_ok
+            & (ring_uv[..., 0] >= 0).all(1)
+            & (ring_uv[..., 0] <= cam.width - 1).all(1)
+            & (ring_uv[..., 1] >= 0).all(1)
+            & (ring_uv[..., 1] <= cam.height - 1).all(1)
+        )
         area_px, _ = polygon_area_centroid(np.nan_to_num(ring_uv))
         return FrameTruth(idx, uv, np.sqrt(area_px / np.pi), full)

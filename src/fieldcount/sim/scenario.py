@@ -54,12 +54,14 @@ class OrchardConfig(Validated):
     row_spacing_m: float = setting(6.0, lo=0.5, hi=100.0)
     tree_spacing_m: float = setting(4.0, lo=0.3, hi=100.0)
     row_azimuth_deg: float = setting(20.0, lo=0.0, hi=360.0, doc="direction of the rows")
-    field_offset_m: tuple[float, float] = setting((35.0, 40.0), lo=-5000.0, hi=5000.0,
-                                                  doc="field centre east, north of home")
+    field_offset_m: tuple[float, float] = setting(
+        (35.0, 40.0), lo=-5000.0, hi=5000.0, doc="field centre east, north of home"
+    )
     position_jitter_m: float = setting(0.15, lo=0.0, hi=5.0)
     missing_fraction: float = setting(0.05, lo=0.0, hi=0.9)
-    class_edges_m: tuple[float, float] = setting((1.5, 2.5), lo=0.05, hi=50.0,
-                                                 doc="small < edge0 <= young < edge1 <= large")
+    class_edges_m: tuple[float, float] = setting(
+        (1.5, 2.5), lo=0.05, hi=50.0, doc="small < edge0 <= young < edge1 <= large"
+    )
     sizes: SizeMix = field(default_factory=SizeMix)
     outline_irregularity: float = setting(0.10, lo=0.0, hi=0.4)
     colour_variation: float = setting(0.12, lo=0.0, hi=0.6)
@@ -73,8 +75,9 @@ class OrchardConfig(Validated):
 
     def _check(self) -> None:
         if self.class_edges_m[0] >= self.class_edges_m[1]:
-            raise problem("class_edges_m", "[small_max, young_max] increasing",
-                          list(self.class_edges_m))
+            raise problem(
+                "class_edges_m", "[small_max, young_max] increasing", list(self.class_edges_m)
+            )
 
 
 @dataclass(frozen=True)
@@ -146,8 +149,9 @@ class TelemetrySimConfig(Validated):
         try:
             parse_utc(self.boot_utc)
         except ConfigError:
-            raise problem("boot_utc", "an ISO 8601 UTC time like 2026-05-01T09:59:00Z",
-                          self.boot_utc) from None
+            raise problem(
+                "boot_utc", "an ISO 8601 UTC time like 2026-05-01T09:59:00Z", self.boot_utc
+            ) from None
         if self.takeoff_s < self.log_start_s:
             raise problem("takeoff_s", f">= log_start_s ({self.log_start_s})", self.takeoff_s)
 
@@ -187,8 +191,11 @@ class Scenario(Validated):
 
     def _check(self) -> None:
         if self.gnss.lock_after_s > self.telemetry.takeoff_s:
-            raise problem("gnss.lock_after_s", f"<= telemetry.takeoff_s ({self.telemetry.takeoff_s})",
-                          self.gnss.lock_after_s)
+            raise problem(
+                "gnss.lock_after_s",
+                f"<= telemetry.takeoff_s ({self.telemetry.takeoff_s})",
+                self.gnss.lock_after_s,
+            )
 
     def replace(self, **sections: dict[str, Any]) -> Scenario:
         """A copy with some fields of some sections changed, e.g.

@@ -80,8 +80,15 @@ def resolve_camera(sc: Scenario, base_dir: Path | None) -> CameraConfig:
     if v.width is not None and (v.width, v.height) != (cfg.width, cfg.height):
         cam = Camera.from_config(cfg).scaled(v.width, v.height)
         cfg = dataclasses.replace(
-            cfg, width=v.width, height=v.height, hfov_deg=None, fx=cam.fx, fy=cam.fy, cx=cam.cx,
-            cy=cam.cy, name=f"{cfg.name} (resized to {v.width}x{v.height})",
+            cfg,
+            width=v.width,
+            height=v.height,
+            hfov_deg=None,
+            fx=cam.fx,
+            fy=cam.fy,
+            cx=cam.cx,
+            cy=cam.cy,
+            name=f"{cfg.name} (resized to {v.width}x{v.height})",
         )
     return cfg
 
@@ -95,7 +102,9 @@ def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
     frame = LocalFrame(sc.home_lat_deg, sc.home_lon_deg, sc.home_alt_amsl_m)
     orchard = make_orchard(sc.orchard, rngs[0])
     across = 2.0 * sc.flight.altitude_m * math.tan(camera.hfov_rad / 2.0)
-    truth = fly(orchard, sc.flight, across, sc.telemetry.takeoff_s, sc.telemetry.log_start_s, rngs[3])
+    truth = fly(
+        orchard, sc.flight, across, sc.telemetry.takeoff_s, sc.telemetry.log_start_s, rngs[3]
+    )
     reported = report(truth, sc.gnss, rngs[4])
     t0 = truth.survey_start_s - sc.flight.video_lead_s
     t1 = truth.survey_end_s + sc.flight.video_tail_s
@@ -104,14 +113,28 @@ def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
     n_frames = max(1, int(math.floor((t1 - t0) * sc.video.fps)) + 1)
     frame_t = t0 + np.arange(n_frames) / sc.video.fps
     passes = len(plan_passes(orchard, sc.flight, across))
-    return SimulatedFlight(sc, cam_cfg, camera, frame, orchard, truth, reported,
-                           parse_utc(sc.telemetry.boot_utc), frame_t, passes)
+    return SimulatedFlight(
+        sc,
+        cam_cfg,
+        camera,
+        frame,
+        orchard,
+        truth,
+        reported,
+        parse_utc(sc.telemetry.boot_utc),
+        frame_t,
+        passes,
+    )
 
 
-def _texture_extent(flight: SimulatedFlight, C: np.ndarray, R: np.ndarray) -> tuple[float, float, float, float]:
+def _texture_extent(
+    flight: SimulatedFlight, C: np.ndarray, R: np.ndarray
+) -> tuple[float, float, float, float]:
     cam = flight.camera
     w, h = cam.width - 1.0, cam.height - 1.0
-    border = np.array([[0, 0], [w / 2, 0], [w, 0], [w, h / 2], [w, h], [w / 2, h], [0, h], [0, h / 2]])
+    border = np.array(
+        [[0, 0], [w / 2, 0], [w, 0], [w, h / 2], [w, h], [w / 2, h], [0, h], [0, h / 2]]
+    )
     lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
     for k in range(len(C)):
         pts, ok = pixel_to_ground(border, C[k], R[k], cam)
@@ -151,8 +174,14 @@ def _write_text(path: Path, text: str) -> None:
 
 def _points_geojson(lat, lon, props: list[dict]) -> str:
     feats = [
-        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [round(float(lo), 9), round(float(la), 9)]},
-         "properties": p}
+        {
+            "type": "Feature",
+            "geometry": {
+                "type": "Point",
+                "coordinates": [round(float(lo), 9), round(float(la), 9)],
+            },
+            "properties": p,
+        }
         for la, lo, p in zip(lat, lon, props, strict=True)
     ]
     return json.dumps({"type": "FeatureCollection", "features": feats}, indent=1)
@@ -192,18 +221,35 @@ def simulate(
     t = time.perf_counter()
     extent = _texture_extent(flight, C, R)
     gsd_nominal = sc.flight.altitude_m * 2.0 * math.tan(cam.hfov_rad / 2.0) / cam.width
-    texture = render_ground(flight.orchard, sc.orchard, sc.sun, extent,
-                            gsd_nominal / sc.video.texture_oversample, rngs[2])
+    texture = render_ground(
+        flight.orchard,
+        sc.orchard,
+        sc.sun,
+        extent,
+        gsd_nominal / sc.video.texture_oversample,
+        rngs[2],
+    )
     timings["ground_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    tstats = write_tlog(out / "flight.tlog", flight.reported, flight.truth, flight.frame,
-                        sc.home_alt_amsl_m, sc.telemetry, sc.gnss, sc.flight, flight.boot_utc, rngs[5])
+    tstats = write_tlog(
+        out / "flight.tlog",
+        flight.reported,
+        flight.truth,
+        flight.frame,
+        sc.home_alt_amsl_m,
+        sc.telemetry,
+        sc.gnss,
+        sc.flight,
+        flight.boot_utc,
+        rngs[5],
+    )
     timings["tlog_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
-    frames_rows, pose_rows, tree_frames = _render_frames(flight, texture, C, R, out, rngs[6], progress,
-                                                         render_video)
+    frames_rows, pose_rows, tree_frames = _render_frames(
+        flight, texture, C, R, out, rngs[6], progress, render_video
+    )
     timings["render_s"] = time.perf_counter() - t
 
     meta = _write_truth(flight, out, frames_rows, pose_rows, tree_frames, tstats, texture, timings)
@@ -249,7 +295,9 @@ def _render_frames(
 
     thread = None
     if render_video:
-        vw = cv2.VideoWriter(str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height))
+        vw = cv2.VideoWriter(
+            str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height)
+        )
         if not vw.isOpened():
             raise VideoError(f"{out / 'flight.mp4'}: OpenCV cannot open an MP4 (mp4v) writer here")
         thread = threading.Thread(target=writer_loop, args=(vw,), daemon=True)
@@ -257,7 +305,9 @@ def _render_frames(
 
     frames_rows: list[tuple] = []
     pose_rows: list[tuple] = []
-    tree_frames = np.zeros((flight.orchard.n_trees, 4), dtype=np.int64)  # full, visible, first, last
+    tree_frames = np.zeros(
+        (flight.orchard.n_trees, 4), dtype=np.int64
+    )  # full, visible, first, last
     tree_frames[:, 2] = -1
     lat, lon, alt = flight.frame.to_geodetic(C)
     st = flight.truth.at(flight.frame_t_boot_s)
@@ -268,9 +318,17 @@ def _render_frames(
             ft = project(C[k], R[k])
             for j in range(len(ft.tree)):
                 tid = int(ft.tree[j])
-                frames_rows.append((k, f"{t_utc:.6f}", tid + 1, round(float(ft.uv[j, 0]), 3),
-                                    round(float(ft.uv[j, 1]), 3), round(float(ft.radius_px[j]), 2),
-                                    int(ft.full[j])))
+                frames_rows.append(
+                    (
+                        k,
+                        f"{t_utc:.6f}",
+                        tid + 1,
+                        round(float(ft.uv[j, 0]), 3),
+                        round(float(ft.uv[j, 1]), 3),
+                        round(float(ft.radius_px[j]), 2),
+                        int(ft.full[j]),
+                    )
+                )
                 rec = tree_frames[tid]
                 rec[0] += int(ft.full[j])
                 rec[1] += 1
@@ -278,14 +336,26 @@ def _render_frames(
                     rec[2] = k
                 rec[3] = k
             gsd = gsd_at_centre(C[k], R[k], cam)
-            pose_rows.append((
-                k, f"{t_utc:.6f}", round(flight.frame_t_boot_s[k] * 1000.0, 3),
-                *(round(float(v), 4) for v in C[k]), f"{lat[k]:.9f}", f"{lon[k]:.9f}",
-                round(float(alt[k]), 4), round(float(C[k][2]), 4),
-                *(round(math.degrees(float(v)), 5) for v in (st["roll_rad"][k], st["pitch_rad"][k])),
-                round(math.degrees(float(st["yaw_rad"][k])) % 360.0, 5),
-                round(gsd, 5), int(blurred[k]), round(float(gain[k]), 4),
-            ))
+            pose_rows.append(
+                (
+                    k,
+                    f"{t_utc:.6f}",
+                    round(flight.frame_t_boot_s[k] * 1000.0, 3),
+                    *(round(float(v), 4) for v in C[k]),
+                    f"{lat[k]:.9f}",
+                    f"{lon[k]:.9f}",
+                    round(float(alt[k]), 4),
+                    round(float(C[k][2]), 4),
+                    *(
+                        round(math.degrees(float(v)), 5)
+                        for v in (st["roll_rad"][k], st["pitch_rad"][k])
+                    ),
+                    round(math.degrees(float(st["yaw_rad"][k])) % 360.0, 5),
+                    round(gsd, 5),
+                    int(blurred[k]),
+                    round(float(gain[k]), 4),
+                )
+            )
             if renderer is not None:
                 blur = None
                 if blurred[k]:
@@ -306,7 +376,9 @@ def _render_frames(
     return frames_rows, pose_rows, tree_frames
 
 
-def _image_motion(flight: SimulatedFlight, C: np.ndarray, R: np.ndarray, t_boot: float, half: float) -> np.ndarray:
+def _image_motion(
+    flight: SimulatedFlight, C: np.ndarray, R: np.ndarray, t_boot: float, half: float
+) -> np.ndarray:
     """Pixel motion of the image centre during an exposure of 2 * ``half`` seconds."""
     cam = flight.camera
     centre = np.array([[cam.cx, cam.cy]])
@@ -334,12 +406,36 @@ def _write_truth(
     sc, o, fr = flight.scenario, flight.orchard, flight.frame
     lat, lon, _ = fr.to_geodetic(np.column_stack([o.xy_enu, np.zeros(o.n_trees)]))
     ids = np.arange(1, o.n_trees + 1)
-    header = ["id", "lat", "lon", "east_m", "north_m", "diameter_m", "size_class", "row", "pos",
-              "height_m", "frames_full", "frames_visible", "first_frame", "last_frame"]
+    header = [
+        "id",
+        "lat",
+        "lon",
+        "east_m",
+        "north_m",
+        "diameter_m",
+        "size_class",
+        "row",
+        "pos",
+        "height_m",
+        "frames_full",
+        "frames_visible",
+        "first_frame",
+        "last_frame",
+    ]
     rows = [
-        (int(ids[i]), f"{lat[i]:.9f}", f"{lon[i]:.9f}", round(float(o.xy_enu[i, 0]), 4),
-         round(float(o.xy_enu[i, 1]), 4), round(float(o.diameter_m[i]), 4), o.size_class[i],
-         int(o.row[i]) + 1, int(o.pos[i]) + 1, round(float(o.height_m[i]), 3), *map(int, tree_frames[i]))
+        (
+            int(ids[i]),
+            f"{lat[i]:.9f}",
+            f"{lon[i]:.9f}",
+            round(float(o.xy_enu[i, 0]), 4),
+            round(float(o.xy_enu[i, 1]), 4),
+            round(float(o.diameter_m[i]), 4),
+            o.size_class[i],
+            int(o.row[i]) + 1,
+            int(o.pos[i]) + 1,
+            round(float(o.height_m[i]), 3),
+            *map(int, tree_frames[i]),
+        )
         for i in range(o.n_trees)
     ]
     _write_csv(out / "truth.csv", header, rows)
@@ -348,24 +444,58 @@ def _write_truth(
 
     glat, glon, _ = fr.to_geodetic(np.column_stack([o.gap_xy_enu, np.zeros(len(o.gap_xy_enu))]))
     gheader = ["row", "pos", "lat", "lon", "east_m", "north_m"]
-    grows = [(int(o.gap_row[i]) + 1, int(o.gap_pos[i]) + 1, f"{glat[i]:.9f}", f"{glon[i]:.9f}",
-              round(float(o.gap_xy_enu[i, 0]), 4), round(float(o.gap_xy_enu[i, 1]), 4))
-             for i in range(len(o.gap_xy_enu))]
+    grows = [
+        (
+            int(o.gap_row[i]) + 1,
+            int(o.gap_pos[i]) + 1,
+            f"{glat[i]:.9f}",
+            f"{glon[i]:.9f}",
+            round(float(o.gap_xy_enu[i, 0]), 4),
+            round(float(o.gap_xy_enu[i, 1]), 4),
+        )
+        for i in range(len(o.gap_xy_enu))
+    ]
     _write_csv(out / "gaps.csv", gheader, grows)
-    _write_text(out / "gaps.geojson", _points_geojson(
-        glat, glon, [{"row": r[0], "pos": r[1]} for r in grows]))
+    _write_text(
+        out / "gaps.geojson",
+        _points_geojson(glat, glon, [{"row": r[0], "pos": r[1]} for r in grows]),
+    )
 
-    _write_csv(out / "frames_truth.csv", ["frame", "time_utc", "tree_id", "u", "v", "radius_px", "full"],
-               frames_rows)
-    _write_csv(out / "poses.csv", ["frame", "time_utc", "time_boot_ms", "east_m", "north_m", "up_m",
-                                   "lat", "lon", "alt_m", "height_m", "roll_deg", "pitch_deg", "yaw_deg",
-                                   "gsd_m", "blurred", "gain"], pose_rows)
+    _write_csv(
+        out / "frames_truth.csv",
+        ["frame", "time_utc", "tree_id", "u", "v", "radius_px", "full"],
+        frames_rows,
+    )
+    _write_csv(
+        out / "poses.csv",
+        [
+            "frame",
+            "time_utc",
+            "time_boot_ms",
+            "east_m",
+            "north_m",
+            "up_m",
+            "lat",
+            "lon",
+            "alt_m",
+            "height_m",
+            "roll_deg",
+            "pitch_deg",
+            "yaw_deg",
+            "gsd_m",
+            "blurred",
+            "gain",
+        ],
+        pose_rows,
+    )
     _write_text(out / "camera.toml", to_toml_camera(flight.camera_config))
     _write_text(out / "scenario.toml", sc.to_toml())
 
     classes = {c: int((o.size_class == c).sum()) for c in ("small", "young", "large")}
     err = flight.reported.gnss_error_enu
-    in_video = (flight.truth.t_boot_s >= flight.frame_t_boot_s[0]) & (flight.truth.t_boot_s <= flight.frame_t_boot_s[-1])
+    in_video = (flight.truth.t_boot_s >= flight.frame_t_boot_s[0]) & (
+        flight.truth.t_boot_s <= flight.frame_t_boot_s[-1]
+    )
     meta = {
         "fieldcount_version": __version__,
         "scenario": sc.name,
@@ -388,25 +518,36 @@ def _write_truth(
             "boot_utc": format_utc(flight.boot_utc),
             "messages": tstats.messages,
             "lost_packets": tstats.lost,
-            "link_latency_s": {"median": tstats.latency_median_s, "p99": tstats.latency_p99_s,
-                               "max": tstats.latency_max_s},
+            "link_latency_s": {
+                "median": tstats.latency_median_s,
+                "p99": tstats.latency_p99_s,
+                "max": tstats.latency_max_s,
+            },
             "gnss_error_in_video_m": {
                 "max_horizontal": float(np.max(np.hypot(err[in_video, 0], err[in_video, 1]))),
                 "end_horizontal": float(np.hypot(*err[in_video][-1, :2])),
             },
-            "attitude_bias_deg": [math.degrees(float(b)) for b in flight.reported.attitude_bias_rad],
+            "attitude_bias_deg": [
+                math.degrees(float(b)) for b in flight.reported.attitude_bias_rad
+            ],
         },
-        "flight": {"passes": flight.passes, "survey_start_boot_s": flight.truth.survey_start_s,
-                   "survey_end_boot_s": flight.truth.survey_end_s,
-                   "log_duration_s": float(flight.truth.t_boot_s[-1] - flight.truth.t_boot_s[0])},
+        "flight": {
+            "passes": flight.passes,
+            "survey_start_boot_s": flight.truth.survey_start_s,
+            "survey_end_boot_s": flight.truth.survey_end_s,
+            "log_duration_s": float(flight.truth.t_boot_s[-1] - flight.truth.t_boot_s[0]),
+        },
         "truth": {
             "trees": int(o.n_trees),
             "trees_fully_seen": int((tree_frames[:, 0] > 0).sum()),
             "gaps": int(len(o.gap_xy_enu)),
             "size_classes": classes,
         },
-        "texture": {"res_m": texture.res_m, "width": int(texture.levels[0].shape[1]),
-                    "height": int(texture.levels[0].shape[0])},
+        "texture": {
+            "res_m": texture.res_m,
+            "width": int(texture.levels[0].shape[1]),
+            "height": int(texture.levels[0].shape[0]),
+        },
         "timings_s": timings,
         "parameters": dataclasses.asdict(sc),
     }

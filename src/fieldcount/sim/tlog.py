@@ -36,7 +36,9 @@ class TlogStats:
     latency_max_s: float
 
 
-def link_latency(t_send_s: np.ndarray, cfg: TelemetrySimConfig, rng: np.random.Generator) -> np.ndarray:
+def link_latency(
+    t_send_s: np.ndarray, cfg: TelemetrySimConfig, rng: np.random.Generator
+) -> np.ndarray:
     """Per-packet latency (s) for packets sent at sorted times ``t_send_s``; arrivals stay in
     order. Bursts stall the link: packets queue, then arrive together."""
     n = len(t_send_s)
@@ -87,15 +89,22 @@ def write_tlog(
         "HOME_POSITION": np.arange(max(lock, t_first) + 0.5, t_last, 10.0),
     }
     states = {name: reported.at(t) for name, t in schedule.items()}
-    truth_air = {name: np.interp(t, truth.t_boot_s, truth.airborne.astype(float)) > 0.5
-                 for name, t in schedule.items()}
+    truth_air = {
+        name: np.interp(t, truth.t_boot_s, truth.airborne.astype(float)) > 0.5
+        for name, t in schedule.items()
+    }
 
     home_lat, home_lon = frame.lat0_deg, frame.lon0_deg
     wdir = math.radians(fcfg.wind_from_deg)
     wind = -fcfg.wind_speed_mps * np.array([math.sin(wdir), math.cos(wdir), 0.0])
     # attitude rates from the reported angles on the state grid
-    rates = {a: np.gradient(np.unwrap(getattr(reported, a)) if a == "yaw_rad" else getattr(reported, a),
-                            reported.t_boot_s) for a in ("roll_rad", "pitch_rad", "yaw_rad")}
+    rates = {
+        a: np.gradient(
+            np.unwrap(getattr(reported, a)) if a == "yaw_rad" else getattr(reported, a),
+            reported.t_boot_s,
+        )
+        for a in ("roll_rad", "pitch_rad", "yaw_rad")
+    }
 
     mav = mavlink.MAVLink(None, srcSystem=VEHICLE_SYSID, srcComponent=VEHICLE_COMPID)
     entries: list[tuple[float, bytes, str]] = []
@@ -114,17 +123,25 @@ def write_tlog(
         locked = t >= lock
         if name == "HEARTBEAT":
             air = bool(truth_air[name][i])
-            base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+            base = (
+                mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED
+            )
             if air:
                 base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
             msg = mav.heartbeat_encode(
-                mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base,
+                mavlink.MAV_TYPE_QUADROTOR,
+                mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                base,
                 COPTER_AUTO_MODE if air else 0,
-                mavlink.MAV_STATE_ACTIVE if air else mavlink.MAV_STATE_STANDBY, 3)
+                mavlink.MAV_STATE_ACTIVE if air else mavlink.MAV_STATE_STANDBY,
+                3,
+            )
         elif name == "SYSTEM_TIME":
             unix_us = 0
             if locked:
-                unix_us = int(round((boot_utc + t + rng.normal(0, tcfg.system_time_jitter_ms / 1000.0)) * 1e6))
+                unix_us = int(
+                    round((boot_utc + t + rng.normal(0, tcfg.system_time_jitter_ms / 1000.0)) * 1e6)
+                )
             msg = mav.system_time_encode(unix_us, ms)
         elif name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT"):
             lat, lon, _ = geo_cache[name]
@@ -136,34 +153,74 @@ def write_tlog(
             if name == "GLOBAL_POSITION_INT":
                 hdg = int(round(math.degrees(s["yaw_rad"][i]) % 360.0 * 100.0)) % 36000
                 msg = mav.global_position_int_encode(
-                    ms, lat_e7, lon_e7, alt_mm, int(round(u * 1000.0)),
-                    int(round(vn * 100)), int(round(ve * 100)), int(round(-vu * 100)), hdg)
+                    ms,
+                    lat_e7,
+                    lon_e7,
+                    alt_mm,
+                    int(round(u * 1000.0)),
+                    int(round(vn * 100)),
+                    int(round(ve * 100)),
+                    int(round(-vu * 100)),
+                    hdg,
+                )
             else:
                 gs = math.hypot(ve, vn)
                 cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100.0)) % 36000
                 fix = gcfg.fix_type if locked else mavlink.GPS_FIX_TYPE_NO_FIX
                 msg = mav.gps_raw_int_encode(
-                    int(round(t * 1e6)), fix, lat_e7, lon_e7, alt_mm,
-                    int(round(gcfg.hdop * 100)), int(round(gcfg.hdop * 150)),
-                    int(round(gs * 100)), cog if gs > 0.2 else 0,
+                    int(round(t * 1e6)),
+                    fix,
+                    lat_e7,
+                    lon_e7,
+                    alt_mm,
+                    int(round(gcfg.hdop * 100)),
+                    int(round(gcfg.hdop * 150)),
+                    int(round(gs * 100)),
+                    cog if gs > 0.2 else 0,
                     gcfg.satellites if locked else 3,
-                    alt_mm, int(round(gcfg.h_acc_m * 1000)), int(round(gcfg.h_acc_m * 1500)),
-                    int(round(0.05 * 1000)), 0, 0)
+                    alt_mm,
+                    int(round(gcfg.h_acc_m * 1000)),
+                    int(round(gcfg.h_acc_m * 1500)),
+                    int(round(0.05 * 1000)),
+                    0,
+                    0,
+                )
         elif name == "ATTITUDE":
             k = min(int(round((t - t_first) * 200.0)), len(reported.t_boot_s) - 1)
             msg = mav.attitude_encode(
-                ms, float(s["roll_rad"][i]), float(s["pitch_rad"][i]), float(_wrap_pi(s["yaw_rad"][i])),
-                float(rates["roll_rad"][k]), float(rates["pitch_rad"][k]), float(rates["yaw_rad"][k]))
+                ms,
+                float(s["roll_rad"][i]),
+                float(s["pitch_rad"][i]),
+                float(_wrap_pi(s["yaw_rad"][i])),
+                float(rates["roll_rad"][k]),
+                float(rates["pitch_rad"][k]),
+                float(rates["yaw_rad"][k]),
+            )
         elif name == "VFR_HUD":
             v = s["vel_enu"][i]
             air = float(np.linalg.norm((v - wind)[:2])) if truth_air[name][i] else 0.0
             msg = mav.vfr_hud_encode(
-                air, float(np.hypot(v[0], v[1])), int(round(math.degrees(s["yaw_rad"][i]))) % 360,
-                45 if truth_air[name][i] else 0, float(home_alt_amsl_m + s["pos_enu"][i][2]), float(v[2]))
+                air,
+                float(np.hypot(v[0], v[1])),
+                int(round(math.degrees(s["yaw_rad"][i]))) % 360,
+                45 if truth_air[name][i] else 0,
+                float(home_alt_amsl_m + s["pos_enu"][i][2]),
+                float(v[2]),
+            )
         else:  # HOME_POSITION
             msg = mav.home_position_encode(
-                int(round(home_lat * 1e7)), int(round(home_lon * 1e7)), int(round(home_alt_amsl_m * 1000)),
-                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(round(t * 1e6)))
+                int(round(home_lat * 1e7)),
+                int(round(home_lon * 1e7)),
+                int(round(home_alt_amsl_m * 1000)),
+                0.0,
+                0.0,
+                0.0,
+                [1.0, 0.0, 0.0, 0.0],
+                0.0,
+                0.0,
+                0.0,
+                int(round(t * 1e6)),
+            )
         pack(t, msg, name)
 
     t_send = np.array([e[0] for e in entries])
@@ -177,7 +234,9 @@ def write_tlog(
     gcs_records = []
     for k, tg in enumerate(np.arange(boot_utc + t_first + 0.4, boot_utc + t_last, 1.0)):
         gcs.seq = k % 256
-        buf = gcs.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3).pack(gcs)
+        buf = gcs.heartbeat_encode(
+            mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3
+        ).pack(gcs)
         gcs_records.append((float(tg), buf))
 
     records = [(float(r), e[1]) for r, e in zip(recv_utc, kept, strict=True)] + gcs_records
