@@ -49,7 +49,8 @@ def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
             missing = [c for c in required if c not in header]
             if missing:
                 raise EvaluationError(
-                    f"{path}: line 1: missing column '{missing[0]}' (expected {', '.join(required)})"
+                    f"{path}: line 1: missing column '{missing[0]}' "
+                    f"(expected {', '.join(required)})"
                 )
             cols: dict[str, list[str]] = {c: [] for c in header}
             for row in reader:
@@ -312,8 +313,8 @@ class Evaluation:
         lines = [
             f"trees        truth {t.n_truth} (+{t.n_optional} optional)   output {t.n_pred}   "
             f"matched within {t.radius_m:.2f} m",
-            f"  TP {t.tp}  FP {t.fp}  FN {t.fn}   precision {f(t.precision)}  recall {f(t.recall)}  "
-            f"F1 {f(t.f1)}",
+            f"  TP {t.tp}  FP {t.fp}  FN {t.fn}   precision {f(t.precision)}  "
+            f"recall {f(t.recall)}  F1 {f(t.f1)}",
             f"  count error {f(t.count_error_pct, 2)} %",
             f"  position RMSE {f(t.rmse_m)} m  CE90 {f(t.ce90_m)} m  bias E {f(t.bias_east_m)} m  "
             f"N {f(t.bias_north_m)} m",

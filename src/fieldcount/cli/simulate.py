@@ -36,7 +36,8 @@ def simulate_cmd(scenario: str, out_dir: str, seed: int | None, quiet: bool) -> 
         t = meta["truth"]
         v = meta["video"]
         click.echo(
-            f"{sc.name}: {t['trees']} trees ({t['trees_fully_seen']} fully seen), {t['gaps']} gaps; "
+            f"{sc.name}: {t['trees']} trees ({t['trees_fully_seen']} fully seen), "
+            f"{t['gaps']} gaps; "
             f"{v['frames']} frames {v['width']}x{v['height']} at {v['fps']:g} fps, "
             f"video start {v['start_utc']} -> {out_dir}"
         )

@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import cv2
 import numpy as np
 import shapely
 
@@ -50,9 +49,27 @@ class Camera:
 
     def __post_init__(self) -> None:
         if self.R_body_cam is None:
-            object.__setattr__(
-                self, "R_body_cam", euler_zyx_to_matrix(0, -np.pi / 2, 0) @ R_MOUNT_CAM
+            nadir = euler_zyx_to_matrix(0, -np.pi / 2, 0) @ R_MOUNT_CAM
+            object.__setattr__(self, "R_body_cam", nadir)
+        if any(self.dist):
+            w, h = self.width - 1.0, self.height - 1.0
+            t = np.linspace(0.0, 1.0, 17)
+            border = np.concatenate(
+                [
+                    np.stack([t * w, 0 * t], 1),
+                    np.stack([t * w, 0 * t + h], 1),
+                    np.stack([0 * t, t * h], 1),
+                    np.stack([0 * t + w, t * h], 1),
+                ]
             )
+            with np.errstate(all="ignore"):
+                ok = np.isfinite(self.normalise(border)).all()
+            if not ok:
+                raise GeometryError(
+                    f"camera distortion {list(self.dist)}: the lens model folds back inside the "
+                    f"{self.width}x{self.height} image, so it cannot be inverted; check the "
+                    "calibration (coefficients, or the image size they belong to)"
+                )
 
     @classmethod
     def from_config(cls, cfg: CameraConfig) -> Camera:
@@ -104,7 +121,7 @@ class Camera:
     def distort(self, xy: np.ndarray) -> np.ndarray:
         """Normalised undistorted coordinates (N, 2) to normalised distorted ones."""
         xy = np.asarray(xy, float)
-        if not self.dist:
+        if not any(self.dist):
             return xy
         d = list(self.dist) + [0.0] * (8 - len(self.dist))
         k1, k2, p1, p2, k3, k4, k5, k6 = d
@@ -122,15 +139,36 @@ class Camera:
         return np.stack([self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy], axis=1)
 
     def normalise(self, uv: np.ndarray) -> np.ndarray:
-        """Pixels (N, 2) to normalised undistorted coordinates (N, 2)."""
+        """Pixels (N, 2) to normalised undistorted coordinates (N, 2).
+
+        Undistortion solves distort(x) = x_d by Newton's method (vectorised, converged to
+        1e-13), starting from OpenCV's fixed-point guess.
+        """
         uv = np.asarray(uv, float).reshape(-1, 2)
-        if not self.dist:
-            return np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], 1)
-        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-14)
-        out = cv2.undistortPointsIter(
-            uv.reshape(-1, 1, 2), self.K, np.asarray(self.dist, float), None, None, criteria
-        )
-        return out.reshape(-1, 2)
+        xd = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], 1)
+        if not any(self.dist):
+            return xd
+        x = xd.copy()
+        for _ in range(8):  # fixed point: a good start inside the model's valid range
+            x = x - (self.distort(x) - xd)
+        h = 1e-7
+        for _ in range(20):  # Newton with a central-difference Jacobian
+            f = self.distort(x) - xd
+            if np.nanmax(np.abs(f), initial=0.0) < 1e-13:
+                break
+            jx = (self.distort(x + [h, 0.0]) - self.distort(x - [h, 0.0])) / (2 * h)
+            jy = (self.distort(x + [0.0, h]) - self.distort(x - [0.0, h])) / (2 * h)
+            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+            dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
+            dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
+            x = x - np.stack([dx, dy], 1)
+        # no inverse where the model folds back (Jacobian not positive) or did not converge
+        jx = (self.distort(x + [h, 0.0]) - self.distort(x - [h, 0.0])) / (2 * h)
+        jy = (self.distort(x + [0.0, h]) - self.distort(x - [0.0, h])) / (2 * h)
+        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
+        bad = ~(np.abs(self.distort(x) - xd).max(axis=1) < 1e-9) | ~(det > 0)
+        x[bad] = np.nan
+        return x
 
 
 def world_to_camera(points_enu: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> np.ndarray:

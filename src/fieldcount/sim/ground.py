@@ -62,6 +62,40 @@ def _fill(img: np.ndarray, poly_px: np.ndarray, colour, aa: bool = True) -> None
     cv2.fillPoly(img, pts, colour, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
 
 
+def _cover_crop(
+    img: np.ndarray,
+    orchard: Orchard,
+    ocfg: OrchardConfig,
+    x0: float,
+    y0: float,
+    res_m: float,
+    rng: np.random.Generator,
+    block: int = 512,
+) -> None:
+    """Grass strips midway between rows, ragged at the edges; in place, in row blocks to keep
+    the temporaries small."""
+    h, w = img.shape[:2]
+    px_per_m = 1.0 / res_m
+    s = ocfg.row_spacing_m
+    grass_bgr = np.array([70.0, 142.0, 118.0], np.float32)
+    jj = np.arange(w, dtype=np.float32)
+    for i0 in range(0, h, block):
+        i1 = min(h, i0 + block)
+        ii = np.arange(i0, i1, dtype=np.float32)[:, None]
+        x = x0 + jj[None, :] * res_m - orchard.centre[0]
+        y = y0 - ii * res_m - orchard.centre[1]
+        c = x * orchard.across[0] + y * orchard.across[1]
+        rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
+        shape = (i1 - i0, w)
+        edge = np.abs(rel) * s - ocfg.cover_crop_width_m / 2.0
+        edge += 0.15 * _noise(rng, shape, 0.4 * px_per_m)
+        grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
+        grass *= np.clip(0.75 + 0.35 * _noise(rng, shape, 0.3 * px_per_m), 0.0, 1.0)
+        blades = 1.0 + 0.18 * _noise(rng, shape, max(1.5, 0.04 * px_per_m))
+        g = (ocfg.cover_crop_greenness * grass)[..., None]
+        img[i0:i1] = img[i0:i1] * (1.0 - g) + g * grass_bgr * blades[..., None]
+
+
 def render_ground(
     orchard: Orchard,
     ocfg: OrchardConfig,
@@ -98,27 +132,9 @@ def render_ground(
     img[..., 0] *= 1.0 - redness
     img += rng.normal(0.0, 4.0, (h, w, 1)).astype(np.float32)
 
-    jj, ii = np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32))
     if ocfg.cover_crop:
-        # strips of grass in the inter-rows, ragged at the edges
-        x = xmin + jj * res_m - orchard.centre[0]
-        y = ymax - ii * res_m - orchard.centre[1]
-        c = x * orchard.across[0] + y * orchard.across[1]
-        s = ocfg.row_spacing_m
-        rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
-        edge = (
-            np.abs(rel) * s
-            - ocfg.cover_crop_width_m / 2.0
-            + 0.15 * _noise(rng, (h, w), 0.4 * px_per_m)
-        )
-        grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
-        grass *= np.clip(0.75 + 0.35 * _noise(rng, (h, w), 0.3 * px_per_m), 0.0, 1.0)
-        grass_bgr = np.array([70.0, 142.0, 118.0], np.float32)
-        blades = 1.0 + 0.18 * _noise(rng, (h, w), max(1.5, 0.04 * px_per_m))
-        g = (ocfg.cover_crop_greenness * grass)[..., None]
-        img = img * (1.0 - g) + g * grass_bgr * blades[..., None]
-        del x, y, c, rel, edge, grass, blades, g
-    del jj, ii, shade, redness
+        _cover_crop(img, orchard, ocfg, xmin, ymax, res_m, rng)
+    del shade, redness
 
     # shadows of the canopies (and trunks), away from the sun, soft-edged
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)

@@ -526,6 +526,9 @@ def _write_truth(
             "gnss_error_in_video_m": {
                 "max_horizontal": float(np.max(np.hypot(err[in_video, 0], err[in_video, 1]))),
                 "end_horizontal": float(np.hypot(*err[in_video][-1, :2])),
+                "drift_horizontal": float(
+                    np.max(np.hypot(*(err[in_video, :2] - err[in_video][0, :2]).T))
+                ),
             },
             "attitude_bias_deg": [
                 math.degrees(float(b)) for b in flight.reported.attitude_bias_rad

@@ -51,7 +51,7 @@ def link_latency(
             inside = (t_send_s >= tb) & (t_send_s < tb + peak)
             lat[inside] = np.maximum(lat[inside], tb + peak - t_send_s[inside] + cfg.latency_s)
     recv = t_send_s + lat
-    recv = np.maximum.accumulate(recv + np.arange(n) * 1e-6)  # in order, ~1 us apart at least
+    recv = np.maximum.accumulate(recv) + np.arange(n) * 1e-6  # in order, at least 1 us apart
     return recv - t_send_s
 
 
