@@ -34,11 +34,12 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from . import demo, evaluate, simulate
+    from . import demo, evaluate, info, simulate
 
     cli.add_command(simulate.simulate_cmd)
     cli.add_command(evaluate.evaluate_cmd)
     cli.add_command(demo.demo_cmd)
+    cli.add_command(info.info_cmd)
 
 
 _register()

@@ -42,6 +42,7 @@ class TrueStates:
     airborne: np.ndarray
     survey_start_s: float
     survey_end_s: float
+    vibration_rad: np.ndarray | None = None  # (N, 2) roll, pitch: the part no 25 Hz log sees
 
     def at(self, t_boot_s) -> dict[str, np.ndarray]:
         """Linear interpolation of every state at times ``t_boot_s`` (M,)."""
@@ -239,11 +240,14 @@ def fly(
     pitch = np.arctan2(-fwd, up)
     gust = math.radians(cfg.gust_deg)
     vib = math.radians(cfg.vibration_deg)
-    roll = roll + fade * (_ou(rng, n, gust, cfg.gust_tau_s, dt) + rng.normal(0, vib, n))
-    pitch = pitch + fade * (_ou(rng, n, gust, cfg.gust_tau_s, dt) + rng.normal(0, vib, n))
+    gust_r, gust_p = _ou(rng, n, gust, cfg.gust_tau_s, dt), _ou(rng, n, gust, cfg.gust_tau_s, dt)
+    vibration = fade[:, None] * rng.normal(0, vib, (n, 2))
+    roll = roll + fade * gust_r + vibration[:, 0]
+    pitch = pitch + fade * gust_p + vibration[:, 1]
     on_ground = ~airborne & (pos[:, 2] < 0.05)
     roll[on_ground] = 0.0
     pitch[on_ground] = 0.0
+    vibration[on_ground] = 0.0
 
     return TrueStates(
         t_boot_s=t,
@@ -255,6 +259,7 @@ def fly(
         airborne=airborne,
         survey_start_s=float(survey_t[0]),
         survey_end_s=float(survey_t[-1]),
+        vibration_rad=vibration,
     )
 
 

@@ -1,0 +1,56 @@
+"""One entry point for every log format: sniff the file, call the right reader."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import InputFileError, TelemetryError
+from .trajectory import Trajectory
+
+__all__ = ["detect_log_kind", "read_log"]
+
+_ULOG_MAGIC = b"ULog\x01\x12\x35"
+
+
+def detect_log_kind(path: str | Path) -> str:
+    """'tlog', 'dataflash' or 'ulog' from the first bytes (the extension is only a hint)."""
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            head = fh.read(64)
+    except FileNotFoundError:
+        raise InputFileError(f"{p}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{p}: is a directory, expected a flight log") from None
+    except OSError as exc:
+        raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
+    if not head:
+        raise TelemetryError(f"{p}: empty file, expected a flight log (.tlog, .bin, .ulg)")
+    if head.startswith(_ULOG_MAGIC):
+        return "ulog"
+    if head[:2] == b"\xa3\x95":  # DataFlash binary record header
+        return "dataflash"
+    if len(head) >= 9 and head[8] in (0xFD, 0xFE):
+        return "tlog"
+    if head.lstrip().startswith((b"FMT,", b"PARM,")):
+        return "dataflash"  # DataFlash text (.log)
+    raise TelemetryError(
+        f"{p}: not a flight log: expected a MAVLink .tlog, an ArduPilot DataFlash .bin/.log or a "
+        f"PX4 .ulg (first bytes {head[:8].hex()})"
+    )
+
+
+def read_log(path: str | Path, *, sysid: int | None = None) -> Trajectory:
+    """Read any supported flight log into a Trajectory."""
+    kind = detect_log_kind(path)
+    if kind == "tlog":
+        from .tlog import read_tlog
+
+        return read_tlog(path, sysid=sysid)
+    if kind == "dataflash":
+        from .dataflash import read_dataflash
+
+        return read_dataflash(path)
+    from .ulog import read_ulog
+
+    return read_ulog(path)

@@ -1,0 +1,204 @@
+"""The flight's telemetry on the UTC vehicle clock, and poses at any set of frame times.
+
+A :class:`Trajectory` holds separate sample streams (position, attitude, GNSS quality, gimbal,
+camera events), each with its own UTC times, as numpy columns. :meth:`Trajectory.poses_at`
+interpolates position linearly in the flight's ENU frame and attitude by slerp; a time whose
+bracketing samples are further apart than the gap limit (or outside the log) gets no pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation, Slerp
+
+from ..errors import TelemetryError
+from ..geo.frames import LocalFrame
+from ..geo.rotation import NED_TO_ENU
+
+__all__ = [
+    "Trajectory",
+    "Poses",
+    "ClockReport",
+    "quat_enu_from_ned_euler",
+    "quat_enu_from_ned_quat",
+]
+
+
+def quat_enu_from_ned_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+    """Body-to-ENU rotations as scipy quaternions (x, y, z, w), shape (N, 4), from MAVLink
+    Euler angles (body FRD vs NED, ZYX)."""
+    r_ned_body = Rotation.from_euler("ZYX", np.column_stack([yaw_rad, pitch_rad, roll_rad]))
+    return (Rotation.from_matrix(NED_TO_ENU) * r_ned_body).as_quat()
+
+
+def quat_enu_from_ned_quat(q_wxyz) -> np.ndarray:
+    """Body-to-ENU rotations (x, y, z, w) from MAVLink/PX4 quaternions (w, x, y, z) that rotate
+    body FRD into NED."""
+    q = np.asarray(q_wxyz, float).reshape(-1, 4)
+    r_ned_body = Rotation.from_quat(q[:, [1, 2, 3, 0]])
+    return (Rotation.from_matrix(NED_TO_ENU) * r_ned_body).as_quat()
+
+
+@dataclass(frozen=True)
+class ClockReport:
+    """How boot time was put on UTC: method per boot segment, spreads, link latency."""
+
+    method: str
+    segments: int
+    residual_s: float
+    latency_median_s: float | None = None
+    latency_p99_s: float | None = None
+    warnings: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Poses:
+    """Vehicle poses at requested times, shape (N, ...); ``valid`` False where none exists."""
+
+    t_utc: np.ndarray
+    valid: np.ndarray
+    pos_enu: np.ndarray
+    R_enu_body: np.ndarray
+    height_m: np.ndarray
+    vel_enu: np.ndarray
+    h_acc_m: np.ndarray
+    gimbal_R_body_mount: np.ndarray | None = None
+    reasons: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def n_valid(self) -> int:
+        return int(self.valid.sum())
+
+
+def _gap_ok(t_samples: np.ndarray, t: np.ndarray, max_gap_s: float) -> np.ndarray:
+    """True where t is inside the samples and its bracketing samples are close enough."""
+    if len(t_samples) == 0:
+        return np.zeros(len(t), bool)
+    j = np.searchsorted(t_samples, t, side="right")
+    inside = (t >= t_samples[0]) & (t <= t_samples[-1])
+    lo = np.clip(j - 1, 0, len(t_samples) - 1)
+    hi = np.clip(j, 0, len(t_samples) - 1)
+    gap = t_samples[hi] - t_samples[lo]
+    exact = t_samples[lo] == t
+    return inside & ((gap <= max_gap_s) | exact)
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Telemetry streams of one vehicle, times in UTC seconds (vehicle clock), sorted.
+
+    Position (N): ``t_pos``, ``lat_deg``, ``lon_deg``, ``alt_amsl_m``, ``height_m`` (above home),
+    ``pos_enu`` (N, 3), ``vel_enu`` (N, 3, NaN if not logged). Attitude (M): ``t_att``,
+    ``quat_enu_body`` (M, 4, scipy x, y, z, w). GNSS quality (G): ``t_gnss``, ``fix_type``,
+    ``h_acc_m`` (NaN if not logged), ``hdop``, ``satellites``. Gimbal (K, optional):
+    ``t_gimbal``, ``quat_body_mount`` (K, 4). Camera events (E): ``t_events``, ``event_kinds``.
+    """
+
+    source: str
+    kind: str
+    frame: LocalFrame
+    t_pos: np.ndarray
+    lat_deg: np.ndarray
+    lon_deg: np.ndarray
+    alt_amsl_m: np.ndarray
+    height_m: np.ndarray
+    pos_enu: np.ndarray
+    vel_enu: np.ndarray
+    t_att: np.ndarray
+    quat_enu_body: np.ndarray
+    t_gnss: np.ndarray
+    fix_type: np.ndarray
+    h_acc_m: np.ndarray
+    hdop: np.ndarray
+    satellites: np.ndarray
+    clock: ClockReport
+    t_gimbal: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    quat_body_mount: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    t_events: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    event_kinds: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
+    message_counts: dict[str, int] = field(default_factory=dict)
+    skipped: dict[str, int] = field(default_factory=dict)
+    warnings: tuple[str, ...] = ()
+    sysid: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("t_pos", "t_att", "t_gnss", "t_gimbal", "t_events"):
+            t = getattr(self, name)
+            if len(t) > 1 and np.any(np.diff(t) < 0):
+                raise TelemetryError(f"{self.source}: {name} is not sorted in time")
+        if len(self.t_pos) == 0:
+            raise TelemetryError(f"{self.source}: no valid position (no GNSS fix in the log)")
+        if len(self.t_att) == 0:
+            raise TelemetryError(f"{self.source}: no attitude messages (ATTITUDE or quaternion)")
+
+    @property
+    def home(self) -> tuple[float, float, float]:
+        return self.frame.lat0_deg, self.frame.lon0_deg, self.frame.alt0_m
+
+    @property
+    def t_start(self) -> float:
+        return float(max(self.t_pos[0], self.t_att[0]))
+
+    @property
+    def t_end(self) -> float:
+        return float(min(self.t_pos[-1], self.t_att[-1]))
+
+    def poses_at(self, t_utc, max_gap_s: float = 0.5) -> Poses:
+        """Poses at times ``t_utc`` (N,). Position: linear in ENU; attitude: slerp; where the
+        samples bracketing a time are more than ``max_gap_s`` apart, or the time is outside
+        the log, ``valid`` is False (counted in ``reasons``), nothing is guessed."""
+        t = np.atleast_1d(np.asarray(t_utc, float))
+        ok_pos = _gap_ok(self.t_pos, t, max_gap_s)
+        ok_att = _gap_ok(self.t_att, t, max_gap_s)
+        valid = ok_pos & ok_att
+        n = len(t)
+        pos = np.full((n, 3), np.nan)
+        vel = np.full((n, 3), np.nan)
+        height = np.full(n, np.nan)
+        R = np.full((n, 3, 3), np.nan)
+        if valid.any():
+            tv = t[valid]
+            pos[valid] = np.column_stack(
+                [np.interp(tv, self.t_pos, self.pos_enu[:, i]) for i in range(3)]
+            )
+            vel[valid] = np.column_stack(
+                [np.interp(tv, self.t_pos, self.vel_enu[:, i]) for i in range(3)]
+            )
+            height[valid] = np.interp(tv, self.t_pos, self.height_m)
+            R[valid] = self._slerp(self.t_att, self.quat_enu_body, tv).as_matrix()
+        h_acc = np.full(n, np.nan)
+        if len(self.t_gnss):
+            h_acc = np.interp(t, self.t_gnss, self.h_acc_m)
+        gimbal = None
+        if len(self.t_gimbal):
+            gimbal = np.full((n, 3, 3), np.nan)
+            ok_g = _gap_ok(self.t_gimbal, t, max(max_gap_s, 2.0))
+            valid = valid & ok_g
+            if ok_g.any():
+                gimbal[ok_g] = self._slerp(self.t_gimbal, self.quat_body_mount, t[ok_g]).as_matrix()
+        outside = (t < self.t_start) | (t > self.t_end)
+        reasons = {
+            "outside_log": int(outside.sum()),
+            "telemetry_gap": int((~valid & ~outside).sum()),
+        }
+        return Poses(t, valid, pos, R, height, vel, h_acc, gimbal, reasons)
+
+    @staticmethod
+    def _slerp(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> Rotation:
+        if len(t_samples) == 1:
+            return Rotation.from_quat(np.repeat(quats[:1], len(t), axis=0))
+        # duplicate sample times break Slerp: keep the last of each
+        keep = np.ones(len(t_samples), bool)
+        keep[:-1] = np.diff(t_samples) > 0
+        ts, qs = t_samples[keep], quats[keep]
+        if len(ts) == 1:
+            return Rotation.from_quat(np.repeat(qs[:1], len(t), axis=0))
+        return Slerp(ts, Rotation.from_quat(qs))(np.clip(t, ts[0], ts[-1]))
+
+    def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Roll, pitch, yaw (degrees, MAVLink convention) of the attitude samples."""
+        r_ned_body = Rotation.from_matrix(NED_TO_ENU) * Rotation.from_quat(self.quat_enu_body)
+        yaw, pitch, roll = r_ned_body.as_euler("ZYX", degrees=True).T
+        return roll, pitch, yaw % 360.0

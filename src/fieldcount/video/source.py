@@ -1,0 +1,92 @@
+"""Video files as a stream of frames with their times (bounded memory for any length).
+
+Frame k of a constant-frame-rate file is at ``k / fps`` seconds from the first frame; with a
+sync (``video_start_utc``) that becomes UTC on the vehicle clock.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import InputFileError, VideoError
+
+__all__ = ["VideoInfo", "VideoFile", "probe_video"]
+
+
+@dataclass(frozen=True)
+class VideoInfo:
+    path: str
+    width: int
+    height: int
+    fps: float
+    frame_count: int
+    codec: str
+
+    @property
+    def duration_s(self) -> float:
+        return self.frame_count / self.fps if self.fps > 0 else 0.0
+
+
+def _open(path: Path) -> cv2.VideoCapture:
+    if not path.exists():
+        raise InputFileError(f"{path}: no such file")
+    if path.is_dir():
+        raise InputFileError(f"{path}: is a directory, expected a video file")
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise VideoError(f"{path}: not a video OpenCV can decode")
+    return cap
+
+
+def probe_video(path: str | Path) -> VideoInfo:
+    p = Path(path)
+    cap = _open(p)
+    try:
+        w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+        fps = float(cap.get(cv2.CAP_PROP_FPS))
+        n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        cc = int(cap.get(cv2.CAP_PROP_FOURCC))
+        codec = "".join(chr((cc >> (8 * i)) & 0xFF) for i in range(4)).strip("\x00")
+        if w <= 0 or h <= 0 or not cap.read()[0]:
+            raise VideoError(f"{p}: no decodable frame")
+        if not np.isfinite(fps) or fps <= 0:
+            raise VideoError(f"{p}: the file states no frame rate")
+        return VideoInfo(str(p), w, h, fps, n, codec)
+    finally:
+        cap.release()
+
+
+class VideoFile:
+    """Iterate a video's frames: ``for k, t_s, frame in VideoFile(path).frames(...)``."""
+
+    def __init__(self, path: str | Path):
+        self.info = probe_video(path)
+        self.path = Path(path)
+
+    def frames(
+        self, start: int = 0, stop: int | None = None, stride: int = 1
+    ) -> Iterator[tuple[int, float, np.ndarray]]:
+        """Frames ``start, start + stride, ...`` below ``stop``: (index, seconds from the first
+        frame, BGR uint8 image). Frames that fail to decode in the middle are skipped; the
+        iteration ends at the end of the stream."""
+        cap = _open(self.path)
+        try:
+            if start > 0:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, start)
+            k = start
+            while stop is None or k < stop:
+                ok = cap.grab()
+                if not ok:
+                    return
+                if (k - start) % stride == 0:
+                    ok, frame = cap.retrieve()
+                    if ok and frame is not None:
+                        yield k, k / self.info.fps, frame
+                k += 1
+        finally:
+            cap.release()
