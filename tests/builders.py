@@ -27,3 +27,111 @@ def tiny_scenario(**changes) -> Scenario:
         else:
             base[key] = value
     return sc.replace(**base)
+
+
+def tlog_bytes(records) -> bytes:
+    """A .tlog from (t_rx_utc_s, sysid, compid, encode) tuples, where ``encode(mav)`` returns a
+    pymavlink message made with that MAVLink object (e.g. ``lambda m: m.attitude_encode(...)``)."""
+    import struct
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    senders: dict[tuple[int, int], mavlink.MAVLink] = {}
+    out = bytearray()
+    for t_rx, sysid, compid, encode in sorted(records, key=lambda r: r[0]):
+        mav = senders.setdefault((sysid, compid), mavlink.MAVLink(None, sysid, compid))
+        buf = encode(mav).pack(mav)
+        mav.seq = (mav.seq + 1) % 256
+        out += struct.pack(">Q", int(round(t_rx * 1e6))) + buf
+    return bytes(out)
+
+
+def vehicle_records(
+    boot_utc: float,
+    t0_boot_s: float,
+    t1_boot_s: float,
+    *,
+    sysid: int = 1,
+    lat0: float = 45.0,
+    lon0: float = 7.0,
+    latency_s: float = 0.3,
+    system_time: bool = True,
+    fix: bool = True,
+    attitude: bool = True,
+    speed_east_mps: float = 4.0,
+):
+    """Telemetry records of a vehicle flying east at 20 m, boot clock from t0 to t1."""
+    import math
+
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+    recs = []
+    m_per_deg_lon = 111320.0 * math.cos(math.radians(lat0))
+
+    def lat_lon(t):
+        return lat0, lon0 + speed_east_mps * (t - t0_boot_s) / m_per_deg_lon
+
+    t = t0_boot_s
+    k = 0
+    while t < t1_boot_s:
+        ms = int(round(t * 1000))
+        rx = boot_utc + t + latency_s
+        if k % 10 == 0:
+            recs.append(
+                (
+                    rx,
+                    sysid,
+                    1,
+                    lambda m: m.heartbeat_encode(
+                        mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 4, 3
+                    ),
+                )
+            )
+            if system_time:
+                recs.append(
+                    (
+                        rx,
+                        sysid,
+                        1,
+                        lambda m, ms=ms, t=t: m.system_time_encode(
+                            int(round((boot_utc + t) * 1e6)), ms
+                        ),
+                    )
+                )
+        la, lo = lat_lon(t)
+        lat_e7, lon_e7 = (int(round(la * 1e7)), int(round(lo * 1e7))) if fix else (0, 0)
+        recs.append(
+            (
+                rx,
+                sysid,
+                1,
+                lambda m, ms=ms, a=lat_e7, b=lon_e7: m.global_position_int_encode(
+                    ms, a, b, 220000, 20000, 0, int(speed_east_mps * 100), 0, 9000
+                ),
+            )
+        )
+        if k % 2 == 0:
+            recs.append(
+                (
+                    rx,
+                    sysid,
+                    1,
+                    lambda m, t=t, a=lat_e7, b=lon_e7: m.gps_raw_int_encode(
+                        int(t * 1e6), 3 if fix else 1, a, b, 220000, 80, 120, 400, 9000, 12
+                    ),
+                )
+            )
+        if attitude:
+            recs.append(
+                (
+                    rx,
+                    sysid,
+                    1,
+                    lambda m, ms=ms: m.attitude_encode(
+                        ms, 0.01, -0.02, math.radians(90.0), 0, 0, 0
+                    ),
+                )
+            )
+        t += 0.1
+        k += 1
+    return recs

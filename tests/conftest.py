@@ -16,3 +16,29 @@ def tiny_flight(tmp_path_factory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("tiny_flight")
     meta = simulate(tiny_scenario(), out)
     return out, meta
+
+
+@pytest.fixture(scope="session")
+def demo_flight(tmp_path_factory) -> tuple[Path, dict]:
+    """The full demo flight (about 6 s to simulate): turns and passes, for sync and pipeline."""
+    from fieldcount.sim import load_scenario
+
+    out = tmp_path_factory.mktemp("demo_flight")
+    meta = simulate(load_scenario("demo"), out)
+    return out, meta
+
+
+@pytest.fixture(scope="session")
+def scenario_flight(tmp_path_factory):
+    """A full shipped scenario, simulated once per session (slow tests only)."""
+    from fieldcount.sim import load_scenario
+
+    made: dict[str, tuple[Path, dict]] = {}
+
+    def get(name: str) -> tuple[Path, dict]:
+        if name not in made:
+            out = tmp_path_factory.mktemp(f"scenario_{name}")
+            made[name] = (out, simulate(load_scenario(name), out))
+        return made[name]
+
+    return get

@@ -166,6 +166,27 @@ def _ou(rng: np.random.Generator, n: int, sigma: float, tau_s: float, dt: float)
     return x
 
 
+def _smooth_ou(
+    rng: np.random.Generator,
+    n: int,
+    sigma: float,
+    tau_s: float,
+    dt: float,
+    response_s: float = 0.15,
+) -> np.ndarray:
+    """An OU disturbance seen through the airframe's response (a first-order lag of
+    ``response_s``: inertia and the attitude controller), rescaled to std ``sigma``. A bare OU
+    path has white-noise angular acceleration, which no vehicle has."""
+    from scipy.signal import lfilter
+
+    x = _ou(rng, n, sigma, tau_s, dt)
+    if sigma == 0.0 or n < 2:
+        return x
+    a = math.exp(-dt / response_s)
+    y = lfilter([1.0 - a], [1.0, -a], x, zi=[a * x[0]])[0]
+    return y * (sigma / max(float(y.std()), 1e-12))
+
+
 def fly(
     orchard: Orchard,
     cfg: FlightConfig,
@@ -199,8 +220,10 @@ def fly(
 
     # disturbances while airborne, faded in and out over the climb
     fade = np.clip(pos[:, 2] / max(cfg.altitude_m, 1e-6), 0.0, 1.0)
-    east_n, north_n = (_ou(rng, n, cfg.lateral_wobble_m / math.sqrt(2), 4.0, dt) for _ in range(2))
-    up_n = _ou(rng, n, cfg.height_wobble_m, 3.0, dt)
+    east_n, north_n = (
+        _smooth_ou(rng, n, cfg.lateral_wobble_m / math.sqrt(2), 4.0, dt, 0.5) for _ in range(2)
+    )
+    up_n = _smooth_ou(rng, n, cfg.height_wobble_m, 3.0, dt, 0.5)
     pos = pos + fade[:, None] * np.stack([east_n, north_n, up_n], axis=1)
     vel = np.gradient(pos, dt, axis=0)
     vel_s = gaussian_filter1d(vel, sigma=0.15 * STATE_HZ, axis=0, mode="nearest")
@@ -226,7 +249,7 @@ def fly(
     max_step = math.radians(60.0) * dt
     for i in range(1, n):
         yaw[i] = yaw[i - 1] + np.clip(course[i] - yaw[i - 1], -max_step, max_step)
-    yaw = yaw + fade * _ou(rng, n, math.radians(cfg.yaw_wobble_deg), 3.0, dt)
+    yaw = yaw + fade * _smooth_ou(rng, n, math.radians(cfg.yaw_wobble_deg), 3.0, dt)
 
     # thrust direction: specific force = acc + g + drag (ENU), expressed in the heading frame
     wdir = math.radians(cfg.wind_from_deg)
@@ -240,7 +263,8 @@ def fly(
     pitch = np.arctan2(-fwd, up)
     gust = math.radians(cfg.gust_deg)
     vib = math.radians(cfg.vibration_deg)
-    gust_r, gust_p = _ou(rng, n, gust, cfg.gust_tau_s, dt), _ou(rng, n, gust, cfg.gust_tau_s, dt)
+    gust_r = _smooth_ou(rng, n, gust, cfg.gust_tau_s, dt)
+    gust_p = _smooth_ou(rng, n, gust, cfg.gust_tau_s, dt)
     vibration = fade[:, None] * rng.normal(0, vib, (n, 2))
     roll = roll + fade * gust_r + vibration[:, 0]
     pitch = pitch + fade * gust_p + vibration[:, 1]
@@ -275,13 +299,15 @@ def report(truth: TrueStates, cfg: GnssConfig, rng: np.random.Generator) -> Repo
     err = walk + noise
     bias = np.radians(cfg.attitude_bias_deg) * rng.normal(0.0, 1.0, 3)
     att_noise = np.radians(cfg.attitude_noise_deg) * rng.normal(0.0, 1.0, (n, 3))
+    vib = truth.vibration_rad if truth.vibration_rad is not None else np.zeros((n, 2))
     vel_noise = gaussian_filter1d(rng.normal(0.0, 0.05, (n, 3)), sigma=0.05 * STATE_HZ, axis=0)
     return ReportedStates(
         t_boot_s=truth.t_boot_s,
         pos_enu=truth.pos_enu + err,
         vel_enu=truth.vel_enu + vel_noise,
-        roll_rad=truth.roll_rad + bias[0] + att_noise[:, 0],
-        pitch_rad=truth.pitch_rad + bias[1] + att_noise[:, 1],
+        # the estimator filters the airframe's vibration out: it never reaches the log
+        roll_rad=truth.roll_rad - vib[:, 0] + bias[0] + att_noise[:, 0],
+        pitch_rad=truth.pitch_rad - vib[:, 1] + bias[1] + att_noise[:, 1],
         yaw_rad=truth.yaw_rad + bias[2] + att_noise[:, 2],
         gnss_error_enu=err,
         attitude_bias_rad=bias,

@@ -91,7 +91,7 @@ def measure_image_motion(
     prev = None
     ts, du, dv, dth = [], [], [], []
     cx, cy = (info.width - 1) / 2.0 * scale, (info.height - 1) / 2.0 * scale
-    for k, t_s, frame in vf.frames(stop=max_frames):
+    for _, t_s, frame in vf.frames(stop=max_frames):
         g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
         if scale < 1.0:
             g = cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
@@ -247,3 +247,48 @@ def sync_auto(
             f"{r_next:.2f}); give --video-start or --time-offset"
         )
     return SyncResult(start, "auto", confidence, detail)
+
+
+def resolve_sync(
+    traj: Trajectory,
+    video: str,
+    camera: Camera,
+    *,
+    video_start: str | None = None,
+    time_offset_s: float | None = None,
+    method: str | None = None,
+    window_s: float = 30.0,
+) -> SyncResult:
+    """The sync a command line asks for: exactly one of ``video_start`` (UTC text),
+    ``time_offset_s``, or ``method`` = 'event' | 'auto'. With 'auto', ``video_start`` or
+    ``time_offset_s`` may also be given, as the guess to search around."""
+    if method not in (None, "event", "auto"):
+        raise SyncError(f"--sync: expected 'event' or 'auto', got {method!r}")
+    given = [x is not None for x in (video_start, time_offset_s)]
+    if sum(given) > 1:
+        raise SyncError("give one of --video-start and --time-offset, not both")
+    guess = None
+    if video_start is not None:
+        guess = sync_from_start(video_start)
+    elif time_offset_s is not None:
+        guess = sync_from_offset(traj, time_offset_s)
+    if method == "auto":
+        return sync_auto(
+            traj,
+            video,
+            camera,
+            window_s=window_s,
+            guess_utc=None if guess is None else guess.video_start_utc,
+        )
+    if method == "event":
+        if guess is not None:
+            raise SyncError(
+                "--sync event takes the start from the log: drop --video-start/--time-offset"
+            )
+        return sync_from_event(traj)
+    if guess is None:
+        raise SyncError(
+            "no video sync: give --video-start UTC, --time-offset SECONDS, "
+            "--sync event or --sync auto"
+        )
+    return guess

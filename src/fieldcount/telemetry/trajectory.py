@@ -64,7 +64,7 @@ class Poses:
     height_m: np.ndarray
     vel_enu: np.ndarray
     h_acc_m: np.ndarray
-    gimbal_R_body_mount: np.ndarray | None = None
+    R_enu_mount: np.ndarray | None = None
     reasons: dict[str, int] = field(default_factory=dict)
 
     @property
@@ -93,7 +93,10 @@ class Trajectory:
     ``pos_enu`` (N, 3), ``vel_enu`` (N, 3, NaN if not logged). Attitude (M): ``t_att``,
     ``quat_enu_body`` (M, 4, scipy x, y, z, w). GNSS quality (G): ``t_gnss``, ``fix_type``,
     ``h_acc_m`` (NaN if not logged), ``hdop``, ``satellites``. Gimbal (K, optional):
-    ``t_gimbal``, ``quat_body_mount`` (K, 4). Camera events (E): ``t_events``, ``event_kinds``.
+    ``t_gimbal``, ``quat_gimbal`` (K, 4: the mount frame against NED, roll and pitch against the
+    horizon) and ``gimbal_yaw_absolute`` (K: yaw from north, else relative to the vehicle's
+    heading), the MAVLink gimbal protocol v2 convention. Camera events (E): ``t_events``,
+    ``event_kinds``.
     """
 
     source: str
@@ -115,7 +118,8 @@ class Trajectory:
     satellites: np.ndarray
     clock: ClockReport
     t_gimbal: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    quat_body_mount: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    quat_gimbal: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
+    gimbal_yaw_absolute: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     t_events: np.ndarray = field(default_factory=lambda: np.zeros(0))
     event_kinds: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=object))
     message_counts: dict[str, int] = field(default_factory=dict)
@@ -173,17 +177,31 @@ class Trajectory:
             h_acc = np.interp(t, self.t_gnss, self.h_acc_m)
         gimbal = None
         if len(self.t_gimbal):
-            gimbal = np.full((n, 3, 3), np.nan)
-            ok_g = _gap_ok(self.t_gimbal, t, max(max_gap_s, 2.0))
-            valid = valid & ok_g
-            if ok_g.any():
-                gimbal[ok_g] = self._slerp(self.t_gimbal, self.quat_body_mount, t[ok_g]).as_matrix()
+            gimbal = self._gimbal_at(t, R, max(max_gap_s, 2.0))
+            valid = valid & np.isfinite(gimbal[:, 0, 0])
         outside = (t < self.t_start) | (t > self.t_end)
         reasons = {
             "outside_log": int(outside.sum()),
             "telemetry_gap": int((~valid & ~outside).sum()),
         }
         return Poses(t, valid, pos, R, height, vel, h_acc, gimbal, reasons)
+
+    def _gimbal_at(self, t: np.ndarray, R_enu_body: np.ndarray, max_gap_s: float) -> np.ndarray:
+        """Mount-frame axes in ENU (N, 3, 3), NaN where no gimbal sample is near."""
+        out = np.full((len(t), 3, 3), np.nan)
+        ok = _gap_ok(self.t_gimbal, t, max_gap_s) & np.isfinite(R_enu_body[:, 0, 0])
+        if not ok.any():
+            return out
+        r_ned_q = self._slerp(self.t_gimbal, self.quat_gimbal, t[ok]).as_matrix()
+        j = np.clip(np.searchsorted(self.t_gimbal, t[ok]), 0, len(self.t_gimbal) - 1)
+        relative = ~self.gimbal_yaw_absolute[j]
+        if relative.any():
+            R_ned_body = NED_TO_ENU @ R_enu_body[ok][relative]
+            yaw = np.arctan2(R_ned_body[:, 1, 0], R_ned_body[:, 0, 0])
+            Rz = Rotation.from_euler("Z", yaw).as_matrix()
+            r_ned_q[relative] = Rz @ r_ned_q[relative]
+        out[ok] = NED_TO_ENU @ r_ned_q
+        return out
 
     @staticmethod
     def _slerp(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> Rotation:

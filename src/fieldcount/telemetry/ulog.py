@@ -50,7 +50,8 @@ def read_ulog(path: str | Path) -> Trajectory:
     warn: list[str] = []
     if ulog.dropouts:
         warn.append(
-            f"{p}: {len(ulog.dropouts)} logging dropout(s), {sum(x.duration for x in ulog.dropouts)} ms in all"
+            f"{p}: {len(ulog.dropouts)} logging dropout(s), "
+            f"{sum(x.duration for x in ulog.dropouts)} ms in all"
         )
 
     gps = topics.get("vehicle_gps_position") or topics.get("sensor_gps")
