@@ -26,10 +26,22 @@ def make_hour_log(path: Path) -> dict:
     )
     fl = prepare(sc)
     rng = np.random.default_rng(1)
-    st = write_tlog(path, fl.reported, fl.truth, fl.frame, sc.home_alt_amsl_m, sc.telemetry,
-                    sc.gnss, sc.flight, fl.boot_utc, rng)
-    return {"duration_s": float(fl.truth.t_boot_s[-1] - fl.truth.t_boot_s[0]),
-            "messages": sum(st.messages.values())}
+    st = write_tlog(
+        path,
+        fl.reported,
+        fl.truth,
+        fl.frame,
+        sc.home_alt_amsl_m,
+        sc.telemetry,
+        sc.gnss,
+        sc.flight,
+        fl.boot_utc,
+        rng,
+    )
+    return {
+        "duration_s": float(fl.truth.t_boot_s[-1] - fl.truth.t_boot_s[0]),
+        "messages": sum(st.messages.values()),
+    }
 
 
 def main() -> None:
@@ -46,16 +58,20 @@ def main() -> None:
         made = make_hour_log(path)
         t_make = time.perf_counter() - t
         size_mb = path.stat().st_size / 1e6
-        print(f"log: {made['duration_s'] / 3600:.2f} h, {made['messages']} messages, "
-              f"{size_mb:.1f} MB (written in {t_make:.1f} s)")
+        print(
+            f"log: {made['duration_s'] / 3600:.2f} h, {made['messages']} messages, "
+            f"{size_mb:.1f} MB (written in {t_make:.1f} s)"
+        )
 
         t = time.perf_counter()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             tr = read_log(path)
         t_ours = time.perf_counter() - t
-        print(f"fieldcount read_log (trajectory built):      {t_ours:7.2f} s "
-              f"({len(tr.t_pos)} positions, {len(tr.t_att)} attitudes)")
+        print(
+            f"fieldcount read_log (trajectory built):      {t_ours:7.2f} s "
+            f"({len(tr.t_pos)} positions, {len(tr.t_att)} attitudes)"
+        )
 
         t = time.perf_counter()
         conn = mavutil.mavlink_connection(str(path))
@@ -73,8 +89,10 @@ def main() -> None:
             m += 1
         t_typed = time.perf_counter() - t
         print(f"pymavlink recv_match(type=[5 types]):        {t_typed:7.2f} s ({m} messages)")
-        print(f"speed-up: {t_plain / t_ours:.1f}x against plain recv_match, "
-              f"{t_typed / t_ours:.1f}x against type-filtered recv_match")
+        print(
+            f"speed-up: {t_plain / t_ours:.1f}x against plain recv_match, "
+            f"{t_typed / t_ours:.1f}x against type-filtered recv_match"
+        )
 
 
 if __name__ == "__main__":

@@ -30,6 +30,8 @@ from .errors import (
 from .evaluate import Evaluation, TrackScores, TreeScores, evaluate, score_tracks, score_trees
 from .geo import Camera, LocalFrame
 from .sim import Scenario, load_scenario, simulate
+from .telemetry import Poses, Trajectory, read_log
+from .telemetry.sync import SyncResult, resolve_sync
 
 __all__ = [
     "__version__",
@@ -46,20 +48,25 @@ __all__ = [
     "LocalFrame",
     "MountConfig",
     "OutputConfig",
+    "Poses",
     "Scenario",
     "ScenarioError",
     "Settings",
     "SurveyConfig",
     "SyncError",
+    "SyncResult",
     "TelemetryError",
     "TrackScores",
     "TrackingConfig",
+    "Trajectory",
     "TreeScores",
     "VideoError",
     "evaluate",
     "load_camera",
     "load_scenario",
     "load_settings",
+    "read_log",
+    "resolve_sync",
     "score_tracks",
     "score_trees",
     "simulate",

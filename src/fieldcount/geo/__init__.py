@@ -2,6 +2,7 @@
 
 from .camera import (
     Camera,
+    camera_poses,
     footprint_polygon,
     ground_to_pixel_homography,
     gsd_at_centre,
@@ -11,10 +12,19 @@ from .camera import (
     world_to_pixel,
 )
 from .frames import LocalFrame, utm_crs_for
+from .ground import DemGround, FlatGround, pixel_to_terrain, ray_to_ground
 from .rotation import body_to_enu, euler_zyx_to_matrix, matrix_to_euler_zyx, mount_to_body
+from .uncertainty import ErrorBudget, ground_sigma_m
 
 __all__ = [
     "Camera",
+    "DemGround",
+    "ErrorBudget",
+    "FlatGround",
+    "camera_poses",
+    "ground_sigma_m",
+    "pixel_to_terrain",
+    "ray_to_ground",
     "LocalFrame",
     "body_to_enu",
     "euler_zyx_to_matrix",

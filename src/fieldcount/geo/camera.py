@@ -20,6 +20,7 @@ from .rotation import R_MOUNT_CAM, euler_zyx_to_matrix
 
 __all__ = [
     "Camera",
+    "camera_poses",
     "world_to_camera",
     "world_to_pixel",
     "pixel_to_ray_enu",
@@ -46,11 +47,15 @@ class Camera:
     cy: float
     dist: tuple[float, ...] = ()
     R_body_cam: np.ndarray = None  # type: ignore[assignment]
+    gimbal: bool = False  # the mount's attitude comes from telemetry, per frame
+    R_mount_cam: np.ndarray = None  # type: ignore[assignment]  # camera in the mount (boresight)
 
     def __post_init__(self) -> None:
         if self.R_body_cam is None:
             nadir = euler_zyx_to_matrix(0, -np.pi / 2, 0) @ R_MOUNT_CAM
             object.__setattr__(self, "R_body_cam", nadir)
+        if self.R_mount_cam is None:
+            object.__setattr__(self, "R_mount_cam", R_MOUNT_CAM)
         if any(self.dist):
             w, h = self.width - 1.0, self.height - 1.0
             t = np.linspace(0.0, 1.0, 17)
@@ -90,7 +95,19 @@ class Camera:
         R_bore = euler_zyx_to_matrix(
             math.radians(b.roll_deg), math.radians(b.pitch_deg), math.radians(b.yaw_deg)
         )
-        return cls(w, h, fx, fy, cx, cy, tuple(cfg.distortion), R_body_mount @ R_bore @ R_MOUNT_CAM)
+        R_mount_cam = R_bore @ R_MOUNT_CAM
+        return cls(
+            w,
+            h,
+            fx,
+            fy,
+            cx,
+            cy,
+            tuple(cfg.distortion),
+            R_body_mount @ R_mount_cam,
+            m.kind == "gimbal",
+            R_mount_cam,
+        )
 
     @property
     def K(self) -> np.ndarray:
@@ -116,6 +133,8 @@ class Camera:
             (self.cy + 0.5) * sy - 0.5,
             self.dist,
             self.R_body_cam,
+            self.gimbal,
+            self.R_mount_cam,
         )
 
     def distort(self, xy: np.ndarray) -> np.ndarray:
@@ -138,37 +157,50 @@ class Camera:
         xy = self.distort(p[:, :2] / p[:, 2:3])
         return np.stack([self.fx * xy[:, 0] + self.cx, self.fy * xy[:, 1] + self.cy], axis=1)
 
+    def _distort_jac(self, x: np.ndarray, y: np.ndarray):
+        """Distorted coordinates and their analytic Jacobian at (x, y), each shape (N,)."""
+        k1, k2, p1, p2, k3, k4, k5, k6 = (list(self.dist) + [0.0] * 8)[:8]
+        r2 = x * x + y * y
+        num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+        rad = num / den
+        dnum = k1 + r2 * (2 * k2 + 3 * k3 * r2)
+        dden = k4 + r2 * (2 * k5 + 3 * k6 * r2)
+        drad = (dnum * den - num * dden) / (den * den)  # d rad / d r2
+        xd = x * rad + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
+        yd = y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
+        cross = 2 * x * y * drad + 2 * p1 * x + 2 * p2 * y
+        j11 = rad + 2 * x * x * drad + 2 * p1 * y + 6 * p2 * x
+        j22 = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
+        return xd, yd, j11, cross, cross, j22
+
     def normalise(self, uv: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) to normalised undistorted coordinates (N, 2).
 
-        Undistortion solves distort(x) = x_d by Newton's method (vectorised, converged to
-        1e-13), starting from OpenCV's fixed-point guess.
+        Undistortion solves distort(x) = x_d by Newton's method with the model's analytic
+        Jacobian (vectorised, to 1e-13); where the model folds back (Jacobian not positive)
+        or does not converge, the result is NaN rather than a wrong root.
         """
         uv = np.asarray(uv, float).reshape(-1, 2)
-        xd = np.stack([(uv[:, 0] - self.cx) / self.fx, (uv[:, 1] - self.cy) / self.fy], 1)
+        xd = (uv[:, 0] - self.cx) / self.fx
+        yd = (uv[:, 1] - self.cy) / self.fy
         if not any(self.dist):
-            return xd
-        x = xd.copy()
-        for _ in range(8):  # fixed point: a good start inside the model's valid range
-            x = x - (self.distort(x) - xd)
-        h = 1e-7
-        for _ in range(20):  # Newton with a central-difference Jacobian
-            f = self.distort(x) - xd
-            if np.nanmax(np.abs(f), initial=0.0) < 1e-13:
-                break
-            jx = (self.distort(x + [h, 0.0]) - self.distort(x - [h, 0.0])) / (2 * h)
-            jy = (self.distort(x + [0.0, h]) - self.distort(x - [0.0, h])) / (2 * h)
-            det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
-            dx = (jy[:, 1] * f[:, 0] - jy[:, 0] * f[:, 1]) / det
-            dy = (-jx[:, 1] * f[:, 0] + jx[:, 0] * f[:, 1]) / det
-            x = x - np.stack([dx, dy], 1)
-        # no inverse where the model folds back (Jacobian not positive) or did not converge
-        jx = (self.distort(x + [h, 0.0]) - self.distort(x - [h, 0.0])) / (2 * h)
-        jy = (self.distort(x + [0.0, h]) - self.distort(x - [0.0, h])) / (2 * h)
-        det = jx[:, 0] * jy[:, 1] - jy[:, 0] * jx[:, 1]
-        bad = ~(np.abs(self.distort(x) - xd).max(axis=1) < 1e-9) | ~(det > 0)
+            return np.stack([xd, yd], 1)
+        x, y = xd.copy(), yd.copy()
+        with np.errstate(all="ignore"):
+            for _ in range(30):
+                fx_, fy_, a, b, c, d = self._distort_jac(x, y)
+                ex, ey = fx_ - xd, fy_ - yd
+                err = np.abs(ex) + np.abs(ey)
+                det = a * d - b * c
+                if np.nanmax(err, initial=0.0) < 1e-13:
+                    break  # the last evaluation is at the solution: reuse it below
+                x = x - (d * ex - b * ey) / det
+                y = y - (-c * ex + a * ey) / det
+            bad = ~(err < 1e-9) | ~(det > 0)
         x[bad] = np.nan
-        return x
+        y[bad] = np.nan
+        return np.stack([x, y], 1)
 
 
 def world_to_camera(points_enu: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> np.ndarray:
@@ -211,13 +243,16 @@ def pixel_to_ground(
     Returns the ground points (N, 3) and a mask (N,) of rays that meet the plane in front of
     the camera; the others get NaN.
     """
-    d = pixel_to_ray_enu(uv, R_enu_cam, camera)
+    xy = camera.normalise(uv)
+    R = np.asarray(R_enu_cam, float)
+    # ray direction R @ (x, y, 1), not normalised: the plane intersection does not need it
+    d = xy @ R[:, :2].T + R[:, 2]
     C = np.asarray(C_enu, float)
     with np.errstate(divide="ignore", invalid="ignore"):
         s = (ground_z - C[2]) / d[:, 2]
     ok = np.isfinite(s) & (s > 0)
-    pts = np.full((len(d), 3), np.nan)
-    pts[ok] = C + s[ok, None] * d[ok]
+    pts = C + s[:, None] * d
+    pts[~ok] = np.nan
     return pts, ok
 
 
@@ -269,3 +304,27 @@ def gsd_at_centre(
     gx = np.linalg.norm(pts[1] - pts[0])
     gy = np.linalg.norm(pts[2] - pts[0])
     return float(math.sqrt(gx * gy))
+
+
+def camera_poses(
+    camera: Camera,
+    pos_enu: np.ndarray,
+    R_enu_body: np.ndarray,
+    R_enu_mount: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Camera centres (N, 3) and camera-to-ENU rotations (N, 3, 3) from vehicle poses.
+
+    A fixed or nadir mount rides on the body; a gimbal mount takes the mount frame's attitude
+    from telemetry (``R_enu_mount``, stabilised against the horizon), where a frame without a
+    gimbal sample gets NaN. The lever arm between GNSS antenna and camera (decimetres on a small
+    multicopter) is not modelled.
+    """
+    pos = np.asarray(pos_enu, float).reshape(-1, 3)
+    if camera.gimbal:
+        if R_enu_mount is None:
+            raise GeometryError(
+                "camera mount is 'gimbal' but the telemetry has no gimbal attitude "
+                "(GIMBAL_DEVICE_ATTITUDE_STATUS or MOUNT_STATUS)"
+            )
+        return pos, np.asarray(R_enu_mount, float).reshape(-1, 3, 3) @ camera.R_mount_cam
+    return pos, np.asarray(R_enu_body, float).reshape(-1, 3, 3) @ camera.R_body_cam
