@@ -40,7 +40,8 @@ def main() -> None:
         t_fwd = median_ms(lambda cam=cam, C=C, R=R: pixel_to_ground(uv, C, R, cam))
         t_back = median_ms(lambda cam=cam, C=C, R=R, g=g: world_to_pixel(g, C, R, cam))
         print(
-            f"100 000 pixels, {name:<15}: pixel->ground {t_fwd:6.1f} ms, ground->pixel {t_back:6.1f} ms"
+            f"100 000 pixels, {name:<15}: pixel->ground {t_fwd:6.1f} ms, "
+            f"ground->pixel {t_back:6.1f} ms"
         )
 
 

@@ -141,9 +141,9 @@ def test_projection_agrees_with_opencv(cam, roll, pitch, yaw, pts):
     assume(front.all())
     xy = (P - C) @ R
     assume((np.abs(xy[:, :2] / xy[:, 2:]) < 0.9).all())  # inside the distortion model's range
-    rvec, _ = cv2.Rodrigues(R.T)
-    tvec = -R.T @ C
-    ref, _ = cv2.projectPoints(P, rvec, tvec, cam.K, np.asarray(cam.dist))
+    # camera-frame points with zero rvec/tvec: a nadir camera is a ~180 deg rotation, where
+    # OpenCV's Rodrigues round trip itself loses 1e-5 px; extrinsics are tested above
+    ref, _ = cv2.projectPoints(xy, np.zeros(3), np.zeros(3), cam.K, np.asarray(cam.dist))
     np.testing.assert_allclose(uv, ref.reshape(-1, 2), rtol=1e-7, atol=1e-6)
 
 
