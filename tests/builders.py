@@ -5,6 +5,8 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import numpy as np
+
 from fieldcount.sim import Scenario, load_scenario
 
 
@@ -135,3 +137,23 @@ def vehicle_records(
         t += 0.1
         k += 1
     return recs
+
+
+def scene(crowns, size=(720, 1280), seed=0, weeds=()):
+    """A test image: soil with lit, textured crowns and flat weeds, each (u, v, radius px)."""
+    rng = np.random.default_rng(seed)
+    img = np.full(size + (3,), (88, 118, 150), np.float32)
+    img += rng.normal(0, 6, img.shape)
+    yy, xx = np.mgrid[0 : size[0], 0 : size[1]]
+    for u, v, r in weeds:
+        m = (xx - u) ** 2 + (yy - v) ** 2 <= r * r
+        img[m] = (55, 130, 95)
+    for u, v, r in crowns:
+        d2 = ((xx - u) ** 2 + (yy - v) ** 2) / (r * r)
+        m = d2 <= 1.0
+        shade = (0.5 + 0.6 * np.clip(1 - d2 - 0.6 * (yy - v) / r, 0, 1.2)) * (
+            1 + 0.2 * rng.normal(0, 1, size)
+        )
+        for c, base in enumerate((52, 112, 60)):
+            img[..., c][m] = (base * shade)[m]
+    return np.clip(img, 0, 255).astype(np.uint8)

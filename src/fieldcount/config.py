@@ -371,15 +371,24 @@ class DetectionConfig(Validated):
     index: Literal["exg", "exgr", "cive", "vari"] = "exg"
     threshold: Literal["otsu", "fixed"] = "otsu"
     threshold_value: float = setting(0.05, lo=-2.0, hi=2.0, doc="index units, for 'fixed'")
-    clahe: bool = True
+    clahe: bool = False  # chromatic ExG ignores brightness; CLAHE helps indices that do not
     clahe_clip: float = setting(2.0, lo=0.1, hi=40.0)
     denoise_ksize: int = setting(3, lo=0, hi=15, doc="median filter size, 0 = off")
-    work_scale: float = setting(0.5, lo=0.05, hi=1.0, doc="resolution of the heavy steps")
-    separation: Literal["watershed", "blob", "none"] = "watershed"
-    min_diameter_m: float = setting(0.5, lo=0.02, hi=50.0)
+    work_scale: float = setting(1.0, lo=0.05, hi=1.0, doc="largest resolution of the heavy steps")
+    min_crown_px: float = setting(
+        14.0, lo=4.0, hi=200.0, doc="work resolution: the smallest crown spans this many pixels"
+    )
+    separation: Literal["distance", "blob", "none"] = "distance"
+    min_diameter_m: float = setting(0.7, lo=0.02, hi=50.0)
     max_diameter_m: float = setting(8.0, lo=0.05, hi=100.0)
     min_circularity: float = setting(0.3, lo=0.0, hi=1.0)
     min_solidity: float = setting(0.6, lo=0.0, hi=1.0)
+    blob_min_spacing: float = setting(
+        1.8, lo=0.5, hi=6.0, doc="blob mode: crown centres at least this many blob radii apart"
+    )
+    min_texture: float = setting(
+        0.15, lo=0.0, hi=2.0, doc="brightness std / mean inside a crown; 0 = off"
+    )
     edge_margin_px: int = setting(2, lo=0, hi=200)
 
     def _check(self) -> None:

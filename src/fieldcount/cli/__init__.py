@@ -34,13 +34,14 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from . import demo, evaluate, info, simulate, sync
+    from . import demo, detect, evaluate, info, simulate, sync
 
     cli.add_command(simulate.simulate_cmd)
     cli.add_command(evaluate.evaluate_cmd)
     cli.add_command(demo.demo_cmd)
     cli.add_command(info.info_cmd)
     cli.add_command(sync.sync_cmd)
+    cli.add_command(detect.detect_cmd)
 
 
 _register()

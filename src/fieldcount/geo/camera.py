@@ -28,6 +28,7 @@ __all__ = [
     "ground_to_pixel_homography",
     "footprint_polygon",
     "gsd_at_centre",
+    "gsd_at_pixels",
 ]
 
 
@@ -328,3 +329,16 @@ def camera_poses(
             )
         return pos, np.asarray(R_enu_mount, float).reshape(-1, 3, 3) @ camera.R_mount_cam
     return pos, np.asarray(R_enu_body, float).reshape(-1, 3, 3) @ camera.R_body_cam
+
+
+def gsd_at_pixels(
+    uv: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray, camera: Camera, ground_z: float = 0.0
+) -> np.ndarray:
+    """Ground sampling distance (metres per pixel) at each pixel (N, 2): the square root of the
+    ground area one pixel covers there, so that a tilted frame measures every crown right."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    p0, _ = pixel_to_ground(uv, C_enu, R_enu_cam, camera, ground_z)
+    px, _ = pixel_to_ground(uv + [1.0, 0.0], C_enu, R_enu_cam, camera, ground_z)
+    py, _ = pixel_to_ground(uv + [0.0, 1.0], C_enu, R_enu_cam, camera, ground_z)
+    a, b = px[:, :2] - p0[:, :2], py[:, :2] - p0[:, :2]
+    return np.sqrt(np.abs(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]))

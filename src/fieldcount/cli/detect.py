@@ -1,0 +1,40 @@
+"""``fieldcount detect IMAGE --out DIR``: trees in a still image or an orthomosaic."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.command("detect")
+@click.argument("image", type=click.Path(dir_okay=False))
+@click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
+@click.option(
+    "--gsd",
+    "gsd_m",
+    type=click.FloatRange(min=1e-4, max=100.0),
+    default=None,
+    help="Metres per pixel (required for images that are not georeferenced).",
+)
+@click.option("--preset", default=None, help="Pipeline preset TOML (e.g. configs/oil_palm.toml).")
+@click.option(
+    "--tile",
+    "tile_px",
+    type=click.IntRange(256, 16384),
+    default=2048,
+    show_default=True,
+    help="Tile size for large images, pixels.",
+)
+@click.option("--no-overlay", is_flag=True, help="Do not write overlay.png.")
+def detect_cmd(image, out_dir, gsd_m, preset, tile_px, no_overlay):
+    """Detect tree canopies in IMAGE (GeoTIFF orthomosaic, or any image with --gsd)."""
+    from ..config import load_settings
+    from ..detect.ortho import detect_image, overview, write_outputs
+
+    settings = load_settings(preset)
+    res = detect_image(image, settings=settings, gsd_m=gsd_m, tile_px=tile_px)
+    files = write_outputs(res, out_dir, None if no_overlay else overview(image))
+    where = "WGS84" if res.georeferenced else "pixel coordinates"
+    click.echo(
+        f"{image}: {res.count} trees ({res.width}x{res.height} px at {res.gsd_m:.3f} m/px, "
+        f"{where}) -> " + ", ".join(str(f) for f in files)
+    )

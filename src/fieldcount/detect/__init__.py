@@ -1,0 +1,15 @@
+"""Detection: vegetation indices, segmentation, canopy separation, orthomosaic tiling."""
+
+from .canopy import Detections, detect_canopies, size_classes
+from .indices import INDICES, vegetation_index
+from .segment import otsu, vegetation_threshold
+
+__all__ = [
+    "INDICES",
+    "Detections",
+    "detect_canopies",
+    "otsu",
+    "size_classes",
+    "vegetation_index",
+    "vegetation_threshold",
+]

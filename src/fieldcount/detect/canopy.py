@@ -1,0 +1,362 @@
+"""Tree canopies in one frame: index, threshold, morphology, components, canopy separation.
+
+Pure function of a BGR frame and its ground sampling distance. The heavy steps run at
+``work_scale``; everything returned is in full-resolution pixels and metres. Two ways to
+separate touching canopies:
+
+- ``distance`` (orchards): peaks of the distance transform of the vegetation mask are crown
+  centres; a component with several well-separated peaks is split by the power diagram of the
+  peak discs (each pixel to the disc minimising |p - c|^2 - r^2), whose boundaries are the
+  radical axes of overlapping circles: exact for overlapping round crowns, and cheaper than a
+  watershed.
+- ``blob`` (closed canopy, e.g. palms): multi-scale Laplacian-of-Gaussian peaks of the index
+  image at the expected crown sizes (the role of the seed paper's CSDD blob detector).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..config import DetectionConfig
+from .indices import vegetation_index
+from .segment import vegetation_threshold
+
+__all__ = ["Detections", "detect_canopies", "size_classes", "INDEX_FLOOR"]
+
+# below this an index value is not vegetation, whatever Otsu says (index units)
+INDEX_FLOOR = {"exg": 0.06, "exgr": -0.15, "cive": -0.02, "vari": 0.02}
+
+
+@dataclass(frozen=True)
+class Detections:
+    """One frame's canopies as parallel arrays (N,): pixel centroid ``uv`` (N, 2), area and
+    equivalent radius in pixels, diameter in metres, bounding box (x, y, w, h), partial (cut
+    by the frame edge: diameter not trusted), score in [0, 1], circularity, solidity."""
+
+    uv: np.ndarray
+    area_px: np.ndarray
+    radius_px: np.ndarray
+    diameter_m: np.ndarray
+    bbox: np.ndarray
+    partial: np.ndarray
+    score: np.ndarray
+    circularity: np.ndarray
+    solidity: np.ndarray
+    threshold: float = math.nan
+
+    def __len__(self) -> int:
+        return len(self.uv)
+
+    @classmethod
+    def empty(cls, threshold: float = math.nan) -> Detections:
+        z = np.zeros(0)
+        return cls(
+            np.zeros((0, 2)), z, z, z, np.zeros((0, 4), int), z.astype(bool), z, z, z, threshold
+        )
+
+    def where(self, keep: np.ndarray) -> Detections:
+        return Detections(
+            self.uv[keep],
+            self.area_px[keep],
+            self.radius_px[keep],
+            self.diameter_m[keep],
+            self.bbox[keep],
+            self.partial[keep],
+            self.score[keep],
+            self.circularity[keep],
+            self.solidity[keep],
+            self.threshold,
+        )
+
+
+def size_classes(diameter_m: np.ndarray, small_max_m: float, young_max_m: float) -> np.ndarray:
+    """'small' below small_max_m, 'young' below young_max_m, else 'large' (object array)."""
+    d = np.asarray(diameter_m, float)
+    return np.where(d < small_max_m, "small", np.where(d < young_max_m, "young", "large")).astype(
+        object
+    )
+
+
+def work_scale(gsd_m: float, cfg: DetectionConfig) -> float:
+    """The resolution of the heavy steps: the smallest crown spans ``min_crown_px`` pixels,
+    so one setting costs and performs the same at 20 m and at 80 m, at 720p and at 4K."""
+    s = min(cfg.work_scale, max(0.05, cfg.min_crown_px * gsd_m / cfg.min_diameter_m))
+    # 1/n: area averaging over whole pixel blocks is several times faster than a fraction
+    return 1.0 / math.ceil(1.0 / s - 1e-9)
+
+
+def _prepare(
+    frame: np.ndarray, cfg: DetectionConfig, s: float
+) -> tuple[np.ndarray, np.ndarray, float]:
+    if frame.ndim == 2 or frame.shape[2] != 3:
+        raise ValueError("expected a 3-channel BGR frame")
+    small = cv2.resize(frame, None, fx=s, fy=s, interpolation=cv2.INTER_AREA) if s < 1.0 else frame
+    if cfg.clahe:
+        lab = cv2.cvtColor(small, cv2.COLOR_BGR2LAB)
+        clahe = cv2.createCLAHE(clipLimit=cfg.clahe_clip, tileGridSize=(8, 8))
+        lab[..., 0] = clahe.apply(lab[..., 0])
+        small = cv2.cvtColor(lab, cv2.COLOR_LAB2BGR)
+    idx = vegetation_index(small, cfg.index)
+    grey = cv2.cvtColor(small, cv2.COLOR_BGR2GRAY)
+    k = cfg.denoise_ksize
+    if k >= 3:
+        k |= 1
+        idx = cv2.medianBlur(idx, k) if k <= 5 else cv2.GaussianBlur(idx, (k, k), 0)
+    return idx, grey, s
+
+
+def detect_canopies(
+    frame: np.ndarray,
+    gsd_m: float,
+    cfg: DetectionConfig | None = None,
+    gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Detections:
+    """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
+    per (full-resolution) pixel at its centre. ``gsd_at(uv) -> (N,)`` gives the GSD at any
+    pixels (a tilted frame: far crowns have a larger GSD); without it ``gsd_m`` holds for all."""
+    cfg = cfg or DetectionConfig()
+    if not (gsd_m > 0 and math.isfinite(gsd_m)):
+        raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
+    H, W = frame.shape[:2]
+    idx, grey, s = _prepare(frame, cfg, work_scale(gsd_m, cfg))
+    floor = INDEX_FLOOR[cfg.index]
+    thr = cfg.threshold_value if cfg.threshold == "fixed" else vegetation_threshold(idx, floor)
+    mask = (idx > thr).astype(np.uint8)
+    gsd_w = gsd_m / s  # metres per work pixel
+    r_min = cfg.min_diameter_m / 2.0 / gsd_w
+    r_max = cfg.max_diameter_m / 2.0 / gsd_w
+    k = max(3, 2 * int(round(0.15 * r_min)) + 1)
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
+    mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
+    mask = cv2.morphologyEx(
+        mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+    )
+    if cfg.separation == "blob":
+        return _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, (W, H), gsd_at)
+    return _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at)
+
+
+def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Detections:
+    n, labels, stats, cents = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    if n <= 1:
+        return Detections.empty(thr)
+    st = stats[1:]
+    area = st[:, cv2.CC_STAT_AREA].astype(float)
+    hw, ww = mask.shape
+    m = cfg.edge_margin_px * s + 1
+    at_edge = (
+        (st[:, 0] <= m)
+        | (st[:, 1] <= m)
+        | (st[:, 0] + st[:, 2] >= ww - m)
+        | (st[:, 1] + st[:, 3] >= hw - m)
+    )
+    # weeds and specks out before any per-component work; a canopy cut by the edge may be small
+    need = np.where(at_edge, 0.25, 0.8) * math.pi * r_min**2
+    cand = np.flatnonzero(area >= need) + 1
+    if len(cand) == 0:
+        return Detections.empty(thr)
+    # mean index and brightness texture of every component at once, on a 2x2 subsample (a
+    # statistic: every other pixel is plenty); flat patches (weeds, strips) leave here, with a
+    # margin since a split part may differ a little from its component
+    lab_s = labels[::2, ::2].ravel()
+    g = grey[::2, ::2].ravel().astype(np.float64)
+    cnt = np.maximum(np.bincount(lab_s, minlength=n), 1)
+    mean_idx = np.bincount(lab_s, weights=idx[::2, ::2].ravel(), minlength=n) / cnt
+    mean_g = np.bincount(lab_s, weights=g, minlength=n) / cnt
+    var_g = np.bincount(lab_s, weights=g * g, minlength=n) / cnt - mean_g**2
+    texture = np.sqrt(np.maximum(var_g, 0.0)) / np.maximum(mean_g, 1.0)
+    cand = cand[texture[cand] >= 0.8 * cfg.min_texture]
+    if len(cand) == 0:
+        return Detections.empty(thr)
+    dist = None
+    if cfg.separation == "distance":
+        dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+        kk = max(3, 2 * int(round(0.5 * r_min)) + 1)
+        dil = cv2.dilate(dist, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (kk, kk)))
+        py, px = np.nonzero((dist >= dil) & (dist >= 0.6 * r_min))
+        plab = labels[py, px]
+        peaks_of = np.bincount(plab, minlength=n)
+    rows = []
+    for lab in cand:
+        x, y, w, h, a = stats[lab]
+        sub = labels[y : y + h, x : x + w] == lab
+        centres = None
+        if dist is not None and peaks_of[lab] > 1:
+            sel = plab == lab
+            centres = _suppress(px[sel], py[sel], dist[py[sel], px[sel]])
+        if centres is None or len(centres) < 2:
+            circ, sol = _shape(sub)
+            rows.append(
+                (
+                    cents[lab, 0],
+                    cents[lab, 1],
+                    a,
+                    x,
+                    y,
+                    w,
+                    h,
+                    circ,
+                    sol,
+                    mean_idx[lab],
+                    texture[lab],
+                )
+            )
+            continue
+        yy, xx = np.nonzero(sub)
+        while True:
+            cx_, cy_, cr = centres[:, 0] - x, centres[:, 1] - y, centres[:, 2]
+            power = (xx[:, None] - cx_) ** 2 + (yy[:, None] - cy_) ** 2 - cr**2
+            owner = np.argmin(power, axis=1)
+            parts = np.bincount(owner, minlength=len(centres))
+            small = parts < 0.12 * parts.max()  # a sliver at a neck: not a crown
+            if not small.any() or len(centres) - small.sum() < 1:
+                break
+            centres = centres[~small]
+        for j in range(len(centres)):
+            mj = owner == j
+            if mj.sum() < 0.25 * math.pi * r_min**2:
+                continue
+            qx, qy = xx[mj], yy[mj]
+            part = np.zeros_like(sub)
+            part[qy, qx] = True
+            circ, sol = _shape(part)
+            circ = max(circ, 0.5)  # the cut between crowns is straight: judge the shape less
+            gv = grey[y + qy, x + qx].astype(np.float32)
+            rows.append(
+                (
+                    float(qx.mean() + x),
+                    float(qy.mean() + y),
+                    float(len(qx)),
+                    x + qx.min(),
+                    y + qy.min(),
+                    qx.max() - qx.min() + 1,
+                    qy.max() - qy.min() + 1,
+                    circ,
+                    sol,
+                    float(idx[y + qy, x + qx].mean()),
+                    float(gv.std() / max(float(gv.mean()), 1.0)),
+                )
+            )
+    if not rows:
+        return Detections.empty(thr)
+    arr = np.array(rows, float)
+    cx, cy, a, bx, by, bw, bh, circ, sol, mean_idx, texture = arr.T
+    inv = 1.0 / s
+    uv = np.column_stack([(cx + 0.5) * inv - 0.5, (cy + 0.5) * inv - 0.5])
+    area_full = a * inv * inv
+    radius_px = np.sqrt(area_full / math.pi)
+    diam = 2.0 * radius_px * (gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float))
+    bbox = np.column_stack([bx * inv, by * inv, bw * inv, bh * inv]).round().astype(int)
+    Ww, Hw = idx.shape[1], idx.shape[0]
+    mw = cfg.edge_margin_px * s
+    partial = (bx <= mw) | (by <= mw) | (bx + bw >= Ww - mw) | (by + bh >= Hw - mw)
+    score = np.clip(mean_idx, 0, 1) * np.clip(sol, 0, 1)
+    ok = diam <= cfg.max_diameter_m
+    ok &= np.where(partial, diam >= 0.5 * cfg.min_diameter_m, diam >= cfg.min_diameter_m)
+    # weeds (ragged, thin) and strips (long) out by shape; cut canopies keep a pass
+    shape_ok = (circ >= cfg.min_circularity) & (sol >= cfg.min_solidity)
+    ok &= shape_ok | partial
+    # a crown is a lit, leafy dome; a weed or a strip of cover crop is a flat green patch
+    ok &= texture >= cfg.min_texture
+    d = Detections(
+        uv, area_full, radius_px, diam, bbox, partial.astype(bool), score, circ, sol, thr
+    )
+    return d.where(ok)
+
+
+def _suppress(px: np.ndarray, py: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Distance peaks of one component, strongest first, dropping any closer than 0.75 of the
+    larger radius to a kept one: one peak per crown. Returns (K, 3) of x, y, radius."""
+    order = np.argsort(-r, kind="stable")
+    kept: list[tuple[float, float, float]] = []
+    r_top = float(r[order[0]])
+    for i in order:
+        x, y, ri = float(px[i]), float(py[i]), float(r[i])
+        if ri < 0.35 * r_top:  # a bump on the outline or a neck, not a crown of its own
+            break
+        if all((x - kx) ** 2 + (y - ky) ** 2 > (0.75 * max(ri, kr)) ** 2 for kx, ky, kr in kept):
+            kept.append((x, y, ri))
+    return np.array(kept)
+
+
+def _shape(sub: np.ndarray) -> tuple[float, float]:
+    """Circularity (4 pi A / P^2) and solidity (A / convex hull area) of a region mask."""
+    m8 = sub.astype(np.uint8)
+    contours, _ = cv2.findContours(m8, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    c = max(contours, key=cv2.contourArea)
+    a = float(sub.sum())
+    per = cv2.arcLength(c, True)
+    hull = cv2.contourArea(cv2.convexHull(c))
+    circ = min(1.0, 4 * math.pi * a / (per * per)) if per > 0 else 0.0
+    sol = min(1.0, a / hull) if hull > 0 else 0.0
+    return circ, sol
+
+
+def _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, size, gsd_at=None) -> Detections:
+    """Multi-scale LoG peaks of the index image inside the vegetation mask."""
+    W, H = size
+    # work at a resolution where the smallest crown is ~4 px in radius
+    f = min(1.0, 4.0 / max(r_min, 1e-6)) if r_min > 4.0 else 1.0
+    img = cv2.resize(idx, None, fx=f, fy=f, interpolation=cv2.INTER_AREA) if f < 1.0 else idx
+    m = (
+        cv2.resize(mask, (img.shape[1], img.shape[0]), interpolation=cv2.INTER_NEAREST)
+        if f < 1.0
+        else mask
+    )
+    rmin, rmax = r_min * f, r_max * f
+    sig = np.geomspace(max(rmin / math.sqrt(2), 1.0), max(rmax / math.sqrt(2), 1.5), 8)
+    stack = []
+    for sg in sig:
+        g = cv2.GaussianBlur(img, (0, 0), sg)
+        stack.append(-(sg * sg) * cv2.Laplacian(g, cv2.CV_32F))
+    resp = np.stack(stack)  # (S, h, w), high at bright blobs of radius ~ sqrt(2) sigma
+    mx = resp.copy()
+    for i in range(len(sig)):
+        mx[i] = cv2.dilate(resp[i], np.ones((3, 3), np.uint8))
+    mx = np.maximum(mx, np.roll(mx, 1, axis=0))
+    mx = np.maximum(mx, np.roll(mx, -1, axis=0))
+    strength = 0.15 * float(np.percentile(resp.max(axis=0), 99)) if resp.size else 0.0
+    si, yy, xx = np.nonzero((resp >= mx) & (resp > max(strength, 1e-4)))
+    keep = m[yy, xx] > 0
+    si, yy, xx = si[keep], yy[keep], xx[keep]
+    if len(si) == 0:
+        return Detections.empty(thr)
+    r = math.sqrt(2) * sig[si]
+    val = resp[si, yy, xx]
+    # overlapping blobs: keep the stronger (a blob inside a crown is a frond, not a crown)
+    order = np.argsort(-val)
+    kept: list[int] = []
+    for i in order:
+        if all(
+            (xx[i] - xx[j]) ** 2 + (yy[i] - yy[j]) ** 2
+            > (cfg.blob_min_spacing * max(r[i], r[j])) ** 2
+            for j in kept
+        ):
+            kept.append(i)
+    k = np.array(kept)
+    scale = 1.0 / (s * f)
+    uv = np.column_stack([(xx[k] + 0.5) * scale - 0.5, (yy[k] + 0.5) * scale - 0.5])
+    radius_px = r[k] * scale
+    diam = 2 * radius_px * (gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float))
+    area = math.pi * radius_px**2
+    bbox = np.column_stack(
+        [uv[:, 0] - radius_px, uv[:, 1] - radius_px, 2 * radius_px, 2 * radius_px]
+    )
+    margin = cfg.edge_margin_px
+    partial = (
+        (bbox[:, 0] < -margin)
+        | (bbox[:, 1] < -margin)
+        | (bbox[:, 0] + bbox[:, 2] > W + margin)
+        | (bbox[:, 1] + bbox[:, 3] > H + margin)
+    )
+    score = np.clip(val[k] / (val.max() + 1e-9), 0, 1)
+    ones = np.ones(len(k))
+    d = Detections(
+        uv, area, radius_px, diam, bbox.round().astype(int), partial, score, ones, ones, thr
+    )
+    return d.where((diam >= cfg.min_diameter_m) & (diam <= cfg.max_diameter_m))

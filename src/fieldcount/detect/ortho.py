@@ -1,0 +1,328 @@
+"""Trees in still images and orthomosaics (``fieldcount detect IMAGE --out DIR``).
+
+A GeoTIFF is read in overlapping windows (bounded memory for any size, rasterio); each tile's
+detections are kept only when their centre lies in the tile's core (the tile less half the
+overlap on every inner side), so a crown on a seam is found whole in one tile and never twice.
+A georeferenced image gives trees in WGS84; a plain image with ``gsd_m`` gives pixel positions
+with metric sizes.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..config import Settings
+from ..errors import InputFileError, VideoError
+from .canopy import Detections, detect_canopies, size_classes
+
+__all__ = ["OrthoResult", "detect_image", "overview", "write_outputs"]
+
+
+@dataclass(frozen=True)
+class OrthoResult:
+    path: str
+    width: int
+    height: int
+    gsd_m: float
+    georeferenced: bool
+    crs: str | None
+    uv: np.ndarray  # (N, 2) full-image pixel centres
+    diameter_m: np.ndarray
+    size_class: np.ndarray
+    score: np.ndarray
+    lat: np.ndarray | None
+    lon: np.ndarray | None
+    tiles: int
+
+    @property
+    def count(self) -> int:
+        return len(self.uv)
+
+
+def _to_bgr8(bands: np.ndarray, path: Path) -> np.ndarray:
+    """(C, H, W) raster bands to BGR uint8 (RGB order assumed; 16-bit stretched)."""
+    if bands.shape[0] < 3:
+        raise VideoError(
+            f"{path}: {bands.shape[0]}-band image: expected an RGB image (3 or 4 bands)"
+        )
+    rgb = bands[:3].astype(np.float32)
+    if bands.dtype != np.uint8:
+        lo, hi = np.percentile(rgb, 0.5), np.percentile(rgb, 99.5)
+        rgb = (rgb - lo) / max(hi - lo, 1e-6) * 255.0
+    rgb = np.clip(rgb, 0, 255).astype(np.uint8)
+    return np.ascontiguousarray(np.transpose(rgb[::-1], (1, 2, 0)))
+
+
+def _gsd_from_transform(transform, crs, height: int) -> float:
+    a, b, d, e = transform.a, transform.b, transform.d, transform.e
+    px = math.sqrt(abs(a * e - b * d))
+    if crs is not None and crs.is_geographic:
+        lat = transform.f + e * height / 2.0
+        return px * 111_320.0 * math.sqrt(abs(math.cos(math.radians(lat))))  # metres per degree
+    return px
+
+
+def _open_raster(path: Path):
+    try:
+        import rasterio
+    except ImportError:
+        return None
+    import warnings
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", rasterio.errors.NotGeoreferencedWarning)
+            ds = rasterio.open(path)
+    except Exception:  # not a format GDAL reads: fall back to OpenCV
+        return None
+    if ds.driver not in ("GTiff", "COG", "VRT", "JP2OpenJPEG"):
+        ds.close()
+        return None
+    return ds
+
+
+def detect_image(
+    path: str | Path,
+    *,
+    settings: Settings | None = None,
+    gsd_m: float | None = None,
+    tile_px: int = 2048,
+) -> OrthoResult:
+    """Detect the trees of one image or orthomosaic (see module doc)."""
+    p = Path(path)
+    if not p.exists():
+        raise InputFileError(f"{p}: no such file")
+    if p.is_dir():
+        raise InputFileError(f"{p}: is a directory, expected an image")
+    st = settings or Settings()
+    ds = _open_raster(p)
+    if ds is not None:
+        try:
+            return _detect_raster(ds, p, st, gsd_m, tile_px)
+        finally:
+            ds.close()
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise VideoError(f"{p}: not an image OpenCV or GDAL can read")
+    if img.ndim == 2 or img.shape[2] < 3:
+        raise VideoError(f"{p}: one-channel image: expected an RGB image")
+    if img.shape[2] == 4:
+        img = img[..., :3]
+    if img.dtype != np.uint8:
+        img = _to_bgr8(np.transpose(img[..., ::-1], (2, 0, 1)), p)
+    if gsd_m is None:
+        raise VideoError(f"{p}: not georeferenced: give --gsd METRES (ground size of a pixel)")
+    det = _tiled(
+        lambda x, y, w, h: img[y : y + h, x : x + w], img.shape[1], img.shape[0], gsd_m, st, tile_px
+    )
+    return _result(p, img.shape[1], img.shape[0], gsd_m, det, st, None, None)
+
+
+def _detect_raster(ds, p: Path, st: Settings, gsd_m: float | None, tile_px: int) -> OrthoResult:
+    from rasterio.windows import Window
+
+    if ds.count < 3:
+        raise VideoError(f"{p}: {ds.count}-band image: expected an RGB image (3 or 4 bands)")
+    georef = ds.crs is not None and not ds.transform.is_identity
+    if gsd_m is None:
+        if not georef:
+            raise VideoError(
+                f"{p}: the GeoTIFF has no CRS or geotransform: give --gsd METRES to detect in "
+                "pixel coordinates"
+            )
+        gsd_m = _gsd_from_transform(ds.transform, ds.crs, ds.height)
+
+    def read(x: int, y: int, w: int, h: int) -> np.ndarray:
+        return _to_bgr8(ds.read([1, 2, 3], window=Window(x, y, w, h)), p)
+
+    uv, det_all = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px)
+    lat = lon = None
+    if georef and len(uv):
+        from pyproj import Transformer
+
+        t = ds.transform
+        # pixel centres: rasterio's transform maps pixel corners
+        X = t.a * (uv[:, 0] + 0.5) + t.b * (uv[:, 1] + 0.5) + t.c
+        Y = t.d * (uv[:, 0] + 0.5) + t.e * (uv[:, 1] + 0.5) + t.f
+        lon, lat = Transformer.from_crs(ds.crs, "EPSG:4326", always_xy=True).transform(X, Y)
+        lat, lon = np.asarray(lat), np.asarray(lon)
+    return _result(
+        p, ds.width, ds.height, gsd_m, (uv, det_all), st, lat, lon, str(ds.crs) if ds.crs else None
+    )
+
+
+def _tiled(read, width: int, height: int, gsd_m: float, st: Settings, tile_px: int):
+    """Detections over overlapping tiles, each kept by the tile whose core holds its centre."""
+    cfg = st.detection
+    overlap = int(math.ceil(1.2 * cfg.max_diameter_m / gsd_m)) + 2
+    step = max(tile_px - overlap, 64)
+    uv_all, keep_rows = [], []
+    n_tiles = 0
+    for y0 in range(0, max(height - overlap, 1), step):
+        for x0 in range(0, max(width - overlap, 1), step):
+            w, h = min(tile_px, width - x0), min(tile_px, height - y0)
+            tile = read(x0, y0, w, h)
+            det = detect_canopies(tile, gsd_m, cfg)
+            n_tiles += 1
+            if not len(det):
+                continue
+            u, v = det.uv[:, 0] + x0, det.uv[:, 1] + y0
+            half = overlap / 2.0
+            lo_x = x0 + (half if x0 > 0 else -np.inf)
+            lo_y = y0 + (half if y0 > 0 else -np.inf)
+            hi_x = x0 + w - (half if x0 + w < width else -np.inf)
+            hi_y = y0 + h - (half if y0 + h < height else -np.inf)
+            core = (u >= lo_x) & (u < hi_x) & (v >= lo_y) & (v < hi_y)
+            # a crown cut by a tile edge that is not the image edge is found whole next door
+            inner_cut = det.partial & ~_touches_image_edge(det, x0, y0, width, height, cfg)
+            sel = core & ~inner_cut
+            uv_all.append(np.column_stack([u[sel], v[sel]]))
+            keep_rows.append(det.where(sel))
+    if not keep_rows:
+        return np.zeros((0, 2)), Detections.empty()
+    d = keep_rows[0] if len(keep_rows) == 1 else _concat(keep_rows)
+    return np.concatenate(uv_all), d
+
+
+def _touches_image_edge(
+    det: Detections, x0: int, y0: int, width: int, height: int, cfg
+) -> np.ndarray:
+    m = cfg.edge_margin_px + 1
+    bx, by = det.bbox[:, 0] + x0, det.bbox[:, 1] + y0
+    return (
+        (bx <= m)
+        | (by <= m)
+        | (bx + det.bbox[:, 2] >= width - m)
+        | (by + det.bbox[:, 3] >= height - m)
+    )
+
+
+def _concat(ds: list[Detections]) -> Detections:
+    return Detections(
+        *(
+            np.concatenate([getattr(d, f) for d in ds])
+            for f in (
+                "uv",
+                "area_px",
+                "radius_px",
+                "diameter_m",
+                "bbox",
+                "partial",
+                "score",
+                "circularity",
+                "solidity",
+            )
+        )
+    )
+
+
+def _result(p, width, height, gsd_m, det, st, lat, lon, crs=None) -> OrthoResult:
+    uv, d = det
+    cls = size_classes(d.diameter_m, st.survey.small_max_m, st.survey.young_max_m)
+    return OrthoResult(
+        str(p),
+        width,
+        height,
+        gsd_m,
+        lat is not None,
+        crs,
+        uv,
+        d.diameter_m,
+        cls,
+        d.score,
+        lat,
+        lon,
+        0,
+    )
+
+
+def overview(path: str | Path, max_px: int = 2048) -> tuple[np.ndarray, float]:
+    """A decimated BGR copy of an image (read decimated for GeoTIFFs: bounded memory) and its
+    scale relative to the full image."""
+    p = Path(path)
+    ds = _open_raster(p)
+    if ds is not None:
+        with ds:
+            scale = min(1.0, max_px / max(ds.width, ds.height))
+            shape = (3, max(1, int(ds.height * scale)), max(1, int(ds.width * scale)))
+            return _to_bgr8(ds.read([1, 2, 3], out_shape=shape), p), scale
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    scale = min(1.0, max_px / max(img.shape[:2]))
+    if scale < 1.0:
+        img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    return img, scale
+
+
+def write_outputs(
+    res: OrthoResult, out_dir: str | Path, overlay: tuple[np.ndarray, float] | None = None
+) -> list[Path]:
+    """trees.csv (and trees.geojson when georeferenced), written atomically; overlay.png from
+    an ``overview`` image."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    rows = []
+    for i in range(res.count):
+        lat = f"{res.lat[i]:.9f}" if res.lat is not None else ""
+        lon = f"{res.lon[i]:.9f}" if res.lon is not None else ""
+        rows.append(
+            [
+                i + 1,
+                lat,
+                lon,
+                round(float(res.diameter_m[i]), 3),
+                res.size_class[i],
+                1,
+                round(float(res.uv[i, 0]), 2),
+                round(float(res.uv[i, 1]), 2),
+                round(float(res.score[i]), 3),
+            ]
+        )
+    tmp = out / ".trees.csv.part"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(
+            ["id", "lat", "lon", "diameter_m", "size_class", "observations", "u", "v", "score"]
+        )
+        w.writerows(rows)
+    os.replace(tmp, out / "trees.csv")
+    written.append(out / "trees.csv")
+    if res.georeferenced:
+        feats = [
+            {
+                "type": "Feature",
+                "geometry": {
+                    "type": "Point",
+                    "coordinates": [round(float(res.lon[i]), 9), round(float(res.lat[i]), 9)],
+                },
+                "properties": {
+                    "id": i + 1,
+                    "diameter_m": round(float(res.diameter_m[i]), 3),
+                    "size_class": res.size_class[i],
+                    "observations": 1,
+                },
+            }
+            for i in range(res.count)
+        ]
+        tmp = out / ".trees.geojson.part"
+        tmp.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+        os.replace(tmp, out / "trees.geojson")
+        written.append(out / "trees.geojson")
+    if overlay is not None:
+        g, scale = overlay[0].copy(), overlay[1]
+        r = res.diameter_m / 2.0 / res.gsd_m * scale
+        for (u, v), ri in zip(res.uv * scale, r, strict=True):
+            cv2.circle(g, (int(round(u)), int(round(v))), max(2, int(round(ri))), (0, 0, 255), 2)
+        tmp = out / ".overlay.part.png"
+        cv2.imwrite(str(tmp), g)
+        os.replace(tmp, out / "overlay.png")
+        written.append(out / "overlay.png")
+    return written

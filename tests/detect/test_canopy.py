@@ -1,0 +1,133 @@
+import math
+
+import cv2
+import numpy as np
+import pytest
+from builders import read_csv, scene
+
+from fieldcount.config import DetectionConfig
+from fieldcount.detect import detect_canopies, size_classes
+from fieldcount.detect.score import score_frame
+
+GSD = 0.025
+
+
+def test_single_crowns_sizes_and_centres():
+    crowns = [(300, 300, 40), (700, 360, 60), (1000, 200, 25)]
+    det = detect_canopies(scene(crowns), GSD)
+    assert len(det) == 3 and not det.partial.any()
+    order = np.argsort(det.uv[:, 0])
+    for (u, v, r), i in zip(crowns, order, strict=True):
+        assert det.uv[i] == pytest.approx((u, v), abs=1.0)
+        assert det.diameter_m[i] == pytest.approx(2 * r * GSD, rel=0.06)
+
+
+def test_touching_crowns_are_separated():
+    crowns = [(400, 360, 60), (505, 360, 60), (610, 360, 60)]  # overlapping by 15 px
+    det = detect_canopies(scene(crowns), GSD)
+    assert len(det) == 3
+    np.testing.assert_allclose(np.sort(det.uv[:, 0]), [400, 505, 610], atol=6)
+    none = detect_canopies(scene(crowns), GSD, DetectionConfig(separation="none"))
+    assert len(none) <= 1  # one green band without separation
+
+
+def test_weeds_rejected_by_size_and_flatness():
+    weeds = [(200, 200, 8), (250, 500, 10), (900, 600, 16)]  # 0.4 m, 0.5 m, 0.8 m, flat
+    det = detect_canopies(scene([(640, 360, 50)], weeds=weeds), GSD)
+    assert len(det) == 1
+    off = detect_canopies(
+        scene([(640, 360, 50)], weeds=weeds), GSD, DetectionConfig(min_texture=0.0)
+    )
+    assert len(off) == 2  # the 0.8 m flat patch passes on size alone
+
+
+def test_crown_at_the_frame_edge_is_partial():
+    det = detect_canopies(scene([(30, 360, 60), (640, 360, 50)]), GSD)
+    assert len(det) == 2
+    edge = det.uv[:, 0] < 100
+    assert det.partial[edge].all() and not det.partial[~edge].any()
+
+
+def test_one_setting_works_at_any_height():
+    a = detect_canopies(scene([(640, 360, 60)]), 0.025)
+    b = detect_canopies(cv2.resize(scene([(640, 360, 60)]), (640, 360)), 0.05)  # twice the height
+    assert a.diameter_m[0] == pytest.approx(b.diameter_m[0], rel=0.05)
+
+
+@pytest.mark.parametrize(
+    "name,frame",
+    [
+        ("black", np.zeros((720, 1280, 3), np.uint8)),
+        ("overexposed", np.full((720, 1280, 3), 255, np.uint8)),
+        ("uniform green", np.full((720, 1280, 3), (40, 140, 50), np.uint8)),
+        ("bare soil", scene([])),
+    ],
+)
+def test_frames_without_trees_give_no_phantoms(name, frame):
+    assert len(detect_canopies(frame, GSD)) == 0
+
+
+def test_bad_input():
+    with pytest.raises(ValueError):
+        detect_canopies(np.zeros((100, 100), np.uint8), GSD)
+    with pytest.raises(ValueError):
+        detect_canopies(np.zeros((100, 100, 3), np.uint8), 0.0)
+
+
+def test_size_classes():
+    assert size_classes(np.array([0.9, 1.5, 2.0, 2.5, 3.1]), 1.5, 2.5).tolist() == [
+        "small",
+        "young",
+        "young",
+        "large",
+        "large",
+    ]
+
+
+def test_simulated_frames_against_truth(demo_flight):
+    from fieldcount.config import load_camera
+    from fieldcount.geo import Camera, body_to_enu, gsd_at_pixels
+
+    out, meta = demo_flight
+    cam = Camera.from_config(load_camera(out / "camera.toml"))
+    poses = {int(p["frame"]): p for p in read_csv(out / "poses.csv")}
+    truth_d = {r["id"]: float(r["diameter_m"]) for r in read_csv(out / "truth.csv")}
+    rows: dict[int, list] = {}
+    for r in read_csv(out / "frames_truth.csv"):
+        rows.setdefault(int(r["frame"]), []).append(r)
+    cap = cv2.VideoCapture(str(out / "flight.mp4"))
+    tp = fp = fn = 0
+    errs = []
+    k = 0
+    while True:
+        ok, f = cap.read()
+        if not ok:
+            break
+        if k % 15 == 0:
+            p = poses[k]
+            C = np.array([float(p[c]) for c in ("east_m", "north_m", "up_m")])
+            R = (
+                body_to_enu(
+                    *np.radians([float(p[c]) for c in ("roll_deg", "pitch_deg", "yaw_deg")])
+                )
+                @ cam.R_body_cam
+            )
+            det = detect_canopies(
+                f, float(p["gsd_m"]), gsd_at=lambda uv, C=C, R=R: gsd_at_pixels(uv, C, R, cam)
+            )
+            tr = rows.get(k, [])
+            s = score_frame(
+                det,
+                np.array([[float(r["u"]), float(r["v"])] for r in tr]).reshape(-1, 2),
+                np.array([float(r["radius_px"]) for r in tr]),
+                np.array([r["full"] == "1" for r in tr]),
+                np.array([truth_d[r["tree_id"]] for r in tr]),
+                image_size=(f.shape[1], f.shape[0]),
+            )
+            tp, fp, fn = tp + s.tp, fp + s.fp, fn + s.fn
+            errs.append(s.diameter_errors_m)
+        k += 1
+    assert tp > 100
+    assert tp / (tp + fp) >= 0.99 and tp / (tp + fn) >= 0.99
+    assert float(np.mean(np.abs(np.concatenate(errs)))) <= 0.1
+    assert math.isfinite(tp)

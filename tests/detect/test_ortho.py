@@ -1,0 +1,121 @@
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from builders import read_csv, scene
+from click.testing import CliRunner
+
+from fieldcount.cli import cli
+from fieldcount.config import load_settings, resource_path
+from fieldcount.detect.ortho import detect_image
+from fieldcount.errors import InputFileError, VideoError
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "oil_palm"
+
+
+def orchard_image(n_rows=6, n_per_row=14, spacing=90, r=32, seed=0):
+    crowns = [
+        (60 + j * spacing, 60 + i * spacing, r) for i in range(n_rows) for j in range(n_per_row)
+    ]
+    h = 60 * 2 + (n_rows - 1) * spacing
+    w = 60 * 2 + (n_per_row - 1) * spacing
+    return scene(crowns, size=(h, w), seed=seed), crowns
+
+
+def write_geotiff(path, img, epsg=32633, origin=(500000.0, 5000000.0), gsd=0.05):
+    import rasterio
+    from rasterio.transform import from_origin
+
+    rgb = img[..., ::-1].transpose(2, 0, 1)
+    kw = {}
+    if epsg is not None:
+        kw = {"crs": f"EPSG:{epsg}", "transform": from_origin(origin[0], origin[1], gsd, gsd)}
+    with rasterio.open(
+        path,
+        "w",
+        driver="GTiff",
+        width=img.shape[1],
+        height=img.shape[0],
+        count=3,
+        dtype="uint8",
+        **kw,
+    ) as ds:
+        ds.write(rgb)
+
+
+def test_geotiff_gives_wgs84_trees_and_tiles_add_no_doubles(tmp_path):
+    img, crowns = orchard_image()
+    p = tmp_path / "ortho.tif"
+    write_geotiff(p, img, gsd=0.05)
+    whole = detect_image(p, tile_px=4096)
+    tiled = detect_image(p, tile_px=300)  # seams through many crowns
+    assert whole.georeferenced and whole.count == len(crowns)
+    assert tiled.count == len(crowns)
+    assert whole.gsd_m == pytest.approx(0.05)
+    np.testing.assert_allclose(np.sort(tiled.uv[:, 0]), np.sort(whole.uv[:, 0]), atol=1.0)
+    assert np.all((whole.lat > 45.0) & (whole.lat < 45.2)) and np.all(
+        np.abs(whole.lon - 15.0) < 0.01
+    )
+    r = CliRunner().invoke(cli, ["detect", str(p), "--out", str(tmp_path / "out"), "--tile", "300"])
+    assert r.exit_code == 0, r.output
+    gj = json.loads((tmp_path / "out" / "trees.geojson").read_text())
+    assert len(gj["features"]) == len(crowns) and "crs" not in gj
+    assert (tmp_path / "out" / "overlay.png").exists()
+    assert len(read_csv(tmp_path / "out" / "trees.csv")) == len(crowns)
+
+
+def test_plain_image_needs_gsd_and_gives_pixels(tmp_path):
+    img, crowns = orchard_image(2, 4)
+    p = tmp_path / "plain.png"
+    cv2.imwrite(str(p), img)
+    with pytest.raises(VideoError, match="--gsd"):
+        detect_image(p)
+    res = detect_image(p, gsd_m=0.05)
+    assert res.count == len(crowns) and res.lat is None
+    assert np.median(res.diameter_m) == pytest.approx(2 * 32 * 0.05, rel=0.08)
+
+
+def test_geotiff_without_crs(tmp_path):
+    img, _ = orchard_image(2, 3)
+    p = tmp_path / "nocrs.tif"
+    write_geotiff(p, img, epsg=None)
+    with pytest.raises(VideoError, match="no CRS"):
+        detect_image(p)
+    assert detect_image(p, gsd_m=0.05).count == 6
+
+
+def test_bad_images(tmp_path):
+    grey = tmp_path / "grey.png"
+    cv2.imwrite(str(grey), np.zeros((50, 50), np.uint8))
+    with pytest.raises(VideoError, match="one-channel"):
+        detect_image(grey, gsd_m=0.05)
+    junk = tmp_path / "junk.jpg"
+    junk.write_bytes(b"not an image at all")
+    with pytest.raises(VideoError, match="not an image"):
+        detect_image(junk, gsd_m=0.05)
+    with pytest.raises(InputFileError):
+        detect_image(tmp_path / "none.png", gsd_m=0.05)
+    r = CliRunner().invoke(cli, ["detect", str(junk), "--out", str(tmp_path / "o"), "--gsd", "0.1"])
+    assert r.exit_code == 1 and r.output.count("\n") == 1
+
+
+def test_real_oil_palm_tiles():
+    """Closed canopy, false colour: blob mode finds most palms (regression guard; the full
+    51-tile figure is in docs/detection.md)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from bench_palm import match_boxes
+
+    coco = json.loads((DATA / "_annotations.coco.json").read_text())
+    st = load_settings(resource_path("configs", "oil_palm.toml"))
+    TP = FP = FN = 0
+    for im in coco["images"]:
+        res = detect_image(DATA / im["file_name"], settings=st, gsd_m=0.2)
+        boxes = np.array([a["bbox"] for a in coco["annotations"] if a["image_id"] == im["id"]])
+        tp, fp, fn = match_boxes(res.uv, boxes)
+        TP, FP, FN = TP + tp, FP + fp, FN + fn
+    p, r = TP / (TP + FP), TP / (TP + FN)
+    assert 2 * p * r / (p + r) >= 0.8
