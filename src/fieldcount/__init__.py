@@ -16,6 +16,7 @@ from .config import (
     load_camera,
     load_settings,
 )
+from .detect import Detections, detect_canopies
 from .errors import (
     ConfigError,
     EvaluationError,
@@ -39,6 +40,7 @@ __all__ = [
     "CameraConfig",
     "ConfigError",
     "DetectionConfig",
+    "Detections",
     "Evaluation",
     "EvaluationError",
     "FieldcountError",
@@ -61,6 +63,7 @@ __all__ = [
     "Trajectory",
     "TreeScores",
     "VideoError",
+    "detect_canopies",
     "evaluate",
     "load_camera",
     "load_scenario",
