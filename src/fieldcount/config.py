@@ -18,7 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, TypeVar
 
-from .errors import ConfigError, InputFileError
+from .errors import ConfigError
+from .inputs import read_input_bytes
 
 __all__ = [
     "setting",
@@ -240,15 +241,9 @@ def _is_required(f: dataclasses.Field[Any]) -> bool:
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file; a missing file or bad syntax is one line naming the file."""
     p = Path(path)
+    data = read_input_bytes(p, "a TOML file")
     try:
-        with p.open("rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise InputFileError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{p}: is a directory, expected a TOML file") from None
-    except OSError as exc:
-        raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
+        return tomllib.loads(data.decode("utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{p}: not valid TOML ({exc})") from None
     except UnicodeDecodeError:
@@ -405,6 +400,9 @@ class TrackingConfig(Validated):
     motion: Literal["telemetry", "image", "both", "none"] = "both"
     process_noise_px: float = setting(2.0, lo=0.0, hi=1000.0, doc="white-noise accel, px/s^2")
     measurement_sigma_px: float = setting(1.5, lo=0.01, hi=1000.0)
+    motion_sigma_px: float = setting(
+        3.0, lo=0.0, hi=1000.0, doc="error of the camera-motion warp per frame, px"
+    )
     gate: Literal["mahalanobis", "metric"] = "mahalanobis"
     gate_chi2: float = setting(13.8, lo=0.1, hi=1000.0, doc="2-dof chi-square gate")
     gate_px: float = setting(40.0, lo=0.5, hi=5000.0, doc="for gate = 'metric'")

@@ -187,7 +187,11 @@ class Camera:
         yd = (uv[:, 1] - self.cy) / self.fy
         if not any(self.dist):
             return np.stack([xd, yd], 1)
-        x, y = xd.copy(), yd.copy()
+        # start from the radial part inverted once (x = x_d / radial(x_d)): one Newton step saved
+        k1, k2 = (list(self.dist) + [0.0, 0.0])[:2]
+        r2 = xd * xd + yd * yd
+        rad0 = 1.0 + r2 * (k1 + r2 * k2)
+        x, y = xd / rad0, yd / rad0
         with np.errstate(all="ignore"):
             for _ in range(30):
                 fx_, fy_, a, b, c, d = self._distort_jac(x, y)

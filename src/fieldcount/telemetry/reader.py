@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import InputFileError, TelemetryError
+from ..errors import TelemetryError
+from ..inputs import read_input_bytes
 from .trajectory import Trajectory
 
 __all__ = ["detect_log_kind", "read_log"]
@@ -15,15 +16,7 @@ _ULOG_MAGIC = b"ULog\x01\x12\x35"
 def detect_log_kind(path: str | Path) -> str:
     """'tlog', 'dataflash' or 'ulog' from the first bytes (the extension is only a hint)."""
     p = Path(path)
-    try:
-        with open(p, "rb") as fh:
-            head = fh.read(64)
-    except FileNotFoundError:
-        raise InputFileError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{p}: is a directory, expected a flight log") from None
-    except OSError as exc:
-        raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
+    head = read_input_bytes(p, "a flight log", limit=64)
     if not head:
         raise TelemetryError(f"{p}: empty file, expected a flight log (.tlog, .bin, .ulg)")
     if head.startswith(_ULOG_MAGIC):

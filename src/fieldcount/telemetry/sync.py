@@ -20,6 +20,7 @@ import numpy as np
 from ..errors import SyncError
 from ..geo.camera import Camera
 from ..timeutil import format_utc, parse_utc
+from ..track.motion import image_similarity, similarity_motion
 from ..video.source import VideoFile
 from .trajectory import Trajectory
 
@@ -97,23 +98,10 @@ def measure_image_motion(
             g = cv2.resize(g, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         if prev is not None:
             val = (np.nan, np.nan, np.nan)
-            p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
-            if p0 is not None and len(p0) >= 8:
-                p1, st, _ = cv2.calcOpticalFlowPyrLK(
-                    prev, g, p0, None, winSize=(21, 21), maxLevel=3
-                )
-                good = st.ravel() == 1
-                if good.sum() >= 8:
-                    M, inl = cv2.estimateAffinePartial2D(
-                        p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=1.0
-                    )
-                    if M is not None and inl is not None and inl.sum() >= 8:
-                        c2 = M @ np.array([cx, cy, 1.0])
-                        val = (
-                            (c2[0] - cx) / scale,
-                            (c2[1] - cy) / scale,
-                            math.atan2(M[1, 0], M[0, 0]),
-                        )
+            M = image_similarity(prev, g, min_points=8)
+            if M is not None:
+                dx, dy, th = similarity_motion(M, cx, cy)
+                val = (dx / scale, dy / scale, th)
             ts.append(t_s - 1.0 / info.fps)
             du.append(val[0])
             dv.append(val[1])

@@ -21,8 +21,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 from pymavlink.generator import mavcrc
 from scipy.spatial.transform import Rotation
 
-from ..errors import InputFileError, TelemetryError
+from ..errors import TelemetryError
 from ..geo.frames import LocalFrame
+from ..inputs import read_input_bytes
 from .clock import min_latency_offset, robust_offset, split_boots
 from .trajectory import ClockReport, Trajectory, quat_enu_from_ned_euler, quat_enu_from_ned_quat
 
@@ -116,17 +117,6 @@ class TlogScan:
         return t if t is not None and len(t) else None
 
 
-def _read(p: Path) -> bytes:
-    try:
-        return p.read_bytes()
-    except FileNotFoundError:
-        raise InputFileError(f"{p}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{p}: is a directory, expected a .tlog file") from None
-    except OSError as exc:
-        raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
-
-
 def _resync(data: bytes, start: int, last_ts: int | None) -> int:
     """The next position where a plausible record starts (magic byte, sane time)."""
     n = len(data)
@@ -148,7 +138,7 @@ def _resync(data: bytes, start: int, last_ts: int | None) -> int:
 def scan_tlog(path: str | Path) -> TlogScan:
     """Frame every record of a .tlog and decode the wanted messages (see module doc)."""
     p = Path(path)
-    data = _read(p)
+    data = read_input_bytes(p, "a .tlog file")
     if not data:
         raise TelemetryError(f"{p}: empty file, expected a MAVLink .tlog")
     scan = TlogScan(str(p))

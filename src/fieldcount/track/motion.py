@@ -1,0 +1,62 @@
+"""Camera motion between consecutive frames, as a homography from the previous image to this one.
+
+- From telemetry: trees lie on the ground plane, so the image-to-image map is the composition of
+  the two frames' ground-to-image homographies, G_k G_{k-1}^-1 (exact for flat ground and an
+  undistorted camera; near the principal point distortion changes it by well under a pixel for
+  survey lenses).
+- From the images: Shi-Tomasi corners tracked by pyramidal Lucas-Kanade, a RANSAC similarity
+  (rotation, scale, shift); ``None`` where too few points agree.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from ..geo.camera import Camera, ground_to_pixel_homography
+
+__all__ = ["telemetry_warp", "image_similarity", "image_warp", "similarity_motion"]
+
+
+def telemetry_warp(C0, R0, C1, R1, camera: Camera, ground_z: float = 0.0) -> np.ndarray:
+    G0 = ground_to_pixel_homography(C0, R0, camera, ground_z)
+    G1 = ground_to_pixel_homography(C1, R1, camera, ground_z)
+    W = G1 @ np.linalg.inv(G0)
+    return W / W[2, 2]
+
+
+def image_similarity(prev: np.ndarray, cur: np.ndarray, min_points: int = 12) -> np.ndarray | None:
+    """2x3 similarity mapping ``prev`` to ``cur`` (greyscale images of one size), or None."""
+    p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
+    if p0 is None or len(p0) < min_points:
+        return None
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, winSize=(21, 21), maxLevel=3)
+    good = st.ravel() == 1
+    if good.sum() < min_points:
+        return None
+    M, inl = cv2.estimateAffinePartial2D(
+        p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=1.0
+    )
+    if M is None or inl is None or inl.sum() < min_points:
+        return None
+    return M
+
+
+def image_warp(prev: np.ndarray, cur: np.ndarray, scale: float) -> np.ndarray | None:
+    """Full-resolution 3x3 warp from a similarity measured on images scaled by ``scale``."""
+    M = image_similarity(prev, cur)
+    if M is None:
+        return None
+    S = np.diag([scale, scale, 1.0])
+    # pixel centres: x_small = s (x + 0.5) - 0.5
+    S[0, 2] = S[1, 2] = 0.5 * scale - 0.5
+    W = np.linalg.inv(S) @ np.vstack([M, [0.0, 0.0, 1.0]]) @ S
+    return W
+
+
+def similarity_motion(M: np.ndarray, cx: float, cy: float) -> tuple[float, float, float]:
+    """Shift of the point (cx, cy) and rotation (rad) of a 2x3 similarity."""
+    c2 = M @ np.array([cx, cy, 1.0])
+    return float(c2[0] - cx), float(c2[1] - cy), math.atan2(M[1, 0], M[0, 0])

@@ -1,0 +1,42 @@
+"""Detection and tracking over a whole simulated video, with its outputs and scores."""
+
+import dataclasses
+
+import numpy as np
+from builders import read_csv
+
+from fieldcount.config import Settings, load_camera
+from fieldcount.geo import Camera
+from fieldcount.telemetry import read_log
+from fieldcount.track.video import track_video, write_track_summary_csv, write_tracks_csv
+
+
+def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
+    out, meta = tiny_flight
+    traj = read_log(out / "flight.tlog")
+    cam = Camera.from_config(load_camera(out / "camera.toml"))
+    st = Settings()
+    st = dataclasses.replace(st, tracking=dataclasses.replace(st.tracking, motion="telemetry"))
+    tv = track_video(str(out / "flight.mp4"), traj, cam, meta["video"]["start_unix_s"], st)
+    assert tv.frames_processed == meta["video"]["frames"] and tv.skipped["no_pose"] == 0
+    n = write_tracks_csv(tv, tmp_path / "tracks.csv")
+    write_track_summary_csv(tv, tmp_path / "track_summary.csv")
+    rows = read_csv(tmp_path / "tracks.csv")
+    assert n == len(rows) > 0
+    assert list(rows[0])[:8] == ["frame", "time_utc", "track_id", "tree_id", "u", "v", "lat", "lon"]
+    assert not list(tmp_path.glob(".*.part"))
+    summ = read_csv(tmp_path / "track_summary.csv")
+    assert sum(r["confirmed"] == "1" for r in summ) == len(tv.confirmed)
+    # one pass, straight: each truth tree that is fully seen gets exactly one confirmed track
+    truth = read_csv(out / "truth.csv")
+    seen = sum(int(t["frames_full"]) >= st.tracking.min_hits for t in truth)
+    assert abs(len(tv.confirmed) - seen) <= 1
+    # every observation is geotagged near a truth tree (RTK demo, flat ground)
+    fr = traj.frame
+    obs = fr.to_enu(
+        np.array([float(r["lat"]) for r in rows]), np.array([float(r["lon"]) for r in rows])
+    )
+    trees = np.array([[float(t["east_m"]), float(t["north_m"])] for t in truth])
+    full = np.array([r["partial"] == "0" for r in rows])
+    d = np.min(np.linalg.norm(obs[full, None, :2] - trees[None], axis=2), axis=1)
+    assert np.median(d) < 0.1 and np.percentile(d, 95) < 0.3
