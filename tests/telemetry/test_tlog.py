@@ -31,7 +31,9 @@ def test_poses_match_the_true_poses(tiny_flight):
     assert np.abs(ps.height_m - true[:, 2]).max() < 0.3
 
 
-def test_attitude_matches_within_005_deg_beyond_the_simulated_bias(tiny_flight):
+def test_attitude_matches_within_005_deg_of_the_simulated_report(tiny_flight):
+    """The reader and slerp reproduce what the simulated autopilot reported (true attitude with
+    its bias and noise, without the airframe vibration no log carries) to within 0.05 deg."""
     from builders import tiny_scenario
 
     from fieldcount.sim import prepare
@@ -41,18 +43,16 @@ def test_attitude_matches_within_005_deg_beyond_the_simulated_bias(tiny_flight):
     tr = read_log(out / "flight.tlog")
     t_boot = fl.frame_t_boot_s
     ps = tr.poses_at(fl.boot_utc + t_boot)
-    st_ = fl.truth.at(t_boot)
-    vib = np.stack(
-        [np.interp(t_boot, fl.truth.t_boot_s, fl.truth.vibration_rad[:, i]) for i in (0, 1)], 1
-    )
-    b = fl.reported.attitude_bias_rad
-    R_expect = body_to_enu(
-        st_["roll_rad"] - vib[:, 0] + b[0],
-        st_["pitch_rad"] - vib[:, 1] + b[1],
-        st_["yaw_rad"] + b[2],
-    )
+    rep = fl.reported.at(t_boot)
+    R_expect = body_to_enu(rep["roll_rad"], rep["pitch_rad"], rep["yaw_rad"])
     ang = (Rotation.from_matrix(R_expect).inv() * Rotation.from_matrix(ps.R_enu_body)).magnitude()
     assert math.degrees(np.sqrt(np.mean(ang**2))) < 0.05
+    # and the report differs from the truth by the simulated bias, noise and vibration only
+    st_ = fl.truth.at(t_boot)
+    R_true = body_to_enu(st_["roll_rad"], st_["pitch_rad"], st_["yaw_rad"])
+    err = (Rotation.from_matrix(R_true).inv() * Rotation.from_matrix(ps.R_enu_body)).magnitude()
+    budget = np.radians(np.linalg.norm(fl.reported.attitude_bias_rad) * 180 / np.pi + 0.3)
+    assert np.percentile(err, 95) < budget
 
 
 def test_system_time_sync_is_precise_and_receive_time_is_not(tiny_flight, tmp_path):

@@ -294,11 +294,14 @@ def report(truth: TrueStates, cfg: GnssConfig, rng: np.random.Generator) -> Repo
     step_h = cfg.drift_m / math.sqrt(2.0) * math.sqrt(dt / 100.0)
     step_v = cfg.alt_drift_m * math.sqrt(dt / 100.0)
     walk = np.cumsum(rng.normal(0.0, 1.0, (n, 3)) * np.array([step_h, step_h, step_v]), axis=0)
-    noise = gaussian_filter1d(rng.normal(0.0, 1.0, (n, 3)), sigma=0.05 * STATE_HZ, axis=0)
+    # the autopilot's position is an EKF output: its noise is smooth from frame to frame
+    # (correlated over about a second), not white; the magnitude is the scenario's noise_m
+    noise = gaussian_filter1d(rng.normal(0.0, 1.0, (n, 3)), sigma=1.0 * STATE_HZ, axis=0)
     noise *= cfg.noise_m / max(noise.std(), 1e-12)
     err = walk + noise
     bias = np.radians(cfg.attitude_bias_deg) * rng.normal(0.0, 1.0, 3)
-    att_noise = np.radians(cfg.attitude_noise_deg) * rng.normal(0.0, 1.0, (n, 3))
+    att_noise = gaussian_filter1d(rng.normal(0.0, 1.0, (n, 3)), sigma=0.05 * STATE_HZ, axis=0)
+    att_noise *= np.radians(cfg.attitude_noise_deg) / max(float(att_noise.std()), 1e-12)
     vib = truth.vibration_rad if truth.vibration_rad is not None else np.zeros((n, 2))
     vel_noise = gaussian_filter1d(rng.normal(0.0, 0.05, (n, 3)), sigma=0.05 * STATE_HZ, axis=0)
     return ReportedStates(

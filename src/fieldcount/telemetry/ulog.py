@@ -27,6 +27,53 @@ _TOPICS = [
 ]  # fmt: skip
 
 
+def _parse_child(path: str, conn) -> None:
+    try:
+        from pyulog import ULog
+
+        ulog = ULog(path, _TOPICS)
+        topics: dict[str, dict[str, np.ndarray]] = {}
+        for d in ulog.data_list:
+            if d.name not in topics or d.multi_id == 0:
+                topics[d.name] = d.data
+        drop = (len(ulog.dropouts), sum(x.duration for x in ulog.dropouts))
+        conn.send(("ok", topics, drop))
+    except BaseException as exc:  # reported to the parent as a TelemetryError
+        conn.send(("error", f"{type(exc).__name__}: {exc}", None))
+    finally:
+        conn.close()
+
+
+def _parse(p: Path) -> tuple[dict[str, dict[str, np.ndarray]], tuple[int, int]]:
+    """Parse with pyulog in a forked child under a time limit: on some damaged files pyulog's
+    definition parser never returns, and a flight log must never hang processing."""
+    import multiprocessing as mp
+
+    limit_s = 20.0 + 2.0 * p.stat().st_size / 1e6
+    ctx = mp.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_parse_child, args=(str(p), send), daemon=True)
+    proc.start()
+    send.close()
+    try:
+        if not recv.poll(limit_s):
+            raise TelemetryError(
+                f"{p}: ULog parsing did not finish in {limit_s:.0f} s: the file's definitions "
+                "section looks damaged"
+            )
+        try:
+            status, payload, drop = recv.recv()
+        except EOFError:
+            raise TelemetryError(f"{p}: the ULog parser stopped on a damaged file") from None
+    finally:
+        if proc.is_alive():
+            proc.kill()
+        proc.join(1.0)
+    if status != "ok":
+        raise TelemetryError(f"{p}: not a readable ULog file ({payload})")
+    return payload, drop
+
+
 def read_ulog(path: str | Path) -> Trajectory:
     p = Path(path)
     try:
@@ -37,22 +84,11 @@ def read_ulog(path: str | Path) -> Trajectory:
         ) from None
     if not p.exists():
         raise InputFileError(f"{p}: no such file")
-    try:
-        ulog = ULog(str(p), _TOPICS)
-    except Exception as exc:  # pyulog raises assorted errors on damaged files
-        raise TelemetryError(
-            f"{p}: not a readable ULog file ({type(exc).__name__}: {exc})"
-        ) from None
-    topics: dict[str, dict[str, np.ndarray]] = {}
-    for d in ulog.data_list:
-        if d.name not in topics or d.multi_id == 0:
-            topics[d.name] = d.data
+    del ULog  # imported only to check that the extra is installed; parsed in a child
+    topics, dropouts = _parse(p)
     warn: list[str] = []
-    if ulog.dropouts:
-        warn.append(
-            f"{p}: {len(ulog.dropouts)} logging dropout(s), "
-            f"{sum(x.duration for x in ulog.dropouts)} ms in all"
-        )
+    if dropouts[0]:
+        warn.append(f"{p}: {dropouts[0]} logging dropout(s), {dropouts[1]} ms in all")
 
     gps = topics.get("vehicle_gps_position") or topics.get("sensor_gps")
     if gps is None:
@@ -138,6 +174,6 @@ def read_ulog(path: str | Path) -> Trajectory:
         t_events=np.array(ev_t, float)[eo],
         event_kinds=np.array(ev_k, dtype=object)[eo],
         message_counts={k: len(v["timestamp"]) for k, v in topics.items()},
-        skipped={"dropouts": len(ulog.dropouts)},
+        skipped={"dropouts": dropouts[0]},
         warnings=tuple(warn),
     )
