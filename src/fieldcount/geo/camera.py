@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
+from scipy.ndimage import map_coordinates
 
 from ..config import CameraConfig
 from ..errors import GeometryError
@@ -175,37 +176,83 @@ class Camera:
         j22 = rad + 2 * y * y * drad + 6 * p1 * y + 2 * p2 * x
         return xd, yd, j11, cross, cross, j22
 
+    def _distort_xy(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distorted coordinates only (the cheap half of :meth:`_distort_jac`)."""
+        k1, k2, p1, p2, k3, k4, k5, k6 = (list(self.dist) + [0.0] * 8)[:8]
+        xy = x * y
+        r2 = x * x + y * y
+        rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        if k4 or k5 or k6:
+            rad = rad / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+        return (
+            x * rad + 2 * p1 * xy + p2 * (r2 + 2 * x * x),
+            y * rad + p1 * (r2 + 2 * y * y) + 2 * p2 * xy,
+        )
+
+    def _newton(self, xd: np.ndarray, yd: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Solve distort(x, y) = (xd, yd) by Newton's method from (x, y), to 1e-10 (about 1e-7
+        px); NaN where the model folds back (Jacobian not positive) or does not converge."""
+        with np.errstate(all="ignore"):
+            for _ in range(30):
+                fx_, fy_, a, b, c, d = self._distort_jac(x, y)
+                det = a * d - b * c
+                ex, ey = fx_ - xd, fy_ - yd
+                x = x - (d * ex - b * ey) / det
+                y = y - (-c * ex + a * ey) / det
+                gx_, gy_ = self._distort_xy(x, y)  # the residual at the new point
+                err = np.abs(gx_ - xd) + np.abs(gy_ - yd)
+                if np.nanmax(err, initial=0.0) < 1e-10:
+                    break
+            bad = ~(err < 1e-8) | ~(det > 0)
+        x[bad] = np.nan
+        y[bad] = np.nan
+        return np.stack([x, y], 1)
+
     def normalise(self, uv: np.ndarray) -> np.ndarray:
         """Pixels (N, 2) to normalised undistorted coordinates (N, 2).
 
         Undistortion solves distort(x) = x_d by Newton's method with the model's analytic
-        Jacobian (vectorised, to 1e-13); where the model folds back (Jacobian not positive)
-        or does not converge, the result is NaN rather than a wrong root.
+        Jacobian (vectorised, to 1e-10 in normalised units, ~1e-7 px), starting from a
+        per-camera table of solutions on a 16-pixel grid (one step finishes it); where the
+        model folds back or does not converge the result is NaN rather than a wrong root.
         """
         uv = np.asarray(uv, float).reshape(-1, 2)
         xd = (uv[:, 0] - self.cx) / self.fx
         yd = (uv[:, 1] - self.cy) / self.fy
         if not any(self.dist):
             return np.stack([xd, yd], 1)
-        # start from the radial part inverted once (x = x_d / radial(x_d)): one Newton step saved
+        lut = self._lut()
+        if lut is None:
+            k1, k2 = (list(self.dist) + [0.0, 0.0])[:2]
+            r2 = xd * xd + yd * yd
+            rad0 = 1.0 + r2 * (k1 + r2 * k2)
+            x0, y0 = xd / rad0, yd / rad0
+        else:
+            step, gx, gy = lut
+            rc = [uv[:, 1] / step, uv[:, 0] / step]
+            x0 = map_coordinates(gx, rc, order=1, mode="nearest")
+            y0 = map_coordinates(gy, rc, order=1, mode="nearest")
+        return self._newton(xd, yd, x0, y0)
+
+    def _lut(self):
+        """(step, x grid, y grid) of undistorted coordinates over the image, built once."""
+        cached = self.__dict__.get("_lut_cache")
+        if cached is not None:
+            return cached if cached != () else None
+        step = 16.0
+        us = np.arange(0.0, self.width + step, step)
+        vs = np.arange(0.0, self.height + step, step)
+        U, V = np.meshgrid(us, vs)
+        xd, yd = (U.ravel() - self.cx) / self.fx, (V.ravel() - self.cy) / self.fy
         k1, k2 = (list(self.dist) + [0.0, 0.0])[:2]
-        r2 = xd * xd + yd * yd
-        rad0 = 1.0 + r2 * (k1 + r2 * k2)
-        x, y = xd / rad0, yd / rad0
-        with np.errstate(all="ignore"):
-            for _ in range(30):
-                fx_, fy_, a, b, c, d = self._distort_jac(x, y)
-                ex, ey = fx_ - xd, fy_ - yd
-                err = np.abs(ex) + np.abs(ey)
-                det = a * d - b * c
-                if np.nanmax(err, initial=0.0) < 1e-13:
-                    break  # the last evaluation is at the solution: reuse it below
-                x = x - (d * ex - b * ey) / det
-                y = y - (-c * ex + a * ey) / det
-            bad = ~(err < 1e-9) | ~(det > 0)
-        x[bad] = np.nan
-        y[bad] = np.nan
-        return np.stack([x, y], 1)
+        rad0 = 1.0 + (xd * xd + yd * yd) * (k1 + (xd * xd + yd * yd) * k2)
+        sol = self._newton(xd, yd, xd / rad0, yd / rad0)
+        if not np.isfinite(sol).all():
+            object.__setattr__(self, "_lut_cache", ())  # the model folds back: no table
+            return None
+        lut = (step, sol[:, 0].reshape(U.shape), sol[:, 1].reshape(U.shape))
+        object.__setattr__(self, "_lut_cache", lut)
+        return lut
 
 
 def world_to_camera(points_enu: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> np.ndarray:
