@@ -30,6 +30,7 @@ from .errors import (
 )
 from .evaluate import Evaluation, TrackScores, TreeScores, evaluate, score_tracks, score_trees
 from .geo import Camera, LocalFrame
+from .pipeline import FlightResult, process_flight
 from .sim import Scenario, load_scenario, simulate
 from .telemetry import Poses, Trajectory, read_log
 from .telemetry.sync import SyncResult, resolve_sync
@@ -44,6 +45,7 @@ __all__ = [
     "Evaluation",
     "EvaluationError",
     "FieldcountError",
+    "FlightResult",
     "GeolocationConfig",
     "GeometryError",
     "InputFileError",
@@ -68,6 +70,7 @@ __all__ = [
     "load_camera",
     "load_scenario",
     "load_settings",
+    "process_flight",
     "read_log",
     "resolve_sync",
     "score_tracks",

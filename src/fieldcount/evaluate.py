@@ -8,6 +8,9 @@ rewarded and an output tree matched to it is not a false positive.
 
 Tracks: MOTA, IDF1 and ID switches from ``tracks.csv`` against ``frames_truth.csv`` with
 motmetrics, a hypothesis matching a truth tree within ``gate_fraction`` of its canopy radius.
+The hypothesis identity is ``tree_id`` (the surveyed tree, passes merged) when the file has it;
+with ``full``/``partial`` columns only full canopies are scored (cut crowns have offset
+centroids).
 """
 
 from __future__ import annotations
@@ -397,14 +400,21 @@ def evaluate(
     if tr_path.exists() and ft_path.exists():
         th = read_table(tr_path, ("frame", "track_id", "u", "v"))
         ft = read_table(ft_path, ("frame", "tree_id", "u", "v", "radius_px"))
+        # identity over the whole flight is the surveyed tree (passes merged) where given
+        hyp_col = "tree_id" if "tree_id" in th else "track_id"
+        t_keep = np.ones(len(ft["frame"]), bool)
+        h_keep = np.ones(len(th["frame"]), bool)
+        if "full" in ft and "partial" in th:  # crowns cut by the frame edge: offset centroids
+            t_keep = _floats(ft_path, ft, "full") > 0
+            h_keep = _floats(tr_path, th, "partial") == 0
         tracks = score_tracks(
-            _floats(ft_path, ft, "frame").astype(int),
-            _floats(ft_path, ft, "tree_id").astype(int),
-            np.column_stack([_floats(ft_path, ft, "u"), _floats(ft_path, ft, "v")]),
-            _floats(ft_path, ft, "radius_px"),
-            _floats(tr_path, th, "frame").astype(int),
-            _floats(tr_path, th, "track_id").astype(int),
-            np.column_stack([_floats(tr_path, th, "u"), _floats(tr_path, th, "v")]),
+            _floats(ft_path, ft, "frame").astype(int)[t_keep],
+            _floats(ft_path, ft, "tree_id").astype(int)[t_keep],
+            np.column_stack([_floats(ft_path, ft, "u"), _floats(ft_path, ft, "v")])[t_keep],
+            _floats(ft_path, ft, "radius_px")[t_keep],
+            _floats(tr_path, th, "frame").astype(int)[h_keep],
+            _floats(tr_path, th, hyp_col).astype(int)[h_keep],
+            np.column_stack([_floats(tr_path, th, "u"), _floats(tr_path, th, "v")])[h_keep],
             gate_fraction=gate_fraction,
         )
     elif not tr_path.exists():

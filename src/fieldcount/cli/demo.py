@@ -1,8 +1,9 @@
 """``fieldcount demo``: the main job on the embedded default flight.
 
-Simulates the shipped ``demo`` scenario into the output folder (unless an identical simulation
-is already there) and prints what was simulated. Processing and scoring join it with the
-post-flight pipeline.
+Simulates the shipped ``demo`` scenario into ``OUT/flight`` (unless an identical simulation is
+already there), processes it like a real flight into ``OUT/results`` (``fieldcount process``
+with the simulated video start), scores the result against the truth and prints the count and
+the score.
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ def _is_current(out: Path, scenario_toml: str) -> bool:
 @click.option("--quiet", is_flag=True, help="No progress bars.")
 def demo_cmd(out_dir: str, scenario: str, quiet: bool) -> None:
     """Simulate the demo flight if it is not there, process it, print the count and score."""
+    # simulate -> process -> evaluate
     from ..sim import load_scenario, scenario_path, simulate
 
     path = scenario_path(scenario)
@@ -62,8 +64,25 @@ def demo_cmd(out_dir: str, scenario: str, quiet: bool) -> None:
         f"tlog link latency median {tl['link_latency_s']['median']:.2f} s, "
         f"max {tl['link_latency_s']['max']:.2f} s"
     )
-    # The post-flight pipeline (issue 7) is not built yet: there is no count to score.
+    from ..evaluate import evaluate
+    from ..pipeline import process_flight
+
+    results = out / "results"
+    with frame_progress("process", quiet) as progress:
+        res = process_flight(
+            flight_dir / "flight.mp4",
+            flight_dir / "flight.tlog",
+            flight_dir / "camera.toml",
+            results,
+            video_start=meta["video"]["start_utc"],
+            progress=progress,
+        )
+    ev = evaluate(results, flight_dir)
+    c = res.summary["counts"]
+    classes = ", ".join(f"{k} {v}" for k, v in c["size_classes"].items())
+    frames = res.summary["frames"]["processed"]
     click.echo(
-        "post-flight processing (fieldcount process) is not in this version yet, so there is "
-        f"no count to score; the flight, its .tlog and its truth are in {flight_dir}"
+        f"counted {c['trees']} trees ({classes}) in {frames} frames at "
+        f"{res.summary['timings']['fps']:.1f} fps -> {results}"
     )
+    click.echo(ev.table())

@@ -37,6 +37,10 @@ class TrackedVideo:
     diameter_m: list[float] = field(default_factory=list)
     ground_enu: list[tuple[float, float, float]] = field(default_factory=list)
     frame_of_reference: LocalFrame | None = None
+    frame_poses: list[tuple[int, float, np.ndarray, np.ndarray, float]] = field(
+        default_factory=list
+    )
+    camera: Camera | None = None
     tracks: dict[int, TrackSummary] = field(default_factory=dict)
     confirmed: list[TrackSummary] = field(default_factory=list)
     frames_total: int = 0
@@ -66,7 +70,7 @@ def track_video(
         else camera.scaled(info.width, info.height)
     )
     tracker = Tracker(st.tracking, (info.width, info.height), info.fps / stride)
-    out = TrackedVideo(frames_total=info.frame_count, frame_of_reference=traj.frame)
+    out = TrackedVideo(frames_total=info.frame_count, frame_of_reference=traj.frame, camera=cam)
     skipped = {"no_pose": 0, "no_ground": 0}
     t_det = t_trk = t_mot = 0.0
     prev_pose = None
@@ -129,6 +133,7 @@ def track_video(
             out.partial.append(bool(det.partial[i]))
             out.diameter_m.append(float(det.diameter_m[i]))
         out.frames_processed += 1
+        out.frame_poses.append((k, t_utc, C, R, ground_z))
         prev_pose = (C, R)
     out.tracks = tracker.summaries
     out.confirmed = tracker.confirmed()

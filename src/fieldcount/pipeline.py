@@ -1,0 +1,263 @@
+"""Post-flight processing: a video and its telemetry log in, the tree inventory out.
+
+``process_flight`` reads the log, puts the video on the vehicle clock, detects and tracks every
+frame with its pose (streamed: bounded memory), geotags every observation, builds the inventory
+(one tree per track, passes merged) and writes the outputs of DESIGN (so far: trees.csv,
+trees.geojson, tracks.csv, track_summary.csv, footprints.geojson, flight_path.geojson,
+summary.json). Every file is written under a temporary name and renamed into place.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import json
+import os
+import time
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ._version import __version__
+from .config import CameraConfig, Settings, load_camera
+from .errors import GeometryError, InputFileError
+from .geo.camera import Camera, footprint_polygon
+from .survey.trees import Inventory, build_inventory
+from .telemetry import Trajectory, read_log
+from .telemetry.sync import SyncResult, resolve_sync
+from .timeutil import format_utc
+from .track.video import TrackedVideo, track_video, write_track_summary_csv, write_tracks_csv
+from .video.source import probe_video
+
+__all__ = ["FlightResult", "process_flight"]
+
+
+@dataclass(frozen=True)
+class FlightResult:
+    out_dir: str
+    inventory: Inventory
+    tracked: TrackedVideo
+    sync: SyncResult
+    summary: dict
+
+
+def _atomic_text(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.part")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def _feature_collection(features: list[dict]) -> str:
+    return json.dumps({"type": "FeatureCollection", "features": features})
+
+
+def _write_trees(inv: Inventory, out: Path) -> None:
+    tmp = out / ".trees.csv.part"
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks"])
+        for i in range(inv.count):
+            d = inv.diameter_m[i]
+            w.writerow(
+                [
+                    i + 1,
+                    f"{inv.lat[i]:.9f}",
+                    f"{inv.lon[i]:.9f}",
+                    round(float(d), 3) if np.isfinite(d) else "",
+                    inv.size_class[i],
+                    int(inv.observations[i]),
+                    int(inv.tracks_per_tree[i]),
+                ]
+            )
+    os.replace(tmp, out / "trees.csv")
+    feats = [
+        {
+            "type": "Feature",
+            "geometry": {
+                "type": "Point",
+                "coordinates": [round(float(inv.lon[i]), 9), round(float(inv.lat[i]), 9)],
+            },
+            "properties": {
+                "id": i + 1,
+                "diameter_m": round(float(inv.diameter_m[i]), 3)
+                if np.isfinite(inv.diameter_m[i])
+                else None,
+                "size_class": inv.size_class[i],
+                "observations": int(inv.observations[i]),
+            },
+        }
+        for i in range(inv.count)
+    ]
+    _atomic_text(out / "trees.geojson", _feature_collection(feats))
+
+
+def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
+    """Footprints of every ``every``-th processed frame and the flight path; returns the area
+    covered (m^2, the union of all processed frames' footprints)."""
+    import shapely
+
+    fr = tv.frame_of_reference
+    polys, feats, path = [], [], []
+    for i, (k, t, C, R, gz) in enumerate(tv.frame_poses):
+        path.append(C)
+        try:
+            poly = footprint_polygon(C, R, tv.camera, gz, per_side=4)
+        except GeometryError:
+            continue
+        polys.append(poly)
+        if i % every == 0:
+            ring = np.asarray(poly.exterior.coords)
+            lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
+            feats.append(
+                {
+                    "type": "Feature",
+                    "geometry": {
+                        "type": "Polygon",
+                        "coordinates": [
+                            [
+                                [round(float(a), 9), round(float(b), 9)]
+                                for a, b in zip(lon, lat, strict=True)
+                            ]
+                        ],
+                    },
+                    "properties": {"frame": int(k), "time_utc": format_utc(t)},
+                }
+            )
+    _atomic_text(out / "footprints.geojson", _feature_collection(feats))
+    if path:
+        P = np.array(path)
+        lat, lon, alt = fr.to_geodetic(P)
+        line = {
+            "type": "Feature",
+            "geometry": {
+                "type": "LineString",
+                "coordinates": [
+                    [round(float(a), 9), round(float(b), 9), round(float(h), 2)]
+                    for a, b, h in zip(lon, lat, alt, strict=True)
+                ],
+            },
+            "properties": {"frames": len(P)},
+        }
+        _atomic_text(out / "flight_path.geojson", _feature_collection([line]))
+    return float(shapely.union_all(polys).area) if polys else 0.0
+
+
+def process_flight(
+    video: str | Path,
+    telemetry: str | Path | Trajectory,
+    camera: str | Path | CameraConfig,
+    out_dir: str | Path,
+    *,
+    settings: Settings | None = None,
+    video_start: str | None = None,
+    time_offset_s: float | None = None,
+    sync: str | None = None,
+    sysid: int | None = None,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> FlightResult:
+    """Process one flight into ``out_dir`` (see module doc)."""
+    t_all = time.perf_counter()
+    st = settings or Settings()
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputFileError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+    info = probe_video(video)
+    cam_cfg = camera if isinstance(camera, CameraConfig) else load_camera(camera)
+    cam = Camera.from_config(cam_cfg)
+    if (cam.width, cam.height) != (info.width, info.height):
+        cam = cam.scaled(info.width, info.height)
+    timings: dict[str, float] = {}
+    t = time.perf_counter()
+    log_warnings: list[str] = []
+    if isinstance(telemetry, Trajectory):
+        traj = telemetry
+    else:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            traj = read_log(telemetry, sysid=sysid)
+        log_warnings = [str(w.message) for w in caught]
+    timings["telemetry_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    sres = resolve_sync(
+        traj, str(video), cam, video_start=video_start, time_offset_s=time_offset_s, method=sync
+    )
+    timings["sync_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    tv = track_video(
+        str(video),
+        traj,
+        cam,
+        sres.video_start_utc,
+        st,
+        start=start,
+        stop=stop,
+        stride=stride,
+        progress=progress,
+    )
+    timings["frames_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    inv = build_inventory(tv, st.survey)
+    timings["survey_s"] = time.perf_counter() - t
+    t = time.perf_counter()
+    _write_trees(inv, out)
+    write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
+    write_track_summary_csv(tv, out / "track_summary.csv")
+    area_m2 = _write_footprints(tv, out, st.output.footprint_every)
+    timings["export_s"] = time.perf_counter() - t
+    timings["total_s"] = time.perf_counter() - t_all
+    classes = {c: int((inv.size_class == c).sum()) for c in ("small", "young", "large")}
+    summary = {
+        "fieldcount_version": __version__,
+        "counts": {
+            "trees": inv.count,
+            "size_classes": classes,
+            "tracks_confirmed": len(tv.confirmed),
+            "tracks_started": len(tv.tracks),
+        },
+        "area_covered_ha": area_m2 / 1e4,
+        "inputs": {
+            "video": str(video),
+            "frames": info.frame_count,
+            "fps": info.fps,
+            "size": [info.width, info.height],
+            "telemetry": traj.source,
+            "log_kind": traj.kind,
+            "sysid": traj.sysid,
+            "home": list(traj.home),
+        },
+        "sync": {
+            "video_start_utc": format_utc(sres.video_start_utc),
+            "method": sres.method,
+            "confidence": sres.confidence,
+            "detail": sres.describe(),
+        },
+        "frames": {
+            "processed": tv.frames_processed,
+            "skipped": tv.skipped,
+            "range": [start, stop],
+            "stride": stride,
+        },
+        "telemetry": {
+            "clock": traj.clock.method,
+            "skipped": traj.skipped,
+            "warnings": list(traj.warnings) + [w for w in log_warnings if w not in traj.warnings],
+        },
+        "survey": {"merge_radius_m": inv.merge_radius_m},
+        "settings": dataclasses.asdict(st),
+        "camera": dataclasses.asdict(cam_cfg),
+        "timings": {
+            **timings,
+            "ms_per_frame": {k: round(v, 3) for k, v in tv.timings_ms.items()},
+            "fps": tv.frames_processed / max(timings["frames_s"], 1e-9),
+        },
+    }
+    _atomic_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    return FlightResult(str(out), inv, tv, sres, summary)

@@ -1,0 +1,171 @@
+"""From tracks to trees: one tree per track, then trees seen on several passes merged.
+
+A track's tree position is the median of its full-canopy ground points (robust to a blurred or
+badly split frame); its diameter the median of its full-canopy diameters. Tracks of one tree on
+different passes (or fragments within a pass) are merged by a geographic merge: candidate
+pairs within the merge radius, closest first, joined unless the two groups were ever visible in
+the same frame (then they are two trees) and are more than half the radius apart (closer, they
+are two detections of one crown that was split for a few frames).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import SurveyConfig
+from ..detect.canopy import size_classes
+from ..track.video import TrackedVideo
+
+__all__ = ["TrackTrees", "Inventory", "tracks_to_points", "merge_tracks", "build_inventory"]
+
+
+@dataclass(frozen=True)
+class TrackTrees:
+    """Per confirmed track (K): id, ENU position (K, 2), spread of its ground points, diameter,
+    observations, and the frames it was seen in (for the co-visibility rule)."""
+
+    track_id: np.ndarray
+    xy_enu: np.ndarray
+    spread_m: np.ndarray
+    diameter_m: np.ndarray
+    observations: np.ndarray
+    frames: list[np.ndarray]
+
+
+@dataclass(frozen=True)
+class Inventory:
+    """The deduplicated trees (T): ENU position (T, 2), lat/lon, diameter, class, observations,
+    the tracks merged into each, and which tree each track became."""
+
+    xy_enu: np.ndarray
+    lat: np.ndarray
+    lon: np.ndarray
+    diameter_m: np.ndarray
+    size_class: np.ndarray
+    observations: np.ndarray
+    tracks_per_tree: np.ndarray
+    tree_of_track: dict[int, int]
+    merge_radius_m: float
+
+    @property
+    def count(self) -> int:
+        return len(self.xy_enu)
+
+
+def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
+    conf = {s.track_id: s for s in tv.confirmed}
+    tid = np.array(tv.track_id)
+    g = np.array(tv.ground_enu).reshape(-1, 3)
+    full = ~np.array(tv.partial, bool)
+    fr = np.array(tv.frame)
+    ids, xy, spread, diam, nobs, frames = [], [], [], [], [], []
+    for t, s in conf.items():
+        m = (tid == t) & full & np.isfinite(g[:, 0])
+        if not m.any():
+            continue
+        pts = g[m, :2]
+        c = np.median(pts, axis=0)
+        ids.append(t)
+        xy.append(c)
+        spread.append(float(np.median(np.linalg.norm(pts - c, axis=1))))
+        diam.append(s.diameter_m)
+        nobs.append(int((tid == t).sum()))
+        frames.append(np.unique(fr[tid == t]))
+    return TrackTrees(
+        np.array(ids, int),
+        np.array(xy).reshape(-1, 2),
+        np.array(spread),
+        np.array(diam),
+        np.array(nobs, int),
+        frames,
+    )
+
+
+def _auto_radius(xy: np.ndarray, cfg: SurveyConfig) -> float:
+    """Half the typical distance to the nearest other track, capped: passes of one tree land
+    within the GNSS drift, neighbouring trees a planting distance away."""
+    if cfg.merge_radius_m is not None:
+        return cfg.merge_radius_m
+    if len(xy) < 3:
+        return 1.0
+    d, _ = cKDTree(xy).query(xy, k=min(6, len(xy)))
+    # the nearest neighbour of a tree seen twice is its own other track: take the largest of
+    # the near distances as the planting distance
+    spacing = float(np.median(d[:, -1]))
+    return float(np.clip(0.4 * spacing, 0.3, 2.0))
+
+
+def merge_tracks(tt: TrackTrees, cfg: SurveyConfig) -> tuple[np.ndarray, float]:
+    """Group label per track (K,) and the merge radius used."""
+    n = len(tt.track_id)
+    radius = _auto_radius(tt.xy_enu, cfg)
+    parent = np.arange(n)
+    members = {i: [i] for i in range(n)}
+    frames = {i: set(tt.frames[i].tolist()) for i in range(n)}
+
+    def find(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    if n > 1:
+        pairs = np.array(sorted(cKDTree(tt.xy_enu).query_pairs(radius)), int).reshape(-1, 2)
+        if len(pairs):
+            d = np.linalg.norm(tt.xy_enu[pairs[:, 0]] - tt.xy_enu[pairs[:, 1]], axis=1)
+            for (a, b), dist in zip(pairs[np.argsort(d)], np.sort(d), strict=True):
+                ra, rb = find(int(a)), find(int(b))
+                if ra == rb:
+                    continue
+                # seen together in one frame: two trees, unless so close that they are two
+                # detections of one crown (a crown split for a few frames)
+                if frames[ra] & frames[rb] and dist > 0.5 * radius:
+                    continue
+                parent[rb] = ra
+                members[ra] += members.pop(rb)
+                frames[ra] |= frames.pop(rb)
+    labels = np.array([find(i) for i in range(n)])
+    return labels, radius
+
+
+def build_inventory(
+    tv: TrackedVideo, cfg: SurveyConfig, min_observations: int | None = None
+) -> Inventory:
+    tt = tracks_to_points(tv)
+    labels, radius = merge_tracks(tt, cfg)
+    groups = np.unique(labels)
+    xy, diam, nobs, ntr = [], [], [], []
+    tree_of_track: dict[int, int] = {}
+    min_obs = cfg.min_observations if min_observations is None else min_observations
+    tree_id = 0
+    for g in groups:
+        m = labels == g
+        if tt.observations[m].sum() < min_obs:
+            continue
+        tree_id += 1
+        w = tt.observations[m].astype(float)
+        xy.append((tt.xy_enu[m] * w[:, None]).sum(axis=0) / w.sum())
+        d = tt.diameter_m[m]
+        d = d[np.isfinite(d)]
+        diam.append(float(np.median(d)) if len(d) else float("nan"))
+        nobs.append(int(tt.observations[m].sum()))
+        ntr.append(int(m.sum()))
+        for t in tt.track_id[m]:
+            tree_of_track[int(t)] = tree_id
+    xy_a = np.array(xy).reshape(-1, 2)
+    lat, lon, _ = tv.frame_of_reference.to_geodetic(np.column_stack([xy_a, np.zeros(len(xy_a))]))
+    diam_a = np.array(diam)
+    return Inventory(
+        xy_a,
+        np.asarray(lat).reshape(-1),
+        np.asarray(lon).reshape(-1),
+        diam_a,
+        size_classes(diam_a, cfg.small_max_m, cfg.young_max_m),
+        np.array(nobs, int),
+        np.array(ntr, int),
+        tree_of_track,
+        radius,
+    )

@@ -1,0 +1,124 @@
+"""Post-flight processing end to end on simulated flights, scored with evaluate."""
+
+import json
+
+import pytest
+from builders import read_csv
+from click.testing import CliRunner
+
+from fieldcount.cli import cli
+from fieldcount.evaluate import evaluate
+from fieldcount.pipeline import process_flight
+
+
+def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
+    out, meta = tiny_flight
+    res = process_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        tmp_path,
+        video_start=meta["video"]["start_utc"],
+    )
+    for name in [
+        "trees.csv",
+        "trees.geojson",
+        "tracks.csv",
+        "track_summary.csv",
+        "footprints.geojson",
+        "flight_path.geojson",
+        "summary.json",
+    ]:
+        assert (tmp_path / name).exists(), name
+    assert not list(tmp_path.glob(".*.part"))
+    gj = json.loads((tmp_path / "trees.geojson").read_text())
+    assert gj["type"] == "FeatureCollection" and "crs" not in gj
+    assert len(gj["features"]) == res.inventory.count
+    props = gj["features"][0]["properties"]
+    assert {"id", "diameter_m", "size_class", "observations"} <= set(props)
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["counts"]["trees"] == res.inventory.count
+    assert s["frames"]["processed"] == meta["video"]["frames"]
+    assert s["area_covered_ha"] > 0
+    ev = evaluate(tmp_path, out)
+    # a few seconds of one pass: every tree fully seen is found, in its place
+    assert ev.trees.recall >= 0.95 and ev.trees.precision >= 0.95
+    assert ev.trees.rmse_m < 0.1
+    rows = read_csv(tmp_path / "tracks.csv")
+    assert {"frame", "time_utc", "track_id", "tree_id", "u", "v", "lat", "lon"} <= set(rows[0])
+
+
+def test_demo_flight_scores(demo_flight, tmp_path):
+    out, meta = demo_flight
+    process_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        tmp_path,
+        video_start=meta["video"]["start_utc"],
+    )
+    ev = evaluate(tmp_path, out)
+    assert ev.trees.f1 >= 0.99
+    assert abs(ev.trees.count_error_pct) <= 4.0  # one tree of 28 at most
+    assert ev.trees.rmse_m <= 0.12 and ev.trees.diameter_mae_m <= 0.1
+    assert ev.tracks.mota >= 0.95 and ev.tracks.idf1 >= 0.95
+
+
+def test_process_command_contract(tiny_flight, tmp_path):
+    out, meta = tiny_flight
+    r = CliRunner().invoke(
+        cli,
+        [
+            "process",
+            "--video",
+            str(out / "flight.mp4"),
+            "--telemetry",
+            str(out / "flight.tlog"),
+            "--camera",
+            str(out / "camera.toml"),
+            "--video-start",
+            meta["video"]["start_utc"],
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+            "--frames",
+            "0:50",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["frames"]["processed"] == 50
+
+
+def test_process_without_sync_is_one_line(tiny_flight, tmp_path):
+    out, _ = tiny_flight
+    r = CliRunner().invoke(
+        cli,
+        [
+            "process",
+            "--video",
+            str(out / "flight.mp4"),
+            "--telemetry",
+            str(out / "flight.tlog"),
+            "--camera",
+            str(out / "camera.toml"),
+            "--out",
+            str(tmp_path / "r"),
+        ],
+    )
+    assert r.exit_code == 1 and "no video sync" in r.output and r.output.count("\n") == 1
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["calm"])
+def test_calm_scenario_scores(scenario_flight, tmp_path, name):
+    out, meta = scenario_flight(name)
+    process_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        tmp_path,
+        video_start=meta["video"]["start_utc"],
+    )
+    ev = evaluate(tmp_path, out)
+    assert ev.trees.f1 >= 0.99 and ev.trees.rmse_m <= 0.12
