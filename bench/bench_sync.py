@@ -34,8 +34,10 @@ def main(folders: list[str]) -> None:
             guess = None if off is None else true + off
             r = sync_auto(tr, str(d / "flight.mp4"), cam, guess_utc=guess, motion=motion)
             label = "no guess" if off is None else f"guess {off:+.1f} s"
-            print(f"  {label:<12} error {1000 * (r.video_start_utc - true):+7.1f} ms, "
-                  f"confidence {r.confidence:.2f}{r.detail}")
+            print(
+                f"  {label:<12} error {1000 * (r.video_start_utc - true):+7.1f} ms, "
+                f"confidence {r.confidence:.2f}{r.detail}"
+            )
 
 
 if __name__ == "__main__":

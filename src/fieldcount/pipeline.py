@@ -250,7 +250,10 @@ def process_flight(
             "skipped": traj.skipped,
             "warnings": list(traj.warnings) + [w for w in log_warnings if w not in traj.warnings],
         },
-        "survey": {"merge_radius_m": inv.merge_radius_m},
+        "survey": {
+            "merge_radius_m": inv.merge_radius_m,
+            "flat_patches_rejected": inv.flat_rejected,
+        },
         "settings": dataclasses.asdict(st),
         "camera": dataclasses.asdict(cam_cfg),
         "timings": {

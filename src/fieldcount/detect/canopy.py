@@ -48,6 +48,7 @@ class Detections:
     circularity: np.ndarray
     solidity: np.ndarray
     threshold: float = math.nan
+    shading: np.ndarray | None = None  # (N, 2): brightness-centroid offset / radius (image axes)
 
     def __len__(self) -> int:
         return len(self.uv)
@@ -71,6 +72,7 @@ class Detections:
             self.circularity[keep],
             self.solidity[keep],
             self.threshold,
+            None if self.shading is None else self.shading[keep],
         )
 
 
@@ -170,6 +172,16 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
     mean_g = np.bincount(lab_s, weights=g, minlength=n) / cnt
     var_g = np.bincount(lab_s, weights=g * g, minlength=n) / cnt - mean_g**2
     texture = np.sqrt(np.maximum(var_g, 0.0)) / np.maximum(mean_g, 1.0)
+    # shading: the brightness-weighted centroid's offset from the plain one, over the radius,
+    # times 4 (a brightness plane I = a (1 + k x / r) over a disc gives k): a sunlit dome is
+    # bright on one side, a flat patch is not (used per flight, see survey)
+    xs, ys = _subsample_grid(labels.shape)
+    sg = np.maximum(np.bincount(lab_s, weights=g, minlength=n), 1e-9)
+    # against the component's own centroid (from connectedComponentsWithStats)
+    off_x = np.bincount(lab_s, weights=g * xs, minlength=n) / sg - cents[:, 0]
+    off_y = np.bincount(lab_s, weights=g * ys, minlength=n) / sg - cents[:, 1]
+    r_l = np.sqrt(np.maximum(stats[:, cv2.CC_STAT_AREA], 1) / math.pi)
+    shade_x, shade_y = 4.0 * off_x / r_l, 4.0 * off_y / r_l
     cand = cand[texture[cand] >= 0.8 * cfg.min_texture]
     if len(cand) == 0:
         return Detections.empty(thr)
@@ -204,6 +216,8 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
                     sol,
                     mean_idx[lab],
                     texture[lab],
+                    shade_x[lab],
+                    shade_y[lab],
                 )
             )
             continue
@@ -227,6 +241,10 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
             circ, sol = _shape(part)
             circ = max(circ, 0.5)  # the cut between crowns is straight: judge the shape less
             gv = grey[y + qy, x + qx].astype(np.float32)
+            rq = math.sqrt(len(qx) / math.pi)
+            wsum = max(float(gv.sum()), 1e-9)
+            sx_ = 4.0 * (float((gv * qx).sum()) / wsum - float(qx.mean())) / rq
+            sy_ = 4.0 * (float((gv * qy).sum()) / wsum - float(qy.mean())) / rq
             rows.append(
                 (
                     float(qx.mean() + x),
@@ -240,12 +258,14 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
                     sol,
                     float(idx[y + qy, x + qx].mean()),
                     float(gv.std() / max(float(gv.mean()), 1.0)),
+                    sx_,
+                    sy_,
                 )
             )
     if not rows:
         return Detections.empty(thr)
     arr = np.array(rows, float)
-    cx, cy, a, bx, by, bw, bh, circ, sol, mean_idx, texture = arr.T
+    cx, cy, a, bx, by, bw, bh, circ, sol, mean_idx, texture, shx, shy = arr.T
     inv = 1.0 / s
     uv = np.column_stack([(cx + 0.5) * inv - 0.5, (cy + 0.5) * inv - 0.5])
     area_full = a * inv * inv
@@ -264,9 +284,34 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
     # a crown is a lit, leafy dome; a weed or a strip of cover crop is a flat green patch
     ok &= texture >= cfg.min_texture
     d = Detections(
-        uv, area_full, radius_px, diam, bbox, partial.astype(bool), score, circ, sol, thr
+        uv,
+        area_full,
+        radius_px,
+        diam,
+        bbox,
+        partial.astype(bool),
+        score,
+        circ,
+        sol,
+        thr,
+        np.column_stack([shx, shy]),
     )
     return d.where(ok)
+
+
+_GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+
+
+def _subsample_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """x and y of every other pixel of an image of ``shape``, flattened (cached per shape)."""
+    grid = _GRIDS.get(shape)
+    if grid is None:
+        ys, xs = np.mgrid[0 : shape[0] : 2, 0 : shape[1] : 2]
+        grid = (xs.ravel().astype(np.float64), ys.ravel().astype(np.float64))
+        if len(_GRIDS) > 16:
+            _GRIDS.clear()
+        _GRIDS[shape] = grid
+    return grid
 
 
 def _suppress(px: np.ndarray, py: np.ndarray, r: np.ndarray) -> np.ndarray:

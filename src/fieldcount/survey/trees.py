@@ -33,6 +33,7 @@ class TrackTrees:
     diameter_m: np.ndarray
     observations: np.ndarray
     frames: list[np.ndarray]
+    shading_enu: np.ndarray | None = None  # (K, 2): mean sunlit-side vector on the ground
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,7 @@ class Inventory:
     tracks_per_tree: np.ndarray
     tree_of_track: dict[int, int]
     merge_radius_m: float
+    flat_rejected: int = 0
 
     @property
     def count(self) -> int:
@@ -61,7 +63,8 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
     g = np.array(tv.ground_enu).reshape(-1, 3)
     full = ~np.array(tv.partial, bool)
     fr = np.array(tv.frame)
-    ids, xy, spread, diam, nobs, frames = [], [], [], [], [], []
+    shd = np.array(tv.shading_enu).reshape(-1, 2) if tv.shading_enu else np.zeros((len(tid), 2))
+    ids, xy, spread, diam, nobs, frames, shading = [], [], [], [], [], [], []
     for t, s in conf.items():
         m = (tid == t) & full & np.isfinite(g[:, 0])
         if not m.any():
@@ -74,6 +77,7 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
         diam.append(s.diameter_m)
         nobs.append(int((tid == t).sum()))
         frames.append(np.unique(fr[tid == t]))
+        shading.append(shd[m].mean(axis=0))
     return TrackTrees(
         np.array(ids, int),
         np.array(xy).reshape(-1, 2),
@@ -81,7 +85,31 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
         np.array(diam),
         np.array(nobs, int),
         frames,
+        np.array(shading).reshape(-1, 2),
     )
+
+
+def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
+    """Tracks that are flat green patches, not crowns (K,) bool.
+
+    The sun stands still in the world during a flight, so on a sunny day every crown is bright
+    on the same side. That side is learnt from the tracks themselves (the mean of their shading
+    vectors); when the population is clearly sun-shaded, a track shaded less than 0.4 times the
+    population's median along that direction is a flat patch (a weed clump, a strip of cover
+    crop). On an overcast day (no consistent shading) nothing is rejected.
+    """
+    s = tt.shading_enu
+    if s is None or len(s) < min_population:
+        return np.zeros(len(tt.track_id), bool)
+    mean = s.mean(axis=0)
+    norm = float(np.linalg.norm(mean))
+    if norm < 1e-9:
+        return np.zeros(len(s), bool)
+    proj = s @ (mean / norm)
+    med = float(np.median(proj))
+    if med < 0.2:  # not a sunny, consistently shaded population
+        return np.zeros(len(s), bool)
+    return proj < 0.4 * med
 
 
 def _auto_radius(xy: np.ndarray, cfg: SurveyConfig) -> float:
@@ -135,6 +163,18 @@ def build_inventory(
     tv: TrackedVideo, cfg: SurveyConfig, min_observations: int | None = None
 ) -> Inventory:
     tt = tracks_to_points(tv)
+    flat = flat_patches(tt)
+    if flat.any():
+        keep = ~flat
+        tt = TrackTrees(
+            tt.track_id[keep],
+            tt.xy_enu[keep],
+            tt.spread_m[keep],
+            tt.diameter_m[keep],
+            tt.observations[keep],
+            [f for f, k in zip(tt.frames, keep, strict=True) if k],
+            tt.shading_enu[keep],
+        )
     labels, radius = merge_tracks(tt, cfg)
     groups = np.unique(labels)
     xy, diam, nobs, ntr = [], [], [], []
@@ -168,4 +208,5 @@ def build_inventory(
         np.array(ntr, int),
         tree_of_track,
         radius,
+        int(flat.sum()),
     )

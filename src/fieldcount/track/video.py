@@ -36,6 +36,7 @@ class TrackedVideo:
     partial: list[bool] = field(default_factory=list)
     diameter_m: list[float] = field(default_factory=list)
     ground_enu: list[tuple[float, float, float]] = field(default_factory=list)
+    shading_enu: list[tuple[float, float]] = field(default_factory=list)
     frame_of_reference: LocalFrame | None = None
     frame_poses: list[tuple[int, float, np.ndarray, np.ndarray, float]] = field(
         default_factory=list
@@ -124,8 +125,17 @@ def track_video(
         t_det += t2 - t1
         t_trk += t3 - t2
         ground, _ = pixel_to_ground(det.uv, C, R, cam, ground_z)
+        shade = np.zeros((len(det), 2))
+        if det.shading is not None and len(det):
+            # the image-axis shading vector on the ground: where the sunlit side of the crown is
+            gu, _ = pixel_to_ground(det.uv + [1.0, 0.0], C, R, cam, ground_z)
+            gv_, _ = pixel_to_ground(det.uv + [0.0, 1.0], C, R, cam, ground_z)
+            eu, ev = gu[:, :2] - ground[:, :2], gv_[:, :2] - ground[:, :2]
+            scale = np.maximum(np.linalg.norm(eu, axis=1), 1e-9)[:, None]
+            shade = (det.shading[:, :1] * eu + det.shading[:, 1:2] * ev) / scale
         for i in range(len(det)):
             out.ground_enu.append(tuple(float(v) for v in ground[i]))
+            out.shading_enu.append((float(shade[i, 0]), float(shade[i, 1])))
             out.frame.append(k)
             out.t_utc.append(t_utc)
             out.track_id.append(int(fa.track_id[i]))
