@@ -46,6 +46,19 @@ def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
     assert ev.trees.rmse_m < 0.1
     rows = read_csv(tmp_path / "tracks.csv")
     assert {"frame", "time_utc", "track_id", "tree_id", "u", "v", "lat", "lon"} <= set(rows[0])
+    # the GeoPackage and the KML read back with pyogrio, the same trees as the GeoJSON
+    import pyogrio
+    from pyogrio.raw import read
+
+    layers = dict(pyogrio.list_layers(tmp_path / "results.gpkg").tolist())
+    assert {"trees", "footprints", "flight_path"} <= set(layers)
+    meta, _, geom, fields = read(tmp_path / "results.gpkg", layer="trees")
+    assert len(geom) == res.inventory.count and meta["crs"] == "EPSG:4326"
+    assert list(meta["fields"])[:4] == ["id", "diameter_m", "size_class", "observations"]
+    kml = dict(pyogrio.list_layers(tmp_path / "results.kml").tolist())
+    assert "trees" in kml
+    assert len(read(tmp_path / "results.kml", layer="trees")[2]) == res.inventory.count
+    assert "results.gpkg" in s["outputs"] and not s["output_notes"]
 
 
 def test_demo_flight_scores(demo_flight, tmp_path):

@@ -145,6 +145,26 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
     return float(shapely.union_all(polys).area) if polys else 0.0
 
 
+def _write_gis(out: Path, st: Settings) -> list[str]:
+    """The GeoJSON layers again as one GeoPackage and one KML, as the output formats ask."""
+    from .export import geojson_layers, write_layers
+
+    wanted = [(f, d) for f, d in (("gpkg", "GPKG"), ("kml", "KML")) if f in st.output.formats]
+    if not wanted:
+        return []
+    try:
+        import pyogrio  # noqa: F401
+    except ImportError:
+        return ["GeoPackage/KML skipped: pyogrio is not installed (pip install 'fieldcount[gis]')"]
+    names = ("trees", "footprints", "flight_path")
+    layers = geojson_layers(
+        {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
+    )
+    for fmt, driver in wanted:
+        write_layers(out / f"results.{fmt}", layers, driver)
+    return []
+
+
 def process_flight(
     video: str | Path,
     telemetry: str | Path | Trajectory,
@@ -211,6 +231,7 @@ def process_flight(
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
     area_m2 = _write_footprints(tv, out, st.output.footprint_every)
+    export_notes = _write_gis(out, st)
     timings["export_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     classes = {c: int((inv.size_class == c).sum()) for c in ("small", "young", "large")}
@@ -250,6 +271,8 @@ def process_flight(
             "skipped": traj.skipped,
             "warnings": list(traj.warnings) + [w for w in log_warnings if w not in traj.warnings],
         },
+        "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
+        "output_notes": export_notes,
         "survey": {
             "merge_radius_m": inv.merge_radius_m,
             "flat_patches_rejected": inv.flat_rejected,
