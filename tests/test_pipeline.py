@@ -135,3 +135,51 @@ def test_calm_scenario_scores(scenario_flight, tmp_path, name):
     )
     ev = evaluate(tmp_path, out)
     assert ev.trees.f1 >= 0.99 and ev.trees.rmse_m <= 0.12
+
+
+def test_video_longer_than_the_log_skips_and_counts(tiny_flight, tmp_path):
+    out, meta = tiny_flight
+    import struct
+
+    data = (out / "flight.tlog").read_bytes()
+    cut = tmp_path / "short.tlog"
+    # keep the records received before the middle of the video: later frames have no pose
+    video_mid = meta["video"]["start_unix_s"] + meta["video"]["duration_s"] / 2
+    pos = 0
+    while pos < len(data) and struct.unpack_from(">Q", data, pos)[0] / 1e6 < video_mid:
+        pos += 8 + 12 + data[pos + 9]  # MAVLink 2 record: time, 10-byte header, payload, CRC
+    cut.write_bytes(data[:pos])
+    res = process_flight(
+        out / "flight.mp4",
+        cut,
+        out / "camera.toml",
+        tmp_path / "r",
+        video_start=meta["video"]["start_utc"],
+    )
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    skipped = s["frames"]["skipped"]["no_pose"]
+    assert skipped > 0.2 * meta["video"]["frames"]
+    assert s["frames"]["processed"] + skipped == meta["video"]["frames"]
+    assert res.inventory.count > 0  # what was covered is still counted
+
+
+def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path):
+    import struct
+
+    out, meta = tiny_flight
+    data = (out / "flight.tlog").read_bytes()
+    pos = 0
+    while struct.unpack_from(">Q", data, pos)[0] / 1e6 < meta["video"]["start_unix_s"] - 5:
+        pos += 8 + 12 + data[pos + 9]
+    (tmp_path / "early.tlog").write_bytes(data[:pos])
+    res = process_flight(
+        out / "flight.mp4",
+        tmp_path / "early.tlog",
+        out / "camera.toml",
+        tmp_path / "r",
+        video_start=meta["video"]["start_utc"],
+    )
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert res.inventory.count == 0 and s["counts"]["trees"] == 0
+    assert s["frames"]["skipped"]["no_pose"] == meta["video"]["frames"]
+    assert s["output_notes"] and (tmp_path / "r" / "trees.geojson").exists()

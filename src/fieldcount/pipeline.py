@@ -160,6 +160,8 @@ def _write_gis(out: Path, st: Settings) -> list[str]:
     layers = geojson_layers(
         {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
     )
+    if not layers:  # nothing was seen: no layer to write
+        return ["GeoPackage/KML not written: no trees, footprints or flight path"]
     for fmt, driver in wanted:
         write_layers(out / f"results.{fmt}", layers, driver)
     return []
