@@ -157,3 +157,13 @@ def scene(crowns, size=(720, 1280), seed=0, weeds=()):
         for c, base in enumerate((52, 112, 60)):
             img[..., c][m] = (base * shade)[m]
     return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def tlog_until(data: bytes, t_utc: float) -> bytes:
+    """The records of a MAVLink 2 .tlog received before ``t_utc`` (a log cut short)."""
+    import struct
+
+    pos = 0
+    while pos < len(data) and struct.unpack_from(">Q", data, pos)[0] / 1e6 < t_utc:
+        pos += 8 + 12 + data[pos + 9]  # record: time, 10-byte header, payload, CRC
+    return data[:pos]

@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from builders import read_csv
+from builders import read_csv, tlog_until
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
@@ -139,16 +139,10 @@ def test_calm_scenario_scores(scenario_flight, tmp_path, name):
 
 def test_video_longer_than_the_log_skips_and_counts(tiny_flight, tmp_path):
     out, meta = tiny_flight
-    import struct
-
-    data = (out / "flight.tlog").read_bytes()
     cut = tmp_path / "short.tlog"
     # keep the records received before the middle of the video: later frames have no pose
     video_mid = meta["video"]["start_unix_s"] + meta["video"]["duration_s"] / 2
-    pos = 0
-    while pos < len(data) and struct.unpack_from(">Q", data, pos)[0] / 1e6 < video_mid:
-        pos += 8 + 12 + data[pos + 9]  # MAVLink 2 record: time, 10-byte header, payload, CRC
-    cut.write_bytes(data[:pos])
+    cut.write_bytes(tlog_until((out / "flight.tlog").read_bytes(), video_mid))
     res = process_flight(
         out / "flight.mp4",
         cut,
@@ -164,14 +158,9 @@ def test_video_longer_than_the_log_skips_and_counts(tiny_flight, tmp_path):
 
 
 def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path):
-    import struct
-
     out, meta = tiny_flight
-    data = (out / "flight.tlog").read_bytes()
-    pos = 0
-    while struct.unpack_from(">Q", data, pos)[0] / 1e6 < meta["video"]["start_unix_s"] - 5:
-        pos += 8 + 12 + data[pos + 9]
-    (tmp_path / "early.tlog").write_bytes(data[:pos])
+    early = tlog_until((out / "flight.tlog").read_bytes(), meta["video"]["start_unix_s"] - 5)
+    (tmp_path / "early.tlog").write_bytes(early)
     res = process_flight(
         out / "flight.mp4",
         tmp_path / "early.tlog",

@@ -9,10 +9,7 @@ summary.json). Every file is written under a temporary name and renamed into pla
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
-import os
 import time
 import warnings
 from collections.abc import Callable
@@ -25,6 +22,7 @@ from ._version import __version__
 from .config import CameraConfig, Settings, load_camera
 from .errors import GeometryError, InputFileError
 from .geo.camera import Camera, footprint_polygon
+from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from .survey.trees import Inventory, build_inventory
 from .telemetry import Trajectory, read_log
 from .telemetry.sync import SyncResult, resolve_sync
@@ -44,54 +42,42 @@ class FlightResult:
     summary: dict
 
 
-def _atomic_text(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.part")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
-def _feature_collection(features: list[dict]) -> str:
-    return json.dumps({"type": "FeatureCollection", "features": features})
+def _feature_collection(features: list[dict]) -> dict:
+    return {"type": "FeatureCollection", "features": features}
 
 
 def _write_trees(inv: Inventory, out: Path) -> None:
-    tmp = out / ".trees.csv.part"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks"])
-        for i in range(inv.count):
-            d = inv.diameter_m[i]
-            w.writerow(
-                [
-                    i + 1,
-                    f"{inv.lat[i]:.9f}",
-                    f"{inv.lon[i]:.9f}",
-                    round(float(d), 3) if np.isfinite(d) else "",
-                    inv.size_class[i],
-                    int(inv.observations[i]),
-                    int(inv.tracks_per_tree[i]),
-                ]
-            )
-    os.replace(tmp, out / "trees.csv")
-    feats = [
+    def diameter(i: int) -> float | None:
+        d = inv.diameter_m[i]
+        return round(float(d), 3) if np.isfinite(d) else None
+
+    rows = [
+        [
+            i + 1,
+            f"{inv.lat[i]:.9f}",
+            f"{inv.lon[i]:.9f}",
+            diameter(i) if diameter(i) is not None else "",
+            inv.size_class[i],
+            int(inv.observations[i]),
+            int(inv.tracks_per_tree[i]),
+        ]
+        for i in range(inv.count)
+    ]
+    write_csv_atomic(
+        out / "trees.csv",
+        ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks"],
+        rows,
+    )
+    props = [
         {
-            "type": "Feature",
-            "geometry": {
-                "type": "Point",
-                "coordinates": [round(float(inv.lon[i]), 9), round(float(inv.lat[i]), 9)],
-            },
-            "properties": {
-                "id": i + 1,
-                "diameter_m": round(float(inv.diameter_m[i]), 3)
-                if np.isfinite(inv.diameter_m[i])
-                else None,
-                "size_class": inv.size_class[i],
-                "observations": int(inv.observations[i]),
-            },
+            "id": i + 1,
+            "diameter_m": diameter(i),
+            "size_class": inv.size_class[i],
+            "observations": int(inv.observations[i]),
         }
         for i in range(inv.count)
     ]
-    _atomic_text(out / "trees.geojson", _feature_collection(feats))
+    write_json_atomic(out / "trees.geojson", points_feature_collection(inv.lat, inv.lon, props))
 
 
 def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
@@ -126,7 +112,7 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
                     "properties": {"frame": int(k), "time_utc": format_utc(t)},
                 }
             )
-    _atomic_text(out / "footprints.geojson", _feature_collection(feats))
+    write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
     if path:
         P = np.array(path)
         lat, lon, alt = fr.to_geodetic(P)
@@ -141,7 +127,7 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
             },
             "properties": {"frames": len(P)},
         }
-        _atomic_text(out / "flight_path.geojson", _feature_collection([line]))
+        write_json_atomic(out / "flight_path.geojson", _feature_collection([line]))
     return float(shapely.union_all(polys).area) if polys else 0.0
 
 
@@ -287,5 +273,5 @@ def process_flight(
             "fps": tv.frames_processed / max(timings["frames_s"], 1e-9),
         },
     }
-    _atomic_text(out / "summary.json", json.dumps(summary, indent=2, default=str))
+    write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

@@ -24,7 +24,7 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     rows = read_csv(tmp_path / "tracks.csv")
     assert n == len(rows) > 0
     assert list(rows[0])[:8] == ["frame", "time_utc", "track_id", "tree_id", "u", "v", "lat", "lon"]
-    assert not list(tmp_path.glob(".*.part"))
+    assert not list(tmp_path.glob(".*.part*"))
     summ = read_csv(tmp_path / "track_summary.csv")
     assert sum(r["confirmed"] == "1" for r in summ) == len(tv.confirmed)
     # one pass, straight: each truth tree that is fully seen gets exactly one confirmed track

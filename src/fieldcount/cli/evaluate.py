@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import click
@@ -37,11 +36,10 @@ def evaluate_cmd(
 ) -> None:
     """Score a result folder against the truth: detection, geolocation, size, tracking."""
     from ..evaluate import evaluate
+    from ..outputs import write_json_atomic
 
     ev = evaluate(results, truth_dir, radius_m=radius_m)
     out = Path(json_path) if json_path else Path(results) / "evaluation.json"
-    tmp = out.with_name(f".{out.name}.part")
-    tmp.write_text(json.dumps(ev.to_dict(), indent=2, default=float))
-    tmp.replace(out)
+    write_json_atomic(out, ev.to_dict(), indent=2, default=float)
     if not quiet:
         click.echo(ev.table())

@@ -9,10 +9,7 @@ with metric sizes.
 
 from __future__ import annotations
 
-import csv
-import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +18,7 @@ import numpy as np
 
 from ..config import Settings
 from ..errors import InputFileError, VideoError
+from ..outputs import atomic_output, points_feature_collection, write_csv_atomic, write_json_atomic
 from .canopy import Detections, detect_canopies, size_classes
 
 __all__ = ["OrthoResult", "detect_image", "overview", "write_outputs"]
@@ -286,43 +284,30 @@ def write_outputs(
                 round(float(res.score[i]), 3),
             ]
         )
-    tmp = out / ".trees.csv.part"
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(
-            ["id", "lat", "lon", "diameter_m", "size_class", "observations", "u", "v", "score"]
-        )
-        w.writerows(rows)
-    os.replace(tmp, out / "trees.csv")
+    write_csv_atomic(
+        out / "trees.csv",
+        ["id", "lat", "lon", "diameter_m", "size_class", "observations", "u", "v", "score"],
+        rows,
+    )
     written.append(out / "trees.csv")
     if res.georeferenced:
-        feats = [
+        props = [
             {
-                "type": "Feature",
-                "geometry": {
-                    "type": "Point",
-                    "coordinates": [round(float(res.lon[i]), 9), round(float(res.lat[i]), 9)],
-                },
-                "properties": {
-                    "id": i + 1,
-                    "diameter_m": round(float(res.diameter_m[i]), 3),
-                    "size_class": res.size_class[i],
-                    "observations": 1,
-                },
+                "id": i + 1,
+                "diameter_m": round(float(res.diameter_m[i]), 3),
+                "size_class": res.size_class[i],
+                "observations": 1,
             }
             for i in range(res.count)
         ]
-        tmp = out / ".trees.geojson.part"
-        tmp.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
-        os.replace(tmp, out / "trees.geojson")
+        write_json_atomic(out / "trees.geojson", points_feature_collection(res.lat, res.lon, props))
         written.append(out / "trees.geojson")
     if overlay is not None:
         g, scale = overlay[0].copy(), overlay[1]
         r = res.diameter_m / 2.0 / res.gsd_m * scale
         for (u, v), ri in zip(res.uv * scale, r, strict=True):
             cv2.circle(g, (int(round(u)), int(round(v))), max(2, int(round(ri))), (0, 0, 255), 2)
-        tmp = out / ".overlay.part.png"
-        cv2.imwrite(str(tmp), g)
-        os.replace(tmp, out / "overlay.png")
+        with atomic_output(out / "overlay.png") as tmp:
+            cv2.imwrite(str(tmp), g)
         written.append(out / "overlay.png")
     return written

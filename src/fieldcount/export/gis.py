@@ -8,13 +8,13 @@ Earth). Files are written under a temporary name and renamed.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import shapely
 
 from ..errors import InputFileError
+from ..outputs import atomic_output
 
 __all__ = ["geojson_layers", "write_layers"]
 
@@ -56,23 +56,20 @@ def write_layers(path: Path, layers, driver: str) -> Path:
         raise InputFileError(
             f"{path}: writing {driver} needs pyogrio: pip install 'fieldcount[gis]'"
         ) from None
-    tmp = path.with_name(f".{path.stem}.part{path.suffix}")
-    if tmp.exists():
-        tmp.unlink()
-    for name, geoms, cols, gtype in layers:
-        if shapely.has_z(geoms).any():
-            gtype = f"{gtype} Z"
-        # a GeoPackage takes each new layer as it is; KML layers are appended to the document
-        write(
-            str(tmp),
-            shapely.to_wkb(geoms),
-            list(cols.values()),
-            list(cols.keys()),
-            crs="EPSG:4326",
-            driver=driver,
-            layer=name,
-            geometry_type=gtype,
-            append=driver == "KML" and tmp.exists(),
-        )
-    os.replace(tmp, path)
+    with atomic_output(path) as tmp:
+        for name, geoms, cols, gtype in layers:
+            if shapely.has_z(geoms).any():
+                gtype = f"{gtype} Z"
+            # a GeoPackage takes each new layer as it is; KML layers are appended to the document
+            write(
+                str(tmp),
+                shapely.to_wkb(geoms),
+                list(cols.values()),
+                list(cols.keys()),
+                crs="EPSG:4326",
+                driver=driver,
+                layer=name,
+                geometry_type=gtype,
+                append=driver == "KML" and tmp.exists(),
+            )
     return path

@@ -144,14 +144,7 @@ class Camera:
         xy = np.asarray(xy, float)
         if not any(self.dist):
             return xy
-        d = list(self.dist) + [0.0] * (8 - len(self.dist))
-        k1, k2, p1, p2, k3, k4, k5, k6 = d
-        x, y = xy[:, 0], xy[:, 1]
-        r2 = x * x + y * y
-        radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
-        xd = x * radial + 2 * p1 * x * y + p2 * (r2 + 2 * x * x)
-        yd = y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * x * y
-        return np.stack([xd, yd], axis=1)
+        return np.stack(self._distort_xy(xy[:, 0], xy[:, 1]), axis=1)
 
     def project(self, p_cam: np.ndarray) -> np.ndarray:
         """Points in camera coordinates (N, 3), z > 0, to pixels (N, 2)."""

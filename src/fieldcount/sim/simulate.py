@@ -10,11 +10,10 @@ figures), and the truth: ``truth.csv``/``truth.geojson`` (trees), ``gaps.csv``/`
 
 from __future__ import annotations
 
-import csv
+import contextlib
 import dataclasses
 import json
 import math
-import os
 import queue
 import threading
 import time
@@ -31,6 +30,7 @@ from ..errors import InputFileError, ScenarioError, VideoError
 from ..geo.camera import Camera, gsd_at_centre, pixel_to_ground, world_to_pixel
 from ..geo.frames import LocalFrame
 from ..geo.rotation import body_to_enu
+from ..outputs import atomic_output, points_feature_collection, write_csv_atomic, write_text_atomic
 from ..timeutil import format_utc, parse_utc
 from .flight import ReportedStates, TrueStates, fly, plan_passes, report
 from .ground import GroundTexture, render_ground
@@ -149,44 +149,6 @@ def _texture_extent(
     return (lo[0] - margin, hi[0] + margin, lo[1] - margin, hi[1] + margin)
 
 
-def _atomic_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.part")
-
-
-def _commit(tmp: Path, final: Path) -> None:
-    os.replace(tmp, final)
-
-
-def _write_csv(path: Path, header: list[str], rows) -> None:
-    tmp = _atomic_path(path)
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-    _commit(tmp, path)
-
-
-def _write_text(path: Path, text: str) -> None:
-    tmp = _atomic_path(path)
-    tmp.write_text(text)
-    _commit(tmp, path)
-
-
-def _points_geojson(lat, lon, props: list[dict]) -> str:
-    feats = [
-        {
-            "type": "Feature",
-            "geometry": {
-                "type": "Point",
-                "coordinates": [round(float(lo), 9), round(float(la), 9)],
-            },
-            "properties": p,
-        }
-        for la, lo, p in zip(lat, lon, props, strict=True)
-    ]
-    return json.dumps({"type": "FeatureCollection", "features": feats}, indent=1)
-
-
 def simulate(
     scenario: Scenario | str | Path,
     out_dir: str | Path,
@@ -280,99 +242,100 @@ def _render_frames(
         gain[k] = math.exp(g)
     blurred = rng.random(n) < vcfg.blur_fraction
 
-    tmp_video = out / ".flight.part.mp4"
-    writer_q: queue.Queue = queue.Queue(maxsize=8)
-    errors: list[BaseException] = []
+    with contextlib.ExitStack() as stack:
+        tmp_video = stack.enter_context(atomic_output(out / "flight.mp4")) if render_video else None
+        writer_q: queue.Queue = queue.Queue(maxsize=8)
+        errors: list[BaseException] = []
 
-    def writer_loop(vw: cv2.VideoWriter) -> None:
+        def writer_loop(vw: cv2.VideoWriter) -> None:
+            try:
+                while (item := writer_q.get()) is not None:
+                    vw.write(item)
+            except BaseException as exc:  # surfaced in the main thread
+                errors.append(exc)
+            finally:
+                vw.release()
+
+        thread = None
+        if render_video:
+            vw = cv2.VideoWriter(
+                str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height)
+            )
+            if not vw.isOpened():
+                raise VideoError(
+                    f"{out / 'flight.mp4'}: OpenCV cannot open an MP4 (mp4v) writer here"
+                )
+            thread = threading.Thread(target=writer_loop, args=(vw,), daemon=True)
+            thread.start()
+
+        frames_rows: list[tuple] = []
+        pose_rows: list[tuple] = []
+        tree_frames = np.zeros(
+            (flight.orchard.n_trees, 4), dtype=np.int64
+        )  # full, visible, first, last
+        tree_frames[:, 2] = -1
+        lat, lon, alt = flight.frame.to_geodetic(C)
+        st = flight.truth.at(flight.frame_t_boot_s)
+        half_exp = vcfg.blur_exposure_s / 2.0
         try:
-            while (item := writer_q.get()) is not None:
-                vw.write(item)
-        except BaseException as exc:  # surfaced in the main thread
-            errors.append(exc)
-        finally:
-            vw.release()
-
-    thread = None
-    if render_video:
-        vw = cv2.VideoWriter(
-            str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height)
-        )
-        if not vw.isOpened():
-            raise VideoError(f"{out / 'flight.mp4'}: OpenCV cannot open an MP4 (mp4v) writer here")
-        thread = threading.Thread(target=writer_loop, args=(vw,), daemon=True)
-        thread.start()
-
-    frames_rows: list[tuple] = []
-    pose_rows: list[tuple] = []
-    tree_frames = np.zeros(
-        (flight.orchard.n_trees, 4), dtype=np.int64
-    )  # full, visible, first, last
-    tree_frames[:, 2] = -1
-    lat, lon, alt = flight.frame.to_geodetic(C)
-    st = flight.truth.at(flight.frame_t_boot_s)
-    half_exp = vcfg.blur_exposure_s / 2.0
-    try:
-        for k in range(n):
-            t_utc = flight.boot_utc + flight.frame_t_boot_s[k]
-            ft = project(C[k], R[k])
-            for j in range(len(ft.tree)):
-                tid = int(ft.tree[j])
-                frames_rows.append(
+            for k in range(n):
+                t_utc = flight.boot_utc + flight.frame_t_boot_s[k]
+                ft = project(C[k], R[k])
+                for j in range(len(ft.tree)):
+                    tid = int(ft.tree[j])
+                    frames_rows.append(
+                        (
+                            k,
+                            f"{t_utc:.6f}",
+                            tid + 1,
+                            round(float(ft.uv[j, 0]), 3),
+                            round(float(ft.uv[j, 1]), 3),
+                            round(float(ft.radius_px[j]), 2),
+                            int(ft.full[j]),
+                        )
+                    )
+                    rec = tree_frames[tid]
+                    rec[0] += int(ft.full[j])
+                    rec[1] += 1
+                    if rec[2] < 0:
+                        rec[2] = k
+                    rec[3] = k
+                gsd = gsd_at_centre(C[k], R[k], cam)
+                pose_rows.append(
                     (
                         k,
                         f"{t_utc:.6f}",
-                        tid + 1,
-                        round(float(ft.uv[j, 0]), 3),
-                        round(float(ft.uv[j, 1]), 3),
-                        round(float(ft.radius_px[j]), 2),
-                        int(ft.full[j]),
+                        round(flight.frame_t_boot_s[k] * 1000.0, 3),
+                        *(round(float(v), 4) for v in C[k]),
+                        f"{lat[k]:.9f}",
+                        f"{lon[k]:.9f}",
+                        round(float(alt[k]), 4),
+                        round(float(C[k][2]), 4),
+                        *(
+                            round(math.degrees(float(v)), 5)
+                            for v in (st["roll_rad"][k], st["pitch_rad"][k])
+                        ),
+                        round(math.degrees(float(st["yaw_rad"][k])) % 360.0, 5),
+                        round(gsd, 5),
+                        int(blurred[k]),
+                        round(float(gain[k]), 4),
                     )
                 )
-                rec = tree_frames[tid]
-                rec[0] += int(ft.full[j])
-                rec[1] += 1
-                if rec[2] < 0:
-                    rec[2] = k
-                rec[3] = k
-            gsd = gsd_at_centre(C[k], R[k], cam)
-            pose_rows.append(
-                (
-                    k,
-                    f"{t_utc:.6f}",
-                    round(flight.frame_t_boot_s[k] * 1000.0, 3),
-                    *(round(float(v), 4) for v in C[k]),
-                    f"{lat[k]:.9f}",
-                    f"{lon[k]:.9f}",
-                    round(float(alt[k]), 4),
-                    round(float(C[k][2]), 4),
-                    *(
-                        round(math.degrees(float(v)), 5)
-                        for v in (st["roll_rad"][k], st["pitch_rad"][k])
-                    ),
-                    round(math.degrees(float(st["yaw_rad"][k])) % 360.0, 5),
-                    round(gsd, 5),
-                    int(blurred[k]),
-                    round(float(gain[k]), 4),
-                )
-            )
-            if renderer is not None:
-                blur = None
-                if blurred[k]:
-                    blur = _image_motion(flight, C[k], R[k], flight.frame_t_boot_s[k], half_exp)
-                writer_q.put(renderer.render(C[k], R[k], gsd, float(gain[k]), blur))
-                if errors:
-                    raise errors[0]
-            if progress is not None:
-                progress(k + 1, n)
-    finally:
-        if thread is not None:
-            writer_q.put(None)
-            thread.join()
-    if errors:
-        raise VideoError(f"{out / 'flight.mp4'}: writing frames failed ({errors[0]})")
-    if render_video:
-        os.replace(tmp_video, out / "flight.mp4")
+                if renderer is not None:
+                    blur = None
+                    if blurred[k]:
+                        blur = _image_motion(flight, C[k], R[k], flight.frame_t_boot_s[k], half_exp)
+                    writer_q.put(renderer.render(C[k], R[k], gsd, float(gain[k]), blur))
+                    if errors:
+                        raise errors[0]
+                if progress is not None:
+                    progress(k + 1, n)
+        finally:
+            if thread is not None:
+                writer_q.put(None)
+                thread.join()
+        if errors:
+            raise VideoError(f"{out / 'flight.mp4'}: writing frames failed ({errors[0]})")
     return frames_rows, pose_rows, tree_frames
 
 
@@ -438,9 +401,11 @@ def _write_truth(
         )
         for i in range(o.n_trees)
     ]
-    _write_csv(out / "truth.csv", header, rows)
+    write_csv_atomic(out / "truth.csv", header, rows)
     props = [dict(zip(header[:1] + header[3:], (r[0], *r[3:]), strict=True)) for r in rows]
-    _write_text(out / "truth.geojson", _points_geojson(lat, lon, props))
+    write_text_atomic(
+        out / "truth.geojson", json.dumps(points_feature_collection(lat, lon, props), indent=1)
+    )
 
     glat, glon, _ = fr.to_geodetic(np.column_stack([o.gap_xy_enu, np.zeros(len(o.gap_xy_enu))]))
     gheader = ["row", "pos", "lat", "lon", "east_m", "north_m"]
@@ -455,18 +420,21 @@ def _write_truth(
         )
         for i in range(len(o.gap_xy_enu))
     ]
-    _write_csv(out / "gaps.csv", gheader, grows)
-    _write_text(
+    write_csv_atomic(out / "gaps.csv", gheader, grows)
+    write_text_atomic(
         out / "gaps.geojson",
-        _points_geojson(glat, glon, [{"row": r[0], "pos": r[1]} for r in grows]),
+        json.dumps(
+            points_feature_collection(glat, glon, [{"row": r[0], "pos": r[1]} for r in grows]),
+            indent=1,
+        ),
     )
 
-    _write_csv(
+    write_csv_atomic(
         out / "frames_truth.csv",
         ["frame", "time_utc", "tree_id", "u", "v", "radius_px", "full"],
         frames_rows,
     )
-    _write_csv(
+    write_csv_atomic(
         out / "poses.csv",
         [
             "frame",
@@ -488,8 +456,8 @@ def _write_truth(
         ],
         pose_rows,
     )
-    _write_text(out / "camera.toml", to_toml_camera(flight.camera_config))
-    _write_text(out / "scenario.toml", sc.to_toml())
+    write_text_atomic(out / "camera.toml", to_toml_camera(flight.camera_config))
+    write_text_atomic(out / "scenario.toml", sc.to_toml())
 
     classes = {c: int((o.size_class == c).sum()) for c in ("small", "young", "large")}
     err = flight.reported.gnss_error_enu
@@ -554,7 +522,7 @@ def _write_truth(
         "timings_s": timings,
         "parameters": dataclasses.asdict(sc),
     }
-    _write_text(out / "scenario.json", json.dumps(meta, indent=2))
+    write_text_atomic(out / "scenario.json", json.dumps(meta, indent=2))
     return meta
 
 

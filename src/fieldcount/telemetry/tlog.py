@@ -62,7 +62,8 @@ def _dtype(cls) -> np.dtype:
 
 _DTYPES = {mid: _dtype(cls) for mid, cls in _CLASSES.items()}
 _CRC_EXTRA = {mid: cls.crc_extra for mid, cls in _CLASSES.items()}
-_KNOWN = {cls.id for cls in mavlink.mavlink_map.values()}
+_ALL_CRC_EXTRA = {cls.id: cls.crc_extra for cls in mavlink.mavlink_map.values()}
+_KNOWN = set(_ALL_CRC_EXTRA)
 
 
 def _crc16(buf: bytes) -> int:
@@ -174,9 +175,7 @@ def scan_tlog(path: str | Path) -> TlogScan:
         if ok and (extra is not None or last_ts is None):
             if extra is None:  # the first record must be a known, valid message
                 ok = msgid in _KNOWN
-                extra = next(
-                    (c.crc_extra for c in mavlink.mavlink_map.values() if c.id == msgid), 0
-                )
+                extra = _ALL_CRC_EXTRA.get(msgid, 0)
             end = pos + 8 + hdr + plen
             if ok and crc16(data[pos + 9 : end] + bytes((extra,))) != (
                 data[end] | (data[end + 1] << 8)

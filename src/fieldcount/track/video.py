@@ -17,6 +17,7 @@ from ..config import Settings
 from ..detect import detect_canopies
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
+from ..outputs import write_csv_atomic
 from ..telemetry.trajectory import Trajectory
 from ..video.source import VideoFile
 from .motion import image_warp, telemetry_warp
@@ -157,20 +158,6 @@ def track_video(
     return out
 
 
-def _atomic_csv(path, header, rows) -> None:
-    import csv
-    import os
-    from pathlib import Path
-
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.part")
-    with open(tmp, "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(header)
-        w.writerows(rows)
-    os.replace(tmp, p)
-
-
 def write_tracks_csv(
     tv: TrackedVideo, path, tree_of_track: dict[int, int] | None = None, confirmed_only: bool = True
 ) -> int:
@@ -201,7 +188,7 @@ def write_tracks_csv(
                 round(tv.diameter_m[i], 3),
             ]
         )
-    _atomic_csv(
+    write_csv_atomic(
         path,
         [
             "frame",
@@ -238,7 +225,7 @@ def write_track_summary_csv(tv: TrackedVideo, path) -> int:
                 int(tid in conf),
             ]
         )
-    _atomic_csv(
+    write_csv_atomic(
         path,
         [
             "track_id",
