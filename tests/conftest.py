@@ -42,3 +42,20 @@ def scenario_flight(tmp_path_factory):
         return made[name]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def demo_results(demo_flight, tmp_path_factory) -> tuple[Path, Path, dict]:
+    """The demo flight processed once: (results folder, flight folder, scenario.json)."""
+    from fieldcount.pipeline import process_flight
+
+    out, meta = demo_flight
+    res = tmp_path_factory.mktemp("demo_results")
+    process_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        res,
+        video_start=meta["video"]["start_utc"],
+    )
+    return res, out, meta

@@ -61,16 +61,9 @@ def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
     assert "results.gpkg" in s["outputs"] and not s["output_notes"]
 
 
-def test_demo_flight_scores(demo_flight, tmp_path):
-    out, meta = demo_flight
-    process_flight(
-        out / "flight.mp4",
-        out / "flight.tlog",
-        out / "camera.toml",
-        tmp_path,
-        video_start=meta["video"]["start_utc"],
-    )
-    ev = evaluate(tmp_path, out)
+def test_demo_flight_scores(demo_results):
+    res, out, _ = demo_results
+    ev = evaluate(res, out)
     assert ev.trees.f1 >= 0.99
     assert abs(ev.trees.count_error_pct) <= 4.0  # one tree of 28 at most
     assert ev.trees.rmse_m <= 0.12 and ev.trees.diameter_mae_m <= 0.1
@@ -172,3 +165,4 @@ def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path
     assert res.inventory.count == 0 and s["counts"]["trees"] == 0
     assert s["frames"]["skipped"]["no_pose"] == meta["video"]["frames"]
     assert s["output_notes"] and (tmp_path / "r" / "trees.geojson").exists()
+    assert not s["analytics"]["planting_grid"]["found"] and s["analytics"]["missing_trees"] == 0

@@ -35,9 +35,12 @@ __all__ = [
     "GeolocationConfig",
     "SurveyConfig",
     "OutputConfig",
+    "ZoneRule",
+    "ZoneConfig",
     "Settings",
     "load_settings",
     "load_camera",
+    "load_zones",
     "resource_path",
 ]
 
@@ -272,8 +275,13 @@ def to_toml(obj: Any, table: str = "") -> str:
         value = getattr(obj, f.name)
         if value is None:
             continue
+        name = f"{table}.{f.name}" if table else f.name
         if dataclasses.is_dataclass(value):
-            tables.append(to_toml(value, f"{table}.{f.name}" if table else f.name))
+            tables.append(to_toml(value, name))
+        elif isinstance(value, tuple) and value and dataclasses.is_dataclass(value[0]):
+            for item in value:  # an array of tables
+                body = to_toml(item, "x").split("\n", 1)[1] if to_toml(item, "x") else ""
+                tables.append(f"[[{name}]]\n{body}".rstrip())
         else:
             scalars.append(f"{f.name} = {_toml_value(value)}")
     head = [f"[{table}]"] if table and scalars else []
@@ -455,6 +463,71 @@ class OutputConfig(Validated):
     footprint_every: int = setting(5, lo=1, hi=100000, doc="write every Nth frame's footprint")
 
 
+ZONE_CLASSES = ("small", "young", "large", "none")
+
+
+@dataclass(frozen=True)
+class ZoneRule(Validated):
+    """One row of a management-zone rule table: cells that match get ``rate``.
+
+    By density: ``min_per_ha <= density < max_per_ha`` (either bound may be left out). By size
+    class: the cell's dominant class equals ``size_class`` ("none": a cell without trees).
+    """
+
+    name: str = setting()
+    rate: float = setting(lo=0.0, hi=1e9)
+    min_per_ha: float | None = setting(None, lo=0.0, hi=1e7)
+    max_per_ha: float | None = setting(None, lo=0.0, hi=1e7)
+    size_class: str | None = setting(None, choices=ZONE_CLASSES)
+
+    def _check(self) -> None:
+        if not self.name.strip() or len(self.name) > 80:
+            raise problem("name", "a name of 1 to 80 characters", self.name)
+        lo, hi = self.min_per_ha, self.max_per_ha
+        if lo is not None and hi is not None and lo >= hi:
+            raise problem("max_per_ha", f"> min_per_ha ({lo})", hi)
+
+
+@dataclass(frozen=True)
+class ZoneConfig(Validated):
+    """Management zones: the grid cells classed by a rule table (``[[zones.rules]]``), each class
+    a zone with a rate. No rules: no zones."""
+
+    by: Literal["density", "size_class"] = setting("density")
+    unit: str = setting("L/ha", doc="unit of the rate, written beside it")
+    default_rate: float = setting(0.0, lo=0.0, hi=1e9, doc="rate where no rule matches")
+    rules: tuple[ZoneRule, ...] = setting(())
+
+    @classmethod
+    def _parse(cls, data: dict, *, source: str, prefix: str) -> dict:
+        rules = data.get("rules")
+        if rules is None:
+            return data
+        if not isinstance(rules, list | tuple):
+            raise ConfigError(f"{source}: key '{prefix}rules': expected an array of tables")
+        parsed = [
+            r
+            if isinstance(r, ZoneRule)
+            else from_mapping(ZoneRule, r, source=source, prefix=f"{prefix}rules[{i}].")
+            for i, r in enumerate(rules)
+        ]
+        return {**data, "rules": tuple(parsed)}
+
+    def _check(self) -> None:
+        names = [r.name for r in self.rules]
+        for i, r in enumerate(self.rules):
+            if not isinstance(r, ZoneRule):
+                raise problem(f"rules[{i}]", "a table with name and rate", r)
+            if self.by == "size_class" and r.size_class is None:
+                raise problem(f"rules[{i}].size_class", "a size class (zones by size_class)", None)
+            if self.by == "density" and r.size_class is not None:
+                raise problem(
+                    f"rules[{i}].size_class", "no size class (zones by density)", r.size_class
+                )
+        if len(set(names)) != len(names):
+            raise problem("rules", "distinct rule names", names)
+
+
 @dataclass(frozen=True)
 class Settings(Validated):
     """All pipeline settings (a preset file); the camera comes from its own profile."""
@@ -464,6 +537,7 @@ class Settings(Validated):
     geolocation: GeolocationConfig = field(default_factory=GeolocationConfig)
     survey: SurveyConfig = field(default_factory=SurveyConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    zones: ZoneConfig = field(default_factory=ZoneConfig)
 
 
 def resource_path(*parts: str) -> Path:
@@ -484,6 +558,14 @@ def load_settings(path: str | Path | None = None) -> Settings:
     if path is None:
         return Settings()
     return from_mapping(Settings, read_toml(path), source=str(path))
+
+
+def load_zones(path: str | Path) -> ZoneConfig:
+    """A management-zone rule table: a TOML file with a ``[zones]`` table (a preset works too)."""
+    data = read_toml(path)
+    if "zones" not in data:
+        raise ConfigError(f"{path}: expected a [zones] table with [[zones.rules]]")
+    return from_mapping(ZoneConfig, data["zones"], source=str(path), prefix="zones.")
 
 
 def load_camera(path_or_name: str | Path) -> CameraConfig:

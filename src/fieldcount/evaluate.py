@@ -32,7 +32,9 @@ from .geo.frames import LocalFrame
 __all__ = [
     "TreeScores",
     "TrackScores",
+    "GridScores",
     "Evaluation",
+    "score_gaps",
     "match_points",
     "score_trees",
     "score_tracks",
@@ -297,12 +299,71 @@ def score_tracks(
 
 
 @dataclass(frozen=True)
+class GridScores:
+    """Missing trees and the planting grid against the truth's gaps and lattice.
+
+    A reported gap is found when it lies within ``radius_m`` of a true gap (one-to-one); the
+    false-gap rate is the share of reported gaps that match none. Rows and spacings are compared
+    with the scenario's lattice where the truth folder has one (else NaN).
+    """
+
+    n_true_gaps: int
+    n_reported: int
+    found: int
+    false_gaps: int
+    gap_recall: float
+    false_gap_rate: float
+    radius_m: float
+    rows_true: int
+    rows_found: int
+    row_spacing_error_pct: float
+    tree_spacing_error_pct: float
+    grid_found: bool
+
+
+def score_gaps(
+    reported_xy: np.ndarray,
+    true_xy: np.ndarray,
+    radius_m: float,
+    lattice: dict | None = None,
+    truth_lattice: dict | None = None,
+) -> GridScores:
+    """Score reported gap positions (P, 2) against true gaps (G, 2), ENU metres."""
+    m = match_points(reported_xy, true_xy, radius_m)
+    found = int(len(m[0]))
+    nrep, ntrue = len(reported_xy), len(true_xy)
+    lat = lattice or {}
+    tl = truth_lattice or {}
+
+    def err(key: str) -> float:
+        if key in lat and key in tl and tl[key]:
+            return 100.0 * (float(lat[key]) - float(tl[key])) / float(tl[key])
+        return float("nan")
+
+    return GridScores(
+        ntrue,
+        nrep,
+        found,
+        nrep - found,
+        found / ntrue if ntrue else float("nan"),
+        (nrep - found) / nrep if nrep else 0.0,
+        radius_m,
+        int(tl.get("rows", 0)),
+        int(lat.get("rows", 0)),
+        err("row_spacing_m"),
+        err("tree_spacing_m"),
+        bool(lat.get("found", False)),
+    )
+
+
+@dataclass(frozen=True)
 class Evaluation:
     results: str
     truth: str
     trees: TreeScores
     tracks: TrackScores | None
     notes: tuple[str, ...] = ()
+    grid: GridScores | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -338,6 +399,18 @@ class Evaluation:
             lines.append(
                 f"tracks       MOTA {f(k.mota)}  IDF1 {f(k.idf1)}  ID switches {k.id_switches}  "
                 f"FP {k.false_positives}  misses {k.misses}  over {k.frames} frames"
+            )
+        if self.grid is not None:
+            g = self.grid
+            lines.append(
+                f"missing      truth {g.n_true_gaps}  reported {g.n_reported}  found {g.found} "
+                f"({f(g.gap_recall)})  false {g.false_gaps} ({f(g.false_gap_rate)})  "
+                f"within {g.radius_m:.2f} m"
+            )
+            lines.append(
+                f"grid         rows {g.rows_found} (truth {g.rows_true})  row spacing error "
+                f"{f(g.row_spacing_error_pct, 2)} %  tree spacing error "
+                f"{f(g.tree_spacing_error_pct, 2)} %"
             )
         lines.extend(f"note: {n}" for n in self.notes)
         return "\n".join(lines)
@@ -421,4 +494,34 @@ def evaluate(
         notes.append(f"{tr_path} not found: no tracking scores")
     else:
         notes.append(f"{ft_path} not found: no tracking scores")
-    return Evaluation(str(res), str(tru), trees, tracks, tuple(notes))
+    grid = _score_grid(res, tru, frame, notes)
+    return Evaluation(str(res), str(tru), trees, tracks, tuple(notes), grid)
+
+
+def _score_grid(res: Path, tru: Path, frame: LocalFrame, notes: list[str]) -> GridScores | None:
+    miss_path, gaps_path = res / "missing.geojson", tru / "gaps.csv"
+    if not (miss_path.exists() and gaps_path.exists()):
+        return None
+    try:
+        feats = json.loads(miss_path.read_text())["features"]
+        coords = np.array([f["geometry"]["coordinates"][:2] for f in feats], float).reshape(-1, 2)
+    except (ValueError, KeyError, TypeError, IndexError):
+        raise EvaluationError(
+            f"{miss_path}: expected a GeoJSON FeatureCollection of points"
+        ) from None
+    gaps = read_table(gaps_path, ("lat", "lon"))
+    glat, glon = _floats(gaps_path, gaps, "lat"), _floats(gaps_path, gaps, "lon")
+    gxy = frame.to_enu(glat, glon)[:, :2] if len(glat) else np.zeros((0, 2))
+    pxy = frame.to_enu(coords[:, 1], coords[:, 0])[:, :2] if len(coords) else np.zeros((0, 2))
+    lattice, truth_lattice = None, None
+    try:
+        lattice = json.loads((res / "summary.json").read_text())["analytics"]["planting_grid"]
+    except (OSError, ValueError, KeyError, TypeError):
+        notes.append(f"{res / 'summary.json'}: no planting grid to score")
+    try:
+        orch = json.loads((tru / "scenario.json").read_text())["parameters"]["orchard"]
+        truth_lattice = {k: orch[k] for k in ("rows", "row_spacing_m", "tree_spacing_m")}
+    except (OSError, ValueError, KeyError, TypeError):
+        pass
+    spacing = (truth_lattice or {}).get("tree_spacing_m", 4.0)
+    return score_gaps(pxy, gxy, 0.4 * float(spacing), lattice, truth_lattice)

@@ -10,6 +10,7 @@ summary.json). Every file is written under a temporary name and renamed into pla
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 import warnings
 from collections.abc import Callable
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
+from .analytics import build_report
 from .config import CameraConfig, Settings, load_camera
 from .errors import GeometryError, InputFileError
 from .geo.camera import Camera, footprint_polygon
@@ -113,6 +115,32 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
                 }
             )
     write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
+    union = shapely.union_all(polys) if polys else shapely.Polygon()
+    # the surveyed area for the analytics (density cells, missing trees, zones)
+
+    def to_lonlat(x, y):
+        lat, lon, _ = fr.to_geodetic(np.column_stack([x, y, np.zeros(len(x))]))
+        return lon, lat
+
+    cov = (
+        shapely.transform(shapely.simplify(union, 0.05), to_lonlat, interleaved=False)
+        if polys
+        else union
+    )
+    write_json_atomic(
+        out / "coverage.geojson",
+        _feature_collection(
+            [
+                {
+                    "type": "Feature",
+                    "geometry": shapely.geometry.mapping(shapely.set_precision(cov, 1e-9)),
+                    "properties": {"frames": len(polys), "area_m2": round(float(union.area), 2)},
+                }
+            ]
+            if polys
+            else []
+        ),
+    )
     if path:
         P = np.array(path)
         lat, lon, alt = fr.to_geodetic(P)
@@ -128,29 +156,7 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
             "properties": {"frames": len(P)},
         }
         write_json_atomic(out / "flight_path.geojson", _feature_collection([line]))
-    return float(shapely.union_all(polys).area) if polys else 0.0
-
-
-def _write_gis(out: Path, st: Settings) -> list[str]:
-    """The GeoJSON layers again as one GeoPackage and one KML, as the output formats ask."""
-    from .export import geojson_layers, write_layers
-
-    wanted = [(f, d) for f, d in (("gpkg", "GPKG"), ("kml", "KML")) if f in st.output.formats]
-    if not wanted:
-        return []
-    try:
-        import pyogrio  # noqa: F401
-    except ImportError:
-        return ["GeoPackage/KML skipped: pyogrio is not installed (pip install 'fieldcount[gis]')"]
-    names = ("trees", "footprints", "flight_path")
-    layers = geojson_layers(
-        {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
-    )
-    if not layers:  # nothing was seen: no layer to write
-        return ["GeoPackage/KML not written: no trees, footprints or flight path"]
-    for fmt, driver in wanted:
-        write_layers(out / f"results.{fmt}", layers, driver)
-    return []
+    return float(union.area)
 
 
 def process_flight(
@@ -219,7 +225,7 @@ def process_flight(
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
     area_m2 = _write_footprints(tv, out, st.output.footprint_every)
-    export_notes = _write_gis(out, st)
+    export_notes: list[str] = []
     timings["export_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     classes = {c: int((inv.size_class == c).sum()) for c in ("small", "young", "large")}
@@ -273,5 +279,11 @@ def process_flight(
             "fps": tv.frames_processed / max(timings["frames_s"], 1e-9),
         },
     }
+    write_json_atomic(out / "summary.json", summary, indent=2, default=str)
+    # the analytics read back what was just written: `fieldcount report` gives the same files
+    t = time.perf_counter()
+    summary["analytics"] = build_report(out, st)
+    summary = json.loads((out / "summary.json").read_text())
+    summary["timings"]["analytics_s"] = time.perf_counter() - t
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

@@ -8,6 +8,8 @@ Earth). Files are written under a temporary name and renamed.
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -16,7 +18,9 @@ import shapely
 from ..errors import InputFileError
 from ..outputs import atomic_output
 
-__all__ = ["geojson_layers", "write_layers"]
+__all__ = ["geojson_layers", "write_layers", "write_shapefile"]
+
+SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg")
 
 
 def geojson_layers(
@@ -48,14 +52,51 @@ def geojson_layers(
     return layers
 
 
-def write_layers(path: Path, layers, driver: str) -> Path:
-    """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically."""
+def _raw_write(path: Path, driver: str):
     try:
         from pyogrio.raw import write
     except ImportError:
         raise InputFileError(
             f"{path}: writing {driver} needs pyogrio: pip install 'fieldcount[gis]'"
         ) from None
+    return write
+
+
+def write_shapefile(
+    path: Path, geoms: np.ndarray, cols: dict[str, np.ndarray], gtype: str, crs: str
+) -> Path:
+    """One ESRI Shapefile (its .shp, .shx, .dbf, .prj, .cpg), written in a temporary folder and
+    moved into place part by part, the .shp last, so a reader never finds a half-written one.
+    Field names longer than 10 characters are cut (the format's limit)."""
+    write = _raw_write(path, "ESRI Shapefile")
+    path = Path(path)
+    tmp_dir = path.with_name(f".{path.stem}.part")
+    shutil.rmtree(tmp_dir, ignore_errors=True)
+    tmp_dir.mkdir()
+    try:
+        tmp = tmp_dir / path.name
+        write(
+            str(tmp),
+            shapely.to_wkb(geoms),
+            list(cols.values()),
+            [k[:10] for k in cols],
+            crs=crs,
+            driver="ESRI Shapefile",
+            geometry_type=gtype,
+            encoding="UTF-8",
+        )
+        for ext in sorted(SHAPEFILE_PARTS, key=lambda e: e == ".shp"):
+            part = tmp.with_suffix(ext)
+            if part.exists():
+                os.replace(part, path.with_suffix(ext))
+    finally:
+        shutil.rmtree(tmp_dir, ignore_errors=True)
+    return path
+
+
+def write_layers(path: Path, layers, driver: str) -> Path:
+    """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically."""
+    write = _raw_write(path, driver)
     with atomic_output(path) as tmp:
         for name, geoms, cols, gtype in layers:
             if shapely.has_z(geoms).any():

@@ -1,0 +1,400 @@
+"""Field analytics from an inventory: planting grid, missing trees, density grids, zones, report.
+
+``analyse`` is the pure part: tree positions (lat, lon), diameters and the surveyed area in, the
+lattice, the missing places, the density grid and the management zones out, all computed in the
+flight's UTM zone. ``build_report`` is the I/O part: it reads a results folder (``trees.csv``,
+``coverage.geojson``, ``summary.json``, the footprints and flight path), runs ``analyse`` with
+the given settings and writes ``missing.geojson``, ``density.tif``, ``density.geojson``,
+``zones.shp``/``zones.gpkg``, ``report.html``, the trees again with their row and position, and
+the analytics section of ``summary.json``. ``fieldcount process`` calls it on its own outputs,
+``fieldcount report`` on a finished run, so both give the same files.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import shapely
+import shapely.errors
+from pyproj import CRS, Proj, Transformer
+
+from .config import Settings, SurveyConfig, ZoneConfig
+from .detect.canopy import size_classes
+from .errors import InputFileError
+from .evaluate import read_table
+from .geo.frames import utm_crs_for
+from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
+from .survey.density import SIZE_CLASSES, DensityGrid, density_grid
+from .survey.grid import Lattice, fit_lattice, lattice_places
+from .survey.zones import Zone, management_zones
+
+__all__ = [
+    "Analytics",
+    "analyse",
+    "build_report",
+    "read_trees_table",
+    "read_surveyed_area",
+    "reproject",
+]
+
+
+@dataclass(frozen=True)
+class Analytics:
+    """Everything ``analyse`` finds; metric arrays are in ``crs`` (UTM) metres."""
+
+    crs: CRS
+    tree_xy_m: np.ndarray  # (N, 2)
+    size_class: np.ndarray  # (N,)
+    lattice: Lattice
+    missing_xy_m: np.ndarray  # (G, 2)
+    missing_lat: np.ndarray
+    missing_lon: np.ndarray
+    missing_row: np.ndarray
+    missing_position: np.ndarray
+    surveyed_m: shapely.Geometry
+    grid: DensityGrid
+    zones: list[Zone]
+
+    def to_dict(self) -> dict:
+        per_row: dict[int, int] = {}
+        for r in self.lattice.row[self.lattice.row > 0]:
+            per_row[int(r)] = per_row.get(int(r), 0) + 1
+        g = self.grid
+        return {
+            "utm_crs": self.crs.to_string(),
+            "planting_grid": self.lattice.to_dict(),
+            "trees_per_row": {str(k): v for k, v in sorted(per_row.items())},
+            "trees_off_grid": int((self.lattice.row < 0).sum()) if self.lattice.found else None,
+            "missing_trees": len(self.missing_xy_m),
+            "surveyed_area_ha": round(self.surveyed_m.area / 1e4, 5),
+            "density": {
+                "cell_m": g.cell_m,
+                "cells_covered": int(g.covered.sum()),
+                "trees_in_cells": int(g.count.sum()),
+                "mean_trees_per_ha": round(
+                    float(g.count.sum() / max(self.surveyed_m.area / 1e4, 1e-9)), 2
+                ),
+            },
+            "zones": [
+                {
+                    "name": z.name,
+                    "rate": z.rate,
+                    "unit": z.unit,
+                    "area_ha": round(z.area_m2 / 1e4, 5),
+                    "trees": z.trees,
+                    "cells": z.cells,
+                }
+                for z in self.zones
+            ],
+        }
+
+
+def reproject(geom: shapely.Geometry, tr: Transformer) -> shapely.Geometry:
+    """A geometry through a pyproj transformer (x, y order)."""
+    return (
+        shapely.transform(geom, lambda x, y: tr.transform(x, y), interleaved=False)
+        if not geom.is_empty
+        else geom
+    )
+
+
+def _to_utm(crs: CRS) -> Transformer:
+    return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+
+
+def analyse(
+    lat: np.ndarray,
+    lon: np.ndarray,
+    diameter_m: np.ndarray,
+    surveyed_lonlat: shapely.Geometry,
+    survey: SurveyConfig | None = None,
+    zones: ZoneConfig | None = None,
+) -> Analytics:
+    """The field analytics of one inventory (see module doc); ``surveyed_lonlat`` is the area the
+    frames covered, a (multi)polygon in longitude/latitude."""
+    survey = survey or SurveyConfig()
+    zones = zones or ZoneConfig()
+    lat = np.asarray(lat, float).reshape(-1)
+    lon = np.asarray(lon, float).reshape(-1)
+    diam = np.asarray(diameter_m, float).reshape(-1)
+    if len(lat):
+        ref_lat, ref_lon = float(np.median(lat)), float(np.median(lon))
+    else:
+        c = surveyed_lonlat.centroid if not surveyed_lonlat.is_empty else shapely.Point(0, 0)
+        ref_lat, ref_lon = c.y, c.x
+    crs = utm_crs_for(ref_lat, ref_lon)
+    fwd = _to_utm(crs)
+    x, y = fwd.transform(lon, lat)
+    xy = np.column_stack([x, y]).reshape(-1, 2)
+    surveyed = (
+        reproject(surveyed_lonlat, fwd) if not surveyed_lonlat.is_empty else shapely.Polygon()
+    )
+    classes = size_classes(diam, survey.small_max_m, survey.young_max_m)
+    lattice = fit_lattice(xy)
+    if lattice.found:  # the fit is in grid bearings; growers read bearings from true north
+        conv = Proj(crs).get_factors(ref_lon, ref_lat).meridian_convergence
+        lattice = dataclasses.replace(
+            lattice, row_azimuth_deg=float((lattice.row_azimuth_deg + conv) % 180.0)
+        )
+    places, prow, ppos = lattice_places(lattice, xy, surveyed if not surveyed.is_empty else None)
+    mlon, mlat = fwd.transform(places[:, 0], places[:, 1], direction="INVERSE")
+    grid = density_grid(xy, classes, surveyed, survey.density_cell_m)
+    zs = management_zones(grid, zones, surveyed, xy)
+    return Analytics(
+        crs,
+        xy,
+        classes,
+        lattice,
+        places,
+        np.asarray(mlat).reshape(-1),
+        np.asarray(mlon).reshape(-1),
+        prow,
+        ppos,
+        surveyed,
+        grid,
+        zs,
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# Reading a results folder
+
+
+def read_trees_table(path: Path) -> dict[str, np.ndarray]:
+    """``trees.csv`` as columns: id, lat, lon, diameter_m (NaN where unknown), observations."""
+    cols = read_table(path, ("id", "lat", "lon", "diameter_m", "size_class", "observations"))
+    out: dict[str, np.ndarray] = {k: v for k, v in cols.items()}
+    for name in ("lat", "lon", "diameter_m"):
+        vals = []
+        for i, v in enumerate(cols[name]):
+            try:
+                vals.append(float(v) if v != "" else np.nan)
+            except ValueError:
+                raise InputFileError(
+                    f"{path}: line {i + 2}: column '{name}': expected a number, got {v!r}"
+                ) from None
+        out[name] = np.array(vals, float)
+    bad = ~(np.abs(out["lat"]) <= 90) | ~(np.abs(out["lon"]) <= 180)
+    if bad.any():
+        i = int(np.argmax(bad))
+        raise InputFileError(f"{path}: line {i + 2}: expected a latitude and longitude in range")
+    return out
+
+
+def _read_geojson(path: Path) -> dict:
+    try:
+        fc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: not found (is this a fieldcount results folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: not valid GeoJSON ({exc})") from None
+    if not isinstance(fc, dict) or fc.get("type") != "FeatureCollection":
+        raise InputFileError(f"{path}: expected a GeoJSON FeatureCollection")
+    return fc
+
+
+def read_surveyed_area(results: Path) -> shapely.Geometry:
+    """The area the frames saw (lon/lat): ``coverage.geojson``, else the union of the footprints
+    that ``footprints.geojson`` kept (a results folder from an older version)."""
+    path = results / "coverage.geojson"
+    if not path.exists():
+        path = results / "footprints.geojson"
+    fc = _read_geojson(path)
+    try:
+        geoms = [shapely.geometry.shape(f["geometry"]) for f in fc["features"]]
+    except (KeyError, TypeError, ValueError, shapely.errors.GEOSException) as exc:
+        raise InputFileError(f"{path}: a feature without a valid geometry ({exc})") from None
+    return shapely.union_all(geoms) if geoms else shapely.Polygon()
+
+
+# --------------------------------------------------------------------------------------------
+# Writing
+
+
+def _lonlat(an: Analytics, geom: shapely.Geometry) -> shapely.Geometry:
+    return reproject(geom, Transformer.from_crs(an.crs, "EPSG:4326", always_xy=True))
+
+
+def _rounded(geom: shapely.Geometry) -> dict:
+    """A GeoJSON geometry with coordinates rounded to 1e-9 degrees (0.1 mm)."""
+    return shapely.geometry.mapping(shapely.set_precision(geom, 1e-9))
+
+
+def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None:
+    n = len(trees["lat"])
+    lat_row, lat_pos = an.lattice.row, an.lattice.position
+    has_tracks = "tracks" in trees
+    header = ["id", "lat", "lon", "diameter_m", "size_class", "observations"]
+    header += ["tracks"] if has_tracks else []
+    header += ["row", "position"]
+
+    def num(v: float) -> float | str:
+        return round(float(v), 3) if np.isfinite(v) else ""
+
+    rows = []
+    props = []
+    for i in range(n):
+        r = int(lat_row[i]) if lat_row[i] > 0 else ""
+        p = int(lat_pos[i]) if lat_pos[i] > 0 else ""
+        row = [
+            trees["id"][i],
+            f"{trees['lat'][i]:.9f}",
+            f"{trees['lon'][i]:.9f}",
+            num(trees["diameter_m"][i]),
+            an.size_class[i],
+            trees["observations"][i],
+        ]
+        row += [trees["tracks"][i]] if has_tracks else []
+        rows.append([*row, r, p])
+        props.append(
+            {
+                "id": int(trees["id"][i]),
+                "diameter_m": num(trees["diameter_m"][i])
+                if np.isfinite(trees["diameter_m"][i])
+                else None,
+                "size_class": str(an.size_class[i]),
+                "observations": int(trees["observations"][i]),
+                "row": r if r != "" else None,
+                "position": p if p != "" else None,
+            }
+        )
+    write_csv_atomic(out / "trees.csv", header, rows)
+    write_json_atomic(
+        out / "trees.geojson", points_feature_collection(trees["lat"], trees["lon"], props)
+    )
+
+
+def _density_features(an: Analytics) -> list[dict]:
+    g = an.grid
+    boxes = g.cell_boxes()
+    feats = []
+    for i, j in zip(*np.nonzero(g.covered), strict=True):
+        cell = _lonlat(an, boxes[i, j])
+        props = {
+            "row": int(i),
+            "col": int(j),
+            "trees": int(g.count[i, j]),
+            "trees_per_ha": round(float(g.count[i, j] / g.cell_ha), 3),
+            "coverage": round(float(g.coverage[i, j]), 4),
+        }
+        for c in SIZE_CLASSES:
+            props[f"trees_{c}"] = int(g.class_count[c][i, j])
+        feats.append({"type": "Feature", "geometry": _rounded(cell), "properties": props})
+    return feats
+
+
+def _zone_layer(an: Analytics) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    geoms = np.array([_lonlat(an, z.geometry) for z in an.zones], dtype=object)
+    cols = {
+        "zone": np.array([z.name for z in an.zones], dtype=object),
+        "rate": np.array([z.rate for z in an.zones], float),
+        "unit": np.array([z.unit for z in an.zones], dtype=object),
+        "area_ha": np.array([z.area_m2 / 1e4 for z in an.zones], float),
+        "trees": np.array([z.trees for z in an.zones], float),
+    }
+    return geoms, cols
+
+
+def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
+    """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
+    from .export.gis import geojson_layers, write_layers, write_shapefile
+
+    notes: list[str] = []
+    _write_trees(out, trees, an)
+    missing_props = [
+        {"row": int(r), "position": int(p)}
+        for r, p in zip(an.missing_row, an.missing_position, strict=True)
+    ]
+    write_json_atomic(
+        out / "missing.geojson",
+        points_feature_collection(an.missing_lat, an.missing_lon, missing_props),
+    )
+    write_json_atomic(
+        out / "density.geojson", {"type": "FeatureCollection", "features": _density_features(an)}
+    )
+    if "geotiff" in st.output.formats:
+        try:
+            from .export.raster import write_density_tif
+
+            write_density_tif(out / "density.tif", an.grid, an.crs.to_wkt())
+        except InputFileError as exc:
+            notes.append(f"density.tif skipped: {exc}")
+    try:
+        import pyogrio  # noqa: F401
+
+        have_ogr = True
+    except ImportError:
+        have_ogr = False
+        notes.append("GIS layers skipped: pyogrio is not installed (pip install 'fieldcount[gis]')")
+    if have_ogr and an.zones:
+        geoms, cols = _zone_layer(an)
+        write_shapefile(out / "zones.shp", geoms, cols, "MultiPolygon", "EPSG:4326")
+        write_layers(out / "zones.gpkg", [("zones", geoms, cols, "MultiPolygon")], "GPKG")
+    if have_ogr:
+        names = ("trees", "missing", "density", "footprints", "flight_path")
+        paths = {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
+        layers = geojson_layers(paths)
+        if an.zones:
+            geoms, cols = _zone_layer(an)
+            layers.append(("zones", geoms, cols, "MultiPolygon"))
+        for fmt, driver in (("gpkg", "GPKG"), ("kml", "KML")):
+            if fmt not in st.output.formats:
+                continue
+            if layers:
+                write_layers(out / f"results.{fmt}", layers, driver)
+            else:
+                notes.append(f"results.{fmt} not written: no layer has a feature")
+    return notes
+
+
+def build_report(
+    results: str | Path,
+    settings: Settings | None = None,
+    *,
+    html: bool | None = None,
+) -> dict:
+    """Rebuild the analytics and the report of a results folder (see module doc); returns the
+    analytics section written into ``summary.json``."""
+    out = Path(results)
+    if not out.is_dir():
+        raise InputFileError(f"{out}: not a folder (expected a fieldcount results folder)")
+    summary_path = out / "summary.json"
+    try:
+        summary = json.loads(summary_path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{summary_path}: not found (is this a results folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{summary_path}: not valid JSON ({exc})") from None
+    if not isinstance(summary, dict):
+        raise InputFileError(f"{summary_path}: expected a JSON object")
+    st = settings or Settings()
+    trees = read_trees_table(out / "trees.csv")
+    surveyed = read_surveyed_area(out)
+    an = analyse(trees["lat"], trees["lon"], trees["diameter_m"], surveyed, st.survey, st.zones)
+    notes = write_analytics(out, trees, an, st)
+    section = an.to_dict()
+    section["notes"] = notes
+    classes = {c: int((an.size_class == c).sum()) for c in SIZE_CLASSES}
+    summary.setdefault("counts", {})["size_classes"] = classes
+    summary["analytics"] = section
+    summary["output_notes"] = notes
+    summary["settings_report"] = {
+        "survey": dataclasses.asdict(st.survey),
+        "zones": dataclasses.asdict(st.zones),
+    }
+    if html if html is not None else "html" in st.output.formats:
+        try:
+            from .export.report import write_report
+
+            write_report(out / "report.html", summary, an, out)
+        except ImportError:
+            notes.append(
+                "report.html skipped: matplotlib is missing (pip install 'fieldcount[plots]')"
+            )
+    summary["outputs"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    write_json_atomic(summary_path, summary, indent=2, default=str)
+    return section

@@ -1,0 +1,244 @@
+"""``report.html``: one self-contained page for the grower (figures drawn with matplotlib).
+
+Counts per size class and per row, a map of the trees coloured by size over the frame
+footprints with the missing trees and the flight path, the density map with the management
+zones, the zones' rates, areas and tree counts, and a summary of the inputs and settings. The
+figures are PNGs embedded as data URIs, so the file can be mailed or opened offline.
+"""
+
+from __future__ import annotations
+
+import base64
+import html
+import io
+import json
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import shapely
+from pyproj import Transformer
+
+from ..outputs import write_text_atomic
+from ..survey.density import SIZE_CLASSES
+
+if TYPE_CHECKING:
+    from ..analytics import Analytics
+
+__all__ = ["write_report"]
+
+CLASS_COLOURS = {"small": "#f2c14e", "young": "#7fb800", "large": "#0b6e4f", "": "#999999"}
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
+    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _geoms_m(path: Path, to_m: Transformer) -> list:
+    from ..analytics import reproject
+
+    if not path.exists():
+        return []
+    try:
+        fc = json.loads(path.read_text())
+        return [
+            reproject(shapely.geometry.shape(f["geometry"]), to_m) for f in fc.get("features", [])
+        ]
+    except (ValueError, KeyError, TypeError):
+        return []  # a damaged side layer costs the report its outline, not the whole page
+
+
+def _draw_polys(ax, geom, **kw) -> None:
+    for g in shapely.get_parts(geom):
+        if g.geom_type == "Polygon":
+            x, y = g.exterior.xy
+            ax.fill(x, y, **kw)
+
+
+def _metre_axes(ax, an: Analytics) -> None:
+    """Equal-scale axes labelled in metres from the grid's south-west corner (UTM numbers of
+    seven digits do not fit under a plot)."""
+    from matplotlib.ticker import FuncFormatter
+
+    x0 = an.grid.x0_m
+    y0 = an.grid.y0_m - an.grid.shape[0] * an.grid.cell_m  # the grid's south edge
+    ax.set_aspect("equal")
+    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v - x0:.0f}"))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v - y0:.0f}"))
+    ax.set_xlabel(f"metres east of E {x0:.0f} ({an.crs.name})")
+    ax.set_ylabel(f"metres north of N {y0:.0f}")
+
+
+def _map_figure(an: Analytics, results: Path, to_m: Transformer) -> str:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 7))
+    _draw_polys(ax, an.surveyed_m, facecolor="#e8eef3", edgecolor="#9fb3c8", lw=0.6, zorder=0)
+    for line in _geoms_m(results / "flight_path.geojson", to_m):
+        x, y = np.asarray(line.coords)[:, 0], np.asarray(line.coords)[:, 1]
+        ax.plot(x, y, color="#5c7cfa", lw=0.8, alpha=0.7, label="flight path", zorder=1)
+    xy = an.tree_xy_m
+    for c in SIZE_CLASSES:
+        m = an.size_class == c
+        if m.any():
+            ax.scatter(
+                xy[m, 0],
+                xy[m, 1],
+                s=14,
+                c=CLASS_COLOURS[c],
+                label=f"{c} ({m.sum()})",
+                edgecolors="black",
+                linewidths=0.2,
+                zorder=3,
+            )
+    if len(an.missing_xy_m):
+        ax.scatter(
+            an.missing_xy_m[:, 0],
+            an.missing_xy_m[:, 1],
+            marker="x",
+            s=30,
+            c="#d62828",
+            label=f"missing ({len(an.missing_xy_m)})",
+            zorder=4,
+        )
+    _metre_axes(ax, an)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="best", fontsize=8)
+    ax.set_title("Trees by size class over the frame footprints")
+    uri = _png(fig)
+    plt.close(fig)
+    return uri
+
+
+def _density_figure(an: Analytics) -> str:
+    import matplotlib.pyplot as plt
+
+    g = an.grid
+    ny, nx = g.shape
+    extent = (g.x0_m, g.x0_m + nx * g.cell_m, g.y0_m - ny * g.cell_m, g.y0_m)
+    fig, ax = plt.subplots(figsize=(8, 6.5))
+    img = np.ma.masked_invalid(g.trees_per_ha)
+    im = ax.imshow(img, extent=extent, origin="upper", cmap="YlGn", interpolation="nearest")
+    fig.colorbar(im, ax=ax, shrink=0.8, label=f"trees per ha ({g.cell_m:g} m cells)")
+    for z in an.zones:
+        for p in shapely.get_parts(z.geometry):
+            x, y = p.exterior.xy
+            ax.plot(x, y, color="#3d405b", lw=1.0)
+        c = z.geometry.representative_point()
+        ax.annotate(
+            f"{z.name}\n{z.rate:g} {z.unit}", (c.x, c.y), ha="center", fontsize=7, color="#3d405b"
+        )
+    _metre_axes(ax, an)
+    ax.set_title("Density" + (" and management zones" if an.zones else ""))
+    uri = _png(fig)
+    plt.close(fig)
+    return uri
+
+
+def _table(head: list[str], rows: list[list[Any]]) -> str:
+    th = "".join(f"<th>{html.escape(str(h))}</th>" for h in head)
+    body = "".join(
+        "<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in r) + "</tr>" for r in rows
+    )
+    return f"<table><thead><tr>{th}</tr></thead><tbody>{body}</tbody></table>"
+
+
+CSS = """
+body{font-family:system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:2em auto;max-width:980px;
+color:#222;padding:0 1em}
+h1{font-size:1.6em;margin-bottom:.2em}h2{font-size:1.2em;margin-top:1.6em;border-bottom:1px solid
+#ddd}
+table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:3px 9px;
+text-align:right}th{background:#f3f5f7}td:first-child,th:first-child{text-align:left}
+.big{font-size:2.2em;font-weight:600}.muted{color:#666;font-size:.9em}img{max-width:100%}
+.warn{background:#fff4e5;border-left:4px solid #f0a030;padding:.4em .8em}
+"""
+
+
+def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Path:
+    """Write ``report.html`` from the summary and the analytics of a results folder."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    to_m = Transformer.from_crs("EPSG:4326", an.crs, always_xy=True)
+    a = an.to_dict()
+    counts = summary.get("counts", {})
+    total = len(an.size_class)
+    cls_rows = [[c, int((an.size_class == c).sum())] for c in SIZE_CLASSES]
+    cls_rows.append(["total", total])
+    lat = an.lattice
+    if lat.found:
+        miss = {}
+        for r in an.missing_row:
+            miss[int(r)] = miss.get(int(r), 0) + 1
+        row_rows = [
+            [r, a["trees_per_row"].get(str(r), 0), miss.get(r, 0)] for r in range(1, lat.rows + 1)
+        ]
+        grid_html = (
+            f"<p>{lat.rows} rows at {lat.row_azimuth_deg:.1f}&deg; from north, "
+            f"{lat.row_spacing_m:.2f} m apart; trees every {lat.tree_spacing_m:.2f} m; "
+            f"{lat.on_grid_fraction:.0%} of the trees on the grid, "
+            f"{a['trees_off_grid']} off it.</p>" + _table(["row", "trees", "missing"], row_rows)
+        )
+    else:
+        grid_html = (
+            f"<p class='warn'>No planting grid: {html.escape(lat.reason)}. No missing "
+            "trees are reported.</p>"
+        )
+    zone_html = (
+        _table(
+            ["zone", "rate", "unit", "area (ha)", "trees"],
+            [[z.name, f"{z.rate:g}", z.unit, f"{z.area_m2 / 1e4:.3f}", z.trees] for z in an.zones],
+        )
+        if an.zones
+        else "<p class='muted'>No zone rule table was given ([zones] in the preset, or "
+        "<code>fieldcount report --zones RULES.toml</code>).</p>"
+    )
+    inputs = summary.get("inputs", {})
+    frames = summary.get("frames", {})
+    sync = summary.get("sync", {})
+    timings = summary.get("timings", {})
+    warnings = list(summary.get("telemetry", {}).get("warnings", [])) + list(
+        summary.get("output_notes", []) or []
+    )
+    inp_rows = [
+        ["video", inputs.get("video", "")],
+        ["frames", f"{frames.get('processed', '')} processed of {inputs.get('frames', '')}"],
+        ["frames skipped", json.dumps(frames.get("skipped", {}))],
+        ["telemetry", f"{inputs.get('telemetry', '')} ({inputs.get('log_kind', '')})"],
+        ["sync", f"{sync.get('method', '')}: {sync.get('video_start_utc', '')}"],
+        ["area covered", f"{a['surveyed_area_ha']:.3f} ha"],
+        ["processing", f"{timings.get('fps', 0):.1f} frames/s, {timings.get('total_s', 0):.0f} s"],
+        ["fieldcount", summary.get("fieldcount_version", "")],
+    ]
+    survey = summary.get("settings_report", {}).get("survey", {})
+    survey = survey if isinstance(survey, dict) else {}
+    set_rows = [[k, v] for k, v in survey.items()]
+    warn_html = "".join(f"<p class='warn'>{html.escape(str(w))}</p>" for w in warnings)
+    dens = a["density"]
+    page = f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>fieldcount report</title>
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<style>{CSS}</style></head><body>
+<h1>Tree inventory</h1>
+<p class="muted">{html.escape(str(inputs.get("video", "")))}</p>
+<p><span class="big" id="tree-count">{total}</span> trees,
+<span id="missing-count">{len(an.missing_xy_m)}</span> missing,
+{a["surveyed_area_ha"]:.2f} ha surveyed, {dens["mean_trees_per_ha"]:.0f} trees/ha.</p>
+{warn_html}
+<h2>Size classes</h2>{_table(["class", "trees"], cls_rows)}
+<p class="muted">Tracks confirmed: {counts.get("tracks_confirmed", "")}.</p>
+<h2>Map</h2><img alt="map of the trees" src="{_map_figure(an, results, to_m)}">
+<h2>Planting grid and missing trees</h2>{grid_html}
+<h2>Density</h2><img alt="density map" src="{_density_figure(an)}">
+<p class="muted">{dens["cells_covered"]} cells of {dens["cell_m"]:g} m observed,
+{dens["trees_in_cells"]} trees in them.</p>
+<h2>Management zones</h2>{zone_html}
+<h2>Inputs</h2>{_table(["", ""], inp_rows)}
+<h2>Settings</h2>{_table(["setting", "value"], set_rows)}
+</body></html>
+"""
+    write_text_atomic(path, page)
+    return path

@@ -1,0 +1,186 @@
+"""Analytics of a processed flight: the files read back with rasterio and pyogrio, the report
+renders in headless Chromium, and `fieldcount report` rebuilds them without the video."""
+
+import json
+import shutil
+import subprocess
+
+import numpy as np
+import pytest
+from builders import read_csv
+from click.testing import CliRunner
+
+from fieldcount.analytics import build_report
+from fieldcount.cli import cli
+from fieldcount.config import Settings, load_zones, resource_path
+from fieldcount.errors import InputFileError
+from fieldcount.evaluate import evaluate
+
+ZONES = resource_path("configs", "zones", "spray_by_size.toml")
+
+
+@pytest.fixture
+def results(demo_results, tmp_path):
+    """A private copy of the demo results (tests rewrite it)."""
+    res = tmp_path / "res"
+    shutil.copytree(demo_results[0], res)
+    return res, demo_results[1]
+
+
+def test_process_writes_the_analytics(demo_results):
+    res, flight, _ = demo_results
+    for name in (
+        "missing.geojson",
+        "density.tif",
+        "density.geojson",
+        "coverage.geojson",
+        "report.html",
+    ):
+        assert (res / name).exists(), name
+    s = json.loads((res / "summary.json").read_text())
+    a = s["analytics"]
+    assert a["planting_grid"]["found"]
+    orch = json.loads((flight / "scenario.json").read_text())["parameters"]["orchard"]
+    assert a["planting_grid"]["rows"] == orch["rows"]
+    assert a["planting_grid"]["row_spacing_m"] == pytest.approx(orch["row_spacing_m"], rel=0.02)
+    assert a["planting_grid"]["tree_spacing_m"] == pytest.approx(orch["tree_spacing_m"], rel=0.02)
+    assert a["planting_grid"]["row_azimuth_deg"] == pytest.approx(orch["row_azimuth_deg"], abs=1.0)
+    ev = evaluate(res, flight)
+    assert ev.grid is not None and ev.grid.gap_recall >= 0.9 and ev.grid.false_gap_rate <= 0.05
+    trees = read_csv(res / "trees.csv")
+    assert {"row", "position"} <= set(trees[0])
+    assert a["density"]["trees_in_cells"] == len(trees)
+
+
+def test_density_tif_reads_back(demo_results):
+    import rasterio
+
+    res = demo_results[0]
+    s = json.loads((res / "summary.json").read_text())
+    with rasterio.open(res / "density.tif") as ds:
+        assert ds.crs.to_epsg() == int(s["analytics"]["utm_crs"].split(":")[1])
+        assert ds.nodata == -9999.0
+        assert ds.descriptions[:2] == ("trees_per_ha", "coverage")
+        assert ds.descriptions[2:] == tuple(
+            f"trees_per_ha_{c}" for c in ("small", "young", "large")
+        )
+        cell = s["analytics"]["density"]["cell_m"]
+        assert ds.transform.a == cell and ds.transform.e == -cell
+        assert ds.transform.c % cell == 0 and ds.transform.f % cell == 0
+        dens = ds.read(1, masked=True)
+        cov = ds.read(2, masked=True)
+        assert dens.mask.any() and not dens.mask.all()
+        n_trees = s["counts"]["trees"]
+        assert float(dens.sum()) * cell * cell / 1e4 == pytest.approx(n_trees, abs=1e-3)
+        assert 0 < float(cov.max()) <= 1.0
+        by_class = sum(float(ds.read(b, masked=True).sum()) for b in (3, 4, 5))
+        assert by_class == pytest.approx(float(dens.sum()), rel=1e-6)
+    cells = json.loads((res / "density.geojson").read_text())["features"]
+    assert sum(f["properties"]["trees"] for f in cells) == n_trees
+    assert len(cells) == int((~dens.mask).sum())
+
+
+def test_zones_shapefile_and_report_rebuild(results):
+    import pyogrio
+    from pyogrio.raw import read
+
+    res, _ = results
+    before = json.loads((res / "summary.json").read_text())
+    r = CliRunner().invoke(cli, ["report", str(res), "--zones", str(ZONES), "--cell-m", "8"])
+    assert r.exit_code == 0, r.output
+    s = json.loads((res / "summary.json").read_text())
+    assert s["analytics"]["density"]["cell_m"] == 8.0
+    assert s["counts"]["trees"] == before["counts"]["trees"]  # the inventory is untouched
+    info = pyogrio.read_info(res / "zones.shp")
+    assert info["crs"] == "EPSG:4326"
+    assert {"zone", "rate", "area_ha", "trees"} <= set(info["fields"])
+    meta, _, geom, fields = read(res / "zones.shp")
+    rate = dict(zip(meta["fields"], fields, strict=True))["rate"]
+    rules = {z.name: z.rate for z in load_zones(ZONES).rules}
+    zone = dict(zip(meta["fields"], fields, strict=True))["zone"]
+    assert all(rules[z] == r for z, r in zip(zone, rate, strict=True))
+    trees_in = dict(zip(meta["fields"], fields, strict=True))["trees"]
+    assert int(np.sum(trees_in)) == s["counts"]["trees"]
+    area = sum(z["area_ha"] for z in s["analytics"]["zones"])
+    assert area == pytest.approx(s["analytics"]["surveyed_area_ha"], rel=1e-3)
+    assert "zones" in dict(pyogrio.list_layers(res / "results.gpkg").tolist())
+    assert not list(res.glob(".*part*"))
+
+
+def test_reclassify_without_the_video(results):
+    res, _ = results
+    r = CliRunner().invoke(
+        cli, ["report", str(res), "--small-max-m", "2.6", "--young-max-m", "2.9", "--no-html"]
+    )
+    assert r.exit_code == 0, r.output
+    trees = read_csv(res / "trees.csv")
+    d = np.array([float(t["diameter_m"]) for t in trees])
+    cls = np.array([t["size_class"] for t in trees])
+    assert (cls[d < 2.6] == "small").all() and (cls[d >= 2.9] == "large").all()
+    s = json.loads((res / "summary.json").read_text())
+    assert s["counts"]["size_classes"]["small"] == int((d < 2.6).sum())
+
+
+def test_report_on_bad_folders_is_one_line(tmp_path):
+    with pytest.raises(InputFileError, match="summary.json"):
+        build_report(tmp_path)
+    (tmp_path / "summary.json").write_text("{}")
+    (tmp_path / "trees.csv").write_text(
+        "id,lat,lon,diameter_m,size_class,observations\n1,91.5,10,2.0,large,5\n"
+    )
+    with pytest.raises(InputFileError, match=r"trees.csv: line 2"):
+        build_report(tmp_path)
+    (tmp_path / "trees.csv").write_text("id,lat,lon\n")
+    r = CliRunner().invoke(cli, ["report", str(tmp_path)])
+    assert r.exit_code == 1 and "missing column 'diameter_m'" in r.output
+    assert len(r.output.strip().splitlines()) == 1
+    (tmp_path / "trees.csv").write_text("id,lat,lon,diameter_m,size_class,observations\n")
+    (tmp_path / "coverage.geojson").write_text("not json")
+    r = CliRunner().invoke(cli, ["report", str(tmp_path)])
+    assert r.exit_code == 1 and "coverage.geojson: not valid GeoJSON" in r.output
+
+
+def _chromium() -> str | None:
+    return shutil.which("chromium") or shutil.which("chromium-browser")
+
+
+@pytest.mark.skipif(_chromium() is None, reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_renders_in_headless_chromium(results, tmp_path):
+    res, _ = results
+    build_report(res, Settings(zones=load_zones(ZONES)))
+    page = res / "report.html"
+    html = page.read_text()
+    assert "<script" not in html and "http" not in html.split("<body>")[1]  # self-contained
+    flags = [
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]
+    dom = subprocess.run(
+        [_chromium(), *flags, "--dump-dom", page.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert dom.returncode == 0, dom.stderr[-2000:]
+    n = json.loads((res / "summary.json").read_text())["counts"]["trees"]
+    assert f'id="tree-count">{n}<' in dom.stdout
+    assert dom.stdout.count("<img") == 2 and "large canopies" in dom.stdout
+    shot = tmp_path / "report.png"
+    r = subprocess.run(
+        [_chromium(), *flags, "--window-size=1000,2600", f"--screenshot={shot}", page.as_uri()],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and shot.stat().st_size > 50_000
+    import cv2
+
+    img = cv2.imread(str(shot))
+    assert img is not None and img.std() > 10  # not a blank page
