@@ -227,10 +227,9 @@ def _rounded(geom: shapely.Geometry) -> dict:
 def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None:
     n = len(trees["lat"])
     lat_row, lat_pos = an.lattice.row, an.lattice.position
-    has_tracks = "tracks" in trees
-    header = ["id", "lat", "lon", "diameter_m", "size_class", "observations"]
-    header += ["tracks"] if has_tracks else []
-    header += ["row", "position"]
+    base = ("id", "lat", "lon", "diameter_m", "size_class", "observations")
+    extra = [k for k in trees if k not in (*base, "row", "position")]  # e.g. tracks, flights
+    header = [*base, *extra, "row", "position"]
 
     def num(v: float) -> float | str:
         return round(float(v), 3) if np.isfinite(v) else ""
@@ -248,7 +247,7 @@ def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None
             an.size_class[i],
             trees["observations"][i],
         ]
-        row += [trees["tracks"][i]] if has_tracks else []
+        row += [trees[k][i] for k in extra]
         rows.append([*row, r, p])
         props.append(
             {

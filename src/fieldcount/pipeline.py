@@ -30,9 +30,16 @@ from .telemetry import Trajectory, read_log
 from .telemetry.sync import SyncResult, resolve_sync
 from .timeutil import format_utc
 from .track.video import TrackedVideo, track_video, write_track_summary_csv, write_tracks_csv
-from .video.source import probe_video
+from .video.source import VideoInfo, probe_video
 
-__all__ = ["FlightResult", "process_flight"]
+__all__ = [
+    "FlightResult",
+    "PreparedFlight",
+    "process_flight",
+    "prepare_flight",
+    "track_flight",
+    "finish_flight",
+]
 
 
 @dataclass(frozen=True)
@@ -159,30 +166,32 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
     return float(union.area)
 
 
-def process_flight(
+@dataclass(frozen=True)
+class PreparedFlight:
+    """A flight ready for its frames: the video's facts, the camera, the trajectory and the
+    sync (what every segment of a batch needs; picklable)."""
+
+    video: str
+    info: VideoInfo
+    camera_config: CameraConfig
+    camera: Camera
+    trajectory: Trajectory
+    sync: SyncResult
+    log_warnings: tuple[str, ...]
+    timings: dict[str, float]
+
+
+def prepare_flight(
     video: str | Path,
     telemetry: str | Path | Trajectory,
     camera: str | Path | CameraConfig,
-    out_dir: str | Path,
     *,
-    settings: Settings | None = None,
     video_start: str | None = None,
     time_offset_s: float | None = None,
     sync: str | None = None,
     sysid: int | None = None,
-    start: int = 0,
-    stop: int | None = None,
-    stride: int = 1,
-    progress: Callable[[int, int], None] | None = None,
-) -> FlightResult:
-    """Process one flight into ``out_dir`` (see module doc)."""
-    t_all = time.perf_counter()
-    st = settings or Settings()
-    out = Path(out_dir)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputFileError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+) -> PreparedFlight:
+    """Read the log, probe the video, load the camera and put the video on the vehicle clock."""
     info = probe_video(video)
     cam_cfg = camera if isinstance(camera, CameraConfig) else load_camera(camera)
     cam = Camera.from_config(cam_cfg)
@@ -204,19 +213,98 @@ def process_flight(
         traj, str(video), cam, video_start=video_start, time_offset_s=time_offset_s, method=sync
     )
     timings["sync_s"] = time.perf_counter() - t
-    t = time.perf_counter()
-    tv = track_video(
-        str(video),
-        traj,
-        cam,
-        sres.video_start_utc,
-        st,
+    return PreparedFlight(str(video), info, cam_cfg, cam, traj, sres, tuple(log_warnings), timings)
+
+
+def track_flight(
+    prep: PreparedFlight,
+    settings: Settings | None = None,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> TrackedVideo:
+    """Detect, track and geotag frames ``start:stop:stride`` of a prepared flight."""
+    return track_video(
+        prep.video,
+        prep.trajectory,
+        prep.camera,
+        prep.sync.video_start_utc,
+        settings or Settings(),
         start=start,
         stop=stop,
         stride=stride,
         progress=progress,
     )
-    timings["frames_s"] = time.perf_counter() - t
+
+
+def _make_out(out_dir: str | Path) -> Path:
+    out = Path(out_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputFileError(f"{out}: cannot create the output folder ({exc.strerror})") from None
+    return out
+
+
+def process_flight(
+    video: str | Path,
+    telemetry: str | Path | Trajectory,
+    camera: str | Path | CameraConfig,
+    out_dir: str | Path,
+    *,
+    settings: Settings | None = None,
+    video_start: str | None = None,
+    time_offset_s: float | None = None,
+    sync: str | None = None,
+    sysid: int | None = None,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+) -> FlightResult:
+    """Process one flight into ``out_dir`` (see module doc)."""
+    t_all = time.perf_counter()
+    st = settings or Settings()
+    out = _make_out(out_dir)
+    prep = prepare_flight(
+        video,
+        telemetry,
+        camera,
+        video_start=video_start,
+        time_offset_s=time_offset_s,
+        sync=sync,
+        sysid=sysid,
+    )
+    t = time.perf_counter()
+    tv = track_flight(prep, st, start=start, stop=stop, stride=stride, progress=progress)
+    frames_s = time.perf_counter() - t
+    return finish_flight(
+        prep, tv, out, st, start=start, stop=stop, stride=stride, frames_s=frames_s, t_all=t_all
+    )
+
+
+def finish_flight(
+    prep: PreparedFlight,
+    tv: TrackedVideo,
+    out_dir: str | Path,
+    settings: Settings | None = None,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    frames_s: float = float("nan"),
+    t_all: float | None = None,
+) -> FlightResult:
+    """From tracked frames to the outputs: the inventory, every file of DESIGN, the analytics."""
+    st = settings or Settings()
+    out = _make_out(out_dir)
+    t_all = time.perf_counter() if t_all is None else t_all
+    info, cam_cfg, traj, sres = prep.info, prep.camera_config, prep.trajectory, prep.sync
+    log_warnings = list(prep.log_warnings)
+    timings = dict(prep.timings)
+    timings["frames_s"] = frames_s
     t = time.perf_counter()
     inv = build_inventory(tv, st.survey)
     timings["survey_s"] = time.perf_counter() - t
@@ -239,7 +327,7 @@ def process_flight(
         },
         "area_covered_ha": area_m2 / 1e4,
         "inputs": {
-            "video": str(video),
+            "video": prep.video,
             "frames": info.frame_count,
             "fps": info.fps,
             "size": [info.width, info.height],
@@ -276,7 +364,9 @@ def process_flight(
         "timings": {
             **timings,
             "ms_per_frame": {k: round(v, 3) for k, v in tv.timings_ms.items()},
-            "fps": tv.frames_processed / max(timings["frames_s"], 1e-9),
+            "fps": tv.frames_processed / max(timings["frames_s"], 1e-9)
+            if np.isfinite(timings["frames_s"])
+            else None,
         },
     }
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)

@@ -34,7 +34,7 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from . import demo, detect, evaluate, info, process, report, simulate, sync
+    from . import batch, demo, detect, evaluate, info, process, report, simulate, sync
 
     cli.add_command(simulate.simulate_cmd)
     cli.add_command(evaluate.evaluate_cmd)
@@ -44,6 +44,7 @@ def _register() -> None:
     cli.add_command(detect.detect_cmd)
     cli.add_command(process.process_cmd)
     cli.add_command(report.report_cmd)
+    cli.add_command(batch.batch_cmd)
 
 
 _register()

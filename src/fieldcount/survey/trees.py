@@ -59,11 +59,11 @@ class Inventory:
 
 def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
     conf = {s.track_id: s for s in tv.confirmed}
-    tid = np.array(tv.track_id)
-    g = np.array(tv.ground_enu).reshape(-1, 3)
-    full = ~np.array(tv.partial, bool)
-    fr = np.array(tv.frame)
-    shd = np.array(tv.shading_enu).reshape(-1, 2) if tv.shading_enu else np.zeros((len(tid), 2))
+    tid = tv.track_id
+    g = tv.ground_enu
+    full = ~tv.partial
+    fr = tv.frame
+    shd = tv.shading_enu
     ids, xy, spread, diam, nobs, frames, shading = [], [], [], [], [], [], []
     for t, s in conf.items():
         m = (tid == t) & full & np.isfinite(g[:, 0])

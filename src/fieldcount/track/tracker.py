@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from ..config import TrackingConfig
 from .kalman import KalmanBank
 
-__all__ = ["Tracker", "TrackSummary", "FrameAssignment"]
+__all__ = ["Tracker", "TrackSummary", "FrameAssignment", "summarise", "confirmed_tracks"]
 
 
 @dataclass(frozen=True)
@@ -203,27 +203,43 @@ class Tracker:
         """Every track ever started, summarised from the observation log."""
         if not self._log:
             return {}
-        fr, tid, part, diam, score = (np.concatenate(c) for c in zip(*self._log, strict=True))
-        order = np.argsort(tid, kind="stable")
-        fr, tid, part, diam, score = fr[order], tid[order], part[order], diam[order], score[order]
-        starts = np.r_[0, np.flatnonzero(np.diff(tid)) + 1]
-        out = {}
-        for a, b in zip(starts, np.r_[starts[1:], len(tid)], strict=True):
-            full = ~part[a:b]
-            d = diam[a:b][full]
-            out[int(tid[a])] = TrackSummary(
-                int(tid[a]),
-                int(fr[a:b].min()),
-                int(fr[a:b].max()),
-                hits=b - a,
-                full_hits=int(full.sum()),
-                diameters_m=d[np.isfinite(d)].tolist(),
-                scores=score[a:b][np.isfinite(score[a:b])].tolist(),
-            )
-        return out
+        return summarise(*(np.concatenate(c) for c in zip(*self._log, strict=True)))
 
     def confirmed(self) -> list[TrackSummary]:
         """Tracks that count: enough hits and at least one full-canopy observation."""
-        return [
-            s for s in self.summaries.values() if s.hits >= self.cfg.min_hits and s.full_hits >= 1
-        ]
+        return confirmed_tracks(self.summaries, self.cfg.min_hits)
+
+
+def summarise(
+    frame: np.ndarray,
+    track_id: np.ndarray,
+    partial: np.ndarray,
+    diameter_m: np.ndarray,
+    score: np.ndarray,
+) -> dict[int, TrackSummary]:
+    """Per-track summaries from observation columns (N,) (any order)."""
+    if not len(track_id):
+        return {}
+    order = np.argsort(track_id, kind="stable")
+    fr, tid, part = frame[order], track_id[order], np.asarray(partial, bool)[order]
+    diam, score = diameter_m[order], score[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(tid)) + 1]
+    out = {}
+    for a, b in zip(starts, np.r_[starts[1:], len(tid)], strict=True):
+        full = ~part[a:b]
+        d = diam[a:b][full]
+        out[int(tid[a])] = TrackSummary(
+            int(tid[a]),
+            int(fr[a:b].min()),
+            int(fr[a:b].max()),
+            hits=b - a,
+            full_hits=int(full.sum()),
+            diameters_m=d[np.isfinite(d)].tolist(),
+            scores=score[a:b][np.isfinite(score[a:b])].tolist(),
+        )
+    return out
+
+
+def confirmed_tracks(summaries: dict[int, TrackSummary], min_hits: int) -> list[TrackSummary]:
+    """The tracks that count: ``min_hits`` or more and at least one full-canopy observation."""
+    return [s for s in summaries.values() if s.hits >= min_hits and s.full_hits >= 1]

@@ -26,18 +26,32 @@ from .tracker import Tracker, TrackSummary
 __all__ = ["TrackedVideo", "track_video", "write_tracks_csv", "write_track_summary_csv"]
 
 
+# per-observation columns and their trailing shapes
+OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
+    "frame": ((), np.int64),
+    "t_utc": ((), np.float64),
+    "track_id": ((), np.int64),
+    "uv": ((2,), np.float64),
+    "partial": ((), np.bool_),
+    "diameter_m": ((), np.float64),
+    "score": ((), np.float64),
+    "ground_enu": ((3,), np.float64),
+    "shading_enu": ((2,), np.float64),
+}
+
+
 @dataclass
 class TrackedVideo:
-    """Observations (one row per detection assigned to a track) and the tracks."""
+    """Observations (one row per detection assigned to a track) and the tracks.
 
-    frame: list[int] = field(default_factory=list)
-    t_utc: list[float] = field(default_factory=list)
-    track_id: list[int] = field(default_factory=list)
-    uv: list[tuple[float, float]] = field(default_factory=list)
-    partial: list[bool] = field(default_factory=list)
-    diameter_m: list[float] = field(default_factory=list)
-    ground_enu: list[tuple[float, float, float]] = field(default_factory=list)
-    shading_enu: list[tuple[float, float]] = field(default_factory=list)
+    Observations are kept as one numpy chunk per frame (about 90 bytes an observation, so a
+    long flight's memory grows with its trees, not with Python objects); the columns
+    (``frame``, ``t_utc``, ``track_id``, ``uv`` (N, 2) px, ``partial``, ``diameter_m``,
+    ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2)) are joined on first use.
+    ``frame_poses`` holds (frame, t_utc, C (3,), R (3, 3), ground_z) per processed frame and
+    ``skipped_frames`` (frame, reason) per skipped one.
+    """
+
     frame_of_reference: LocalFrame | None = None
     frame_poses: list[tuple[int, float, np.ndarray, np.ndarray, float]] = field(
         default_factory=list
@@ -48,7 +62,44 @@ class TrackedVideo:
     frames_total: int = 0
     frames_processed: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
+    skipped_frames: list[tuple[int, str]] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    _chunks: dict[str, list[np.ndarray]] = field(
+        default_factory=lambda: {k: [] for k in OBS_COLUMNS}, repr=False
+    )
+    _joined: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+
+    def add(self, **cols: np.ndarray) -> None:
+        """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
+        n = len(cols["track_id"])
+        for k, (shape, dtype) in OBS_COLUMNS.items():
+            a = np.asarray(cols[k], dtype)
+            if a.shape != (n, *shape):
+                a = np.broadcast_to(a, (n, *shape)).copy()
+            self._chunks[k].append(a)
+        self._joined.clear()
+
+    def column(self, name: str) -> np.ndarray:
+        if name not in self._joined:
+            shape, dtype = OBS_COLUMNS[name]
+            ch = self._chunks[name]
+            if len(ch) > 1:  # join once and keep the join as the only chunk
+                self._chunks[name] = [np.concatenate(ch)]
+            self._joined[name] = self._chunks[name][0] if ch else np.zeros((0, *shape), dtype)
+        return self._joined[name]
+
+    def __len__(self) -> int:
+        return len(self.column("track_id"))
+
+    frame = property(lambda self: self.column("frame"))
+    t_utc = property(lambda self: self.column("t_utc"))
+    track_id = property(lambda self: self.column("track_id"))
+    uv = property(lambda self: self.column("uv"))
+    partial = property(lambda self: self.column("partial"))
+    diameter_m = property(lambda self: self.column("diameter_m"))
+    score = property(lambda self: self.column("score"))
+    ground_enu = property(lambda self: self.column("ground_enu"))
+    shading_enu = property(lambda self: self.column("shading_enu"))
 
 
 def track_video(
@@ -89,6 +140,7 @@ def track_video(
             progress(done, n_expected)
         if not ps.valid[0]:
             skipped["no_pose"] += 1
+            out.skipped_frames.append((k, "no_pose"))
             prev_pose = None
             continue
         C, R = camera_poses(cam, ps.pos_enu, ps.R_enu_body, ps.R_enu_mount)
@@ -98,6 +150,7 @@ def track_video(
             gsd = gsd_at_centre(C, R, cam, ground_z)
         except Exception:  # the principal ray misses the ground: a frame of sky
             skipped["no_ground"] += 1
+            out.skipped_frames.append((k, "no_ground"))
             prev_pose = None
             continue
         t0 = time.perf_counter()
@@ -134,15 +187,17 @@ def track_video(
             eu, ev = gu[:, :2] - ground[:, :2], gv_[:, :2] - ground[:, :2]
             scale = np.maximum(np.linalg.norm(eu, axis=1), 1e-9)[:, None]
             shade = (det.shading[:, :1] * eu + det.shading[:, 1:2] * ev) / scale
-        for i in range(len(det)):
-            out.ground_enu.append(tuple(float(v) for v in ground[i]))
-            out.shading_enu.append((float(shade[i, 0]), float(shade[i, 1])))
-            out.frame.append(k)
-            out.t_utc.append(t_utc)
-            out.track_id.append(int(fa.track_id[i]))
-            out.uv.append((float(det.uv[i, 0]), float(det.uv[i, 1])))
-            out.partial.append(bool(det.partial[i]))
-            out.diameter_m.append(float(det.diameter_m[i]))
+        out.add(
+            frame=np.full(len(det), k),
+            t_utc=np.full(len(det), t_utc),
+            track_id=fa.track_id,
+            uv=det.uv,
+            partial=det.partial,
+            diameter_m=det.diameter_m,
+            score=det.score if det.score is not None else np.full(len(det), np.nan),
+            ground_enu=ground,
+            shading_enu=shade,
+        )
         out.frames_processed += 1
         out.frame_poses.append((k, t_utc, C, R, ground_z))
         prev_pose = (C, R)
@@ -167,10 +222,10 @@ def write_tracks_csv(
     from ..timeutil import format_utc
 
     ok = {s.track_id for s in tv.confirmed} if confirmed_only else None
-    g = np.array(tv.ground_enu).reshape(-1, 3)
+    g = tv.ground_enu
     lat, lon, _ = tv.frame_of_reference.to_geodetic(g) if len(g) else (np.zeros(0),) * 3
     rows = []
-    for i, tid in enumerate(tv.track_id):
+    for i, tid in enumerate(tv.track_id.tolist()):
         if ok is not None and tid not in ok:
             continue
         tree = tid if tree_of_track is None else tree_of_track.get(tid, -1)
@@ -180,12 +235,12 @@ def write_tracks_csv(
                 format_utc(tv.t_utc[i]),
                 tid,
                 tree,
-                round(tv.uv[i][0], 2),
-                round(tv.uv[i][1], 2),
+                round(float(tv.uv[i, 0]), 2),
+                round(float(tv.uv[i, 1]), 2),
                 f"{lat[i]:.9f}",
                 f"{lon[i]:.9f}",
                 int(tv.partial[i]),
-                round(tv.diameter_m[i], 3),
+                round(float(tv.diameter_m[i]), 3),
             ]
         )
     write_csv_atomic(

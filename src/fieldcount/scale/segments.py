@@ -1,0 +1,145 @@
+"""A long flight as time segments: the plan, and the stitching of the segments' tracks.
+
+Each segment is tracked from a little before its own first frame (the *run* starts
+``overlap`` frames early, so its tracker has settled by the time its *core* begins) to its core's
+end. Stitching keeps every frame's observations from the one segment whose core holds it, and
+gives a segment's track the identity of the previous segment's track that made the same
+detections in the overlap (same frame, same pixel: the detector is deterministic), so a tree
+that crosses a boundary stays one track. The stitched result then goes through the same
+inventory (geographic merge of passes) as a serial run.
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..track.tracker import confirmed_tracks, summarise
+from ..track.video import OBS_COLUMNS, TrackedVideo
+
+__all__ = ["Segment", "plan_segments", "stitch"]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Frames ``run_start:core_stop:stride`` are tracked; ``core_start:core_stop`` are kept."""
+
+    index: int
+    core_start: int
+    core_stop: int
+    run_start: int
+
+    @property
+    def core_frames(self) -> int:
+        return self.core_stop - self.core_start
+
+
+def plan_segments(
+    n_frames: int,
+    fps: float,
+    *,
+    segment_s: float = 60.0,
+    overlap_s: float = 4.0,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+) -> list[Segment]:
+    """Cut frames ``start:stop`` into segments of about ``segment_s`` seconds, each run from
+    ``overlap_s`` seconds before its core; boundaries fall on the stride's frames."""
+    if segment_s <= 0 or overlap_s < 0 or fps <= 0 or stride < 1:
+        raise ValueError("segment_s and fps must be > 0, overlap_s >= 0, stride >= 1")
+    stop = n_frames if stop is None else min(stop, n_frames)
+    if stop <= start:
+        return []
+    step = max(stride, int(round(segment_s * fps / stride)) * stride)
+    over = int(np.ceil(overlap_s * fps / stride)) * stride
+    cores = list(range(start, stop, step))
+    # a last sliver shorter than the overlap joins the segment before it
+    if len(cores) > 1 and stop - cores[-1] < max(over, stride):
+        cores.pop()
+    segs = []
+    for i, c0 in enumerate(cores):
+        c1 = cores[i + 1] if i + 1 < len(cores) else stop
+        segs.append(Segment(i, c0, c1, max(start, c0 - over)))
+    return segs
+
+
+def _columns(tv: TrackedVideo, keep: np.ndarray) -> dict[str, np.ndarray]:
+    return {k: tv.column(k)[keep] for k in OBS_COLUMNS}
+
+
+def _identity(
+    prev: TrackedVideo, prev_gid: np.ndarray, cur: TrackedVideo, seg: Segment
+) -> dict[int, int]:
+    """This segment's track -> the previous segment's global id, from shared detections."""
+    pf = prev.frame
+    pm = (pf >= seg.run_start) & (pf < seg.core_start)
+    key = {
+        (int(f), round(float(u), 2), round(float(v), 2)): int(g)
+        for f, (u, v), g in zip(pf[pm], prev.uv[pm], prev_gid[pm], strict=True)
+    }
+    cf = cur.frame
+    cm = (cf >= seg.run_start) & (cf < seg.core_start)
+    votes: Counter[tuple[int, int]] = Counter()
+    for f, (u, v), t in zip(cf[cm], cur.uv[cm], cur.track_id[cm], strict=True):
+        g = key.get((int(f), round(float(u), 2), round(float(v), 2)))
+        if g is not None:
+            votes[(int(t), g)] += 1
+    best: dict[int, tuple[int, int]] = {}
+    for (t, g), n in votes.items():
+        if n > best.get(t, (0, -1))[0]:
+            best[t] = (n, g)
+    return {t: g for t, (_, g) in best.items()}
+
+
+def stitch(segments: list[Segment], tracked: list[TrackedVideo], min_hits: int) -> TrackedVideo:
+    """One TrackedVideo from the segments' (in order), as if tracked in one go."""
+    if not tracked:
+        raise ValueError("no segments to stitch")
+    first = tracked[0]
+    out = TrackedVideo(
+        frame_of_reference=first.frame_of_reference,
+        camera=first.camera,
+        frames_total=first.frames_total,
+    )
+    next_id = 1
+    prev: tuple[TrackedVideo, np.ndarray] | None = None
+    weights: Counter[str] = Counter()
+    frames = 0
+    for seg, tv in zip(segments, tracked, strict=True):
+        tid = tv.track_id
+        ident = _identity(prev[0], prev[1], tv, seg) if prev is not None else {}
+        gid_of: dict[int, int] = {}
+        for t in np.unique(tid).tolist():
+            if t in ident:
+                gid_of[t] = ident[t]
+            else:
+                gid_of[t] = next_id
+                next_id += 1
+        gid = np.array([gid_of[t] for t in tid.tolist()], np.int64)
+        fr = tv.frame
+        keep = (fr >= seg.core_start) & (fr < seg.core_stop)
+        cols = _columns(tv, keep)
+        cols["track_id"] = gid[keep]
+        out.add(**cols)
+        in_core = [p for p in tv.frame_poses if seg.core_start <= p[0] < seg.core_stop]
+        out.frame_poses.extend(in_core)
+        out.skipped_frames.extend(
+            s for s in tv.skipped_frames if seg.core_start <= s[0] < seg.core_stop
+        )
+        n = len(in_core)
+        frames += n
+        for k, v in tv.timings_ms.items():
+            weights[k] += v * n
+        prev = (tv, gid)
+    out.frames_processed = len(out.frame_poses)
+    reasons = Counter(r for _, r in out.skipped_frames)
+    out.skipped = {k: int(reasons.get(k, 0)) for k in ("no_pose", "no_ground")} | {
+        k: int(v) for k, v in reasons.items()
+    }
+    out.timings_ms = {k: v / max(frames, 1) for k, v in weights.items()}
+    out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
+    out.confirmed = confirmed_tracks(out.tracks, min_hits)
+    return out
