@@ -159,6 +159,22 @@ def scene(crowns, size=(720, 1280), seed=0, weeds=()):
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
+def tlog_records(data: bytes):
+    """(receive time UTC s, start, end) of every record of a MAVLink 2 .tlog."""
+    import struct
+
+    pos = 0
+    while pos < len(data):
+        end = pos + 8 + 12 + data[pos + 9]  # record: time, 10-byte header, payload, CRC
+        yield struct.unpack_from(">Q", data, pos)[0] / 1e6, pos, end
+        pos = end
+
+
+def tlog_without(data: bytes, t0_utc: float, t1_utc: float) -> bytes:
+    """The .tlog with the records received in [t0, t1) removed (a telemetry gap)."""
+    return b"".join(data[a:b] for t, a, b in tlog_records(data) if not t0_utc <= t < t1_utc)
+
+
 def tlog_until(data: bytes, t_utc: float) -> bytes:
     """The records of a MAVLink 2 .tlog received before ``t_utc`` (a log cut short)."""
     import struct

@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from builders import read_csv, tlog_until
+from builders import read_csv, tlog_until, tlog_without
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
@@ -166,3 +166,129 @@ def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path
     assert s["frames"]["skipped"]["no_pose"] == meta["video"]["frames"]
     assert s["output_notes"] and (tmp_path / "r" / "trees.geojson").exists()
     assert not s["analytics"]["planting_grid"]["found"] and s["analytics"]["missing_trees"] == 0
+
+
+def test_telemetry_gap_in_the_middle_skips_and_counts(demo_flight, demo_results, tmp_path):
+    out, meta = demo_flight
+    t_mid = meta["video"]["start_unix_s"] + meta["video"]["duration_s"] / 2
+    gap = tlog_without((out / "flight.tlog").read_bytes(), t_mid - 5.0, t_mid + 5.0)
+    (tmp_path / "gap.tlog").write_bytes(gap)
+    res = process_flight(
+        out / "flight.mp4",
+        tmp_path / "gap.tlog",
+        out / "camera.toml",
+        tmp_path / "r",
+        video_start=meta["video"]["start_utc"],
+    )
+    s = res.summary
+    fps = meta["video"]["fps"]
+    # the frames of the 10 s gap (less the interpolation allowed at its edges) have no pose
+    assert 8.0 * fps <= s["frames"]["skipped"]["no_pose"] <= 10.5 * fps
+    assert s["frames"]["processed"] + s["frames"]["skipped"]["no_pose"] == meta["video"]["frames"]
+    full = json.loads((demo_results[0] / "summary.json").read_text())
+    assert 0 < s["counts"]["trees"] <= full["counts"]["trees"]
+    ev = evaluate(tmp_path / "r", out)
+    assert ev.trees.precision >= 0.95  # what it did geotag is right
+
+
+def test_annotated_video(tiny_flight, tmp_path):
+    import cv2
+
+    out, meta = tiny_flight
+    av = tmp_path / "annotated.mp4"
+    r = CliRunner().invoke(
+        cli,
+        [
+            "process",
+            "--video",
+            str(out / "flight.mp4"),
+            "--telemetry",
+            str(out / "flight.tlog"),
+            "--camera",
+            str(out / "camera.toml"),
+            "--video-start",
+            meta["video"]["start_utc"],
+            "--out",
+            str(tmp_path / "r"),
+            "--quiet",
+            "--annotated-video",
+            str(av),
+            "--stride",
+            "2",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    cap = cv2.VideoCapture(str(av))
+    n = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    assert n == len(range(0, meta["video"]["frames"], 2))
+    cap.set(cv2.CAP_PROP_POS_FRAMES, n - 1)
+    ok, last = cap.read()
+    assert ok and last.shape[:2] == (meta["video"]["height"], meta["video"]["width"])
+    src = cv2.VideoCapture(str(out / "flight.mp4"))
+    src.set(cv2.CAP_PROP_POS_FRAMES, 2 * (n - 1))
+    ok, orig = src.read()
+    diff = cv2.absdiff(last, orig).max(axis=2)
+    assert (diff > 60).mean() > 0.005  # circles, labels, the map inset were drawn
+    assert not list(tmp_path.glob(".*part*"))
+
+
+def test_interrupted_run_leaves_the_old_outputs_whole(demo_flight, demo_results, tmp_path):
+    import shutil
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out, meta = demo_flight
+    res = tmp_path / "r"
+    shutil.copytree(demo_results[0], res)
+    before = {p.name: p.read_bytes() for p in res.iterdir()}
+    cmd = [
+        sys.executable,
+        "-m",
+        "fieldcount",
+        "process",
+        "--video",
+        str(out / "flight.mp4"),
+        "--telemetry",
+        str(out / "flight.tlog"),
+        "--camera",
+        str(out / "camera.toml"),
+        "--video-start",
+        meta["video"]["start_utc"],
+        "--out",
+        str(res),
+        "--quiet",
+        "--annotated-video",
+        str(res / "annotated.mp4"),
+    ]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    time.sleep(6.0)  # well into the frames
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
+    after = {q.name: q.read_bytes() for q in res.iterdir()}
+    assert after == before  # nothing half-written, nothing lost
+
+
+def test_corrupted_stretch_of_video_is_skipped_and_counted(tiny_flight, tmp_path):
+    import numpy as np
+
+    out, meta = tiny_flight
+    data = bytearray((out / "flight.mp4").read_bytes())
+    start = data.find(b"mdat") + int(0.45 * (len(data) - data.find(b"mdat")))
+    n = len(data) // 12
+    data[start : start + n] = np.random.default_rng(0).integers(0, 256, n, np.uint8).tobytes()
+    (tmp_path / "damaged.mp4").write_bytes(bytes(data))
+    res = process_flight(
+        tmp_path / "damaged.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        tmp_path / "r",
+        video_start=meta["video"]["start_utc"],
+    )
+    s = res.summary
+    bad = s["frames"]["skipped"].get("undecodable", 0)
+    assert bad > 0
+    assert s["frames"]["processed"] + bad == meta["video"]["frames"]
+    assert s["counts"]["trees"] > 0  # the frames on either side were used

@@ -224,19 +224,49 @@ def track_flight(
     stop: int | None = None,
     stride: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    annotated_video: str | Path | None = None,
 ) -> TrackedVideo:
-    """Detect, track and geotag frames ``start:stop:stride`` of a prepared flight."""
-    return track_video(
-        prep.video,
-        prep.trajectory,
-        prep.camera,
-        prep.sync.video_start_utc,
-        settings or Settings(),
-        start=start,
-        stop=stop,
-        stride=stride,
-        progress=progress,
-    )
+    """Detect, track and geotag frames ``start:stop:stride`` of a prepared flight; with
+    ``annotated_video``, also write the annotated frames there."""
+    st = settings or Settings()
+    on_frame = None
+    av = None
+    if annotated_video is not None:
+        from .export.annotate import AnnotatedVideo
+
+        av = AnnotatedVideo(
+            annotated_video,
+            prep.info.fps / stride,
+            (prep.info.width, prep.info.height),
+            st.tracking.min_hits,
+        )
+
+        def on_frame(frame, k, det, track_id, ground, C, R, ground_z):
+            try:
+                fp = np.asarray(footprint_polygon(C, R, prep.camera, ground_z).exterior.coords)
+            except GeometryError:
+                fp = None
+            av.add(frame, k, det.uv, det.radius_px, track_id, det.partial, ground, fp)
+
+    ok = False
+    try:
+        tv = track_video(
+            prep.video,
+            prep.trajectory,
+            prep.camera,
+            prep.sync.video_start_utc,
+            st,
+            start=start,
+            stop=stop,
+            stride=stride,
+            progress=progress,
+            on_frame=on_frame,
+        )
+        ok = True
+    finally:
+        if av is not None:
+            av.close(ok)
+    return tv
 
 
 def _make_out(out_dir: str | Path) -> Path:
@@ -263,6 +293,7 @@ def process_flight(
     stop: int | None = None,
     stride: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    annotated_video: str | Path | None = None,
 ) -> FlightResult:
     """Process one flight into ``out_dir`` (see module doc)."""
     t_all = time.perf_counter()
@@ -278,7 +309,15 @@ def process_flight(
         sysid=sysid,
     )
     t = time.perf_counter()
-    tv = track_flight(prep, st, start=start, stop=stop, stride=stride, progress=progress)
+    tv = track_flight(
+        prep,
+        st,
+        start=start,
+        stop=stop,
+        stride=stride,
+        progress=progress,
+        annotated_video=annotated_video,
+    )
     frames_s = time.perf_counter() - t
     return finish_flight(
         prep, tv, out, st, start=start, stop=stop, stride=stride, frames_s=frames_s, t_all=t_all

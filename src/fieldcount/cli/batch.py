@@ -19,8 +19,27 @@ import click
 @click.option("--segment-s", type=click.FloatRange(1.0, 1e6), default=60.0, show_default=True)
 @click.option("--overlap-s", type=click.FloatRange(0.0, 600.0), default=4.0, show_default=True)
 @click.option("--retries", type=click.IntRange(0, 20), default=2, show_default=True)
+@click.option(
+    "--connect-timeout",
+    "connect_timeout_s",
+    type=click.FloatRange(0.1, 3600.0),
+    default=10.0,
+    show_default=True,
+    help="Seconds to wait for --scheduler.",
+)
 @click.option("--quiet", is_flag=True)
-def batch_cmd(manifest, out_dir, scheduler, workers, preset, segment_s, overlap_s, retries, quiet):
+def batch_cmd(
+    manifest,
+    out_dir,
+    scheduler,
+    workers,
+    preset,
+    segment_s,
+    overlap_s,
+    retries,
+    connect_timeout_s,
+    quiet,
+):
     """Process every flight of MANIFEST (TOML or CSV) into OUT: per flight, per field and
     survey (merged), and the change between surveys of a field."""
     from ..config import load_settings
@@ -35,6 +54,7 @@ def batch_cmd(manifest, out_dir, scheduler, workers, preset, segment_s, overlap_
         segment_s=segment_s,
         overlap_s=overlap_s,
         retries=retries,
+        connect_timeout_s=connect_timeout_s,
         progress=None if quiet else lambda m: click.echo(m, err=True),
     )
     s = res.summary

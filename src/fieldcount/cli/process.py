@@ -28,6 +28,13 @@ def _frames(text: str | None) -> tuple[int, int | None]:
 @click.option("--frames", "frames", default=None, help="A:B, only frames A to B-1.")
 @click.option("--stride", type=click.IntRange(1, 1000), default=1, show_default=True)
 @click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option(
+    "--annotated-video",
+    "annotated_video",
+    default=None,
+    type=click.Path(dir_okay=False),
+    help="Also write the frames with detections, track ids, the count and a map (MP4).",
+)
 @sync_options
 def process_cmd(
     video,
@@ -39,6 +46,7 @@ def process_cmd(
     frames,
     stride,
     quiet,
+    annotated_video,
     video_start,
     time_offset_s,
     sync_method,
@@ -63,6 +71,7 @@ def process_cmd(
             stop=stop,
             stride=stride,
             progress=progress,
+            annotated_video=annotated_video,
         )
     s = res.summary
     if not quiet:

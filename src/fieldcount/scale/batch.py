@@ -126,7 +126,7 @@ def _finish(prep, segs, st, out, spec, *tvs) -> dict:
     return {"trees": s["counts"]["trees"], "frames": s["frames"]["processed"], "out": out}
 
 
-def _client(scheduler: str | None, workers: int | None, cluster=None):
+def _client(scheduler: str | None, workers: int | None, cluster=None, timeout_s: float = 10.0):
     try:
         from dask.distributed import Client, LocalCluster
     except ImportError:
@@ -137,7 +137,7 @@ def _client(scheduler: str | None, workers: int | None, cluster=None):
         return Client(cluster), None
     if scheduler:
         try:
-            return Client(scheduler, timeout="10s"), None
+            return Client(scheduler, timeout=f"{timeout_s}s"), None
         except (OSError, TimeoutError) as exc:
             raise InputFileError(f"{scheduler}: cannot reach the Dask scheduler ({exc})") from None
     n = workers or os.cpu_count() or 1
@@ -165,6 +165,7 @@ def run_batch(
     retries: int = 2,
     progress: Callable[[str], None] | None = None,
     cluster=None,
+    connect_timeout_s: float = 10.0,
 ) -> BatchResult:
     """Process every flight of ``manifest`` on a cluster (see module doc)."""
     from dask.distributed import as_completed
@@ -177,7 +178,7 @@ def run_batch(
         raise InputFileError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     say = progress or (lambda _m: None)
     t0 = time.perf_counter()
-    client, local = _client(scheduler, workers, cluster)
+    client, local = _client(scheduler, workers, cluster, connect_timeout_s)
     flights: dict[str, dict] = {
         s.name: {"status": "running", "field": s.field, "survey": s.survey} for s in specs
     }

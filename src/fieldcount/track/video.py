@@ -23,7 +23,13 @@ from ..video.source import VideoFile
 from .motion import image_warp, telemetry_warp
 from .tracker import Tracker, TrackSummary
 
-__all__ = ["TrackedVideo", "track_video", "write_tracks_csv", "write_track_summary_csv"]
+__all__ = [
+    "TrackedVideo",
+    "FrameProcessor",
+    "track_video",
+    "write_tracks_csv",
+    "write_track_summary_csv",
+]
 
 
 # per-observation columns and their trailing shapes
@@ -102,67 +108,69 @@ class TrackedVideo:
     shading_enu = property(lambda self: self.column("shading_enu"))
 
 
-def track_video(
-    video: str,
-    traj: Trajectory,
-    camera: Camera,
-    video_start_utc: float,
-    settings: Settings | None = None,
-    *,
-    start: int = 0,
-    stop: int | None = None,
-    stride: int = 1,
-    progress: Callable[[int, int], None] | None = None,
-) -> TrackedVideo:
-    st = settings or Settings()
-    vf = VideoFile(video)
-    info = vf.info
-    cam = (
-        camera
-        if (camera.width, camera.height) == (info.width, info.height)
-        else camera.scaled(info.width, info.height)
-    )
-    tracker = Tracker(st.tracking, (info.width, info.height), info.fps / stride)
-    out = TrackedVideo(frames_total=info.frame_count, frame_of_reference=traj.frame, camera=cam)
-    skipped = {"no_pose": 0, "no_ground": 0}
-    t_det = t_trk = t_mot = 0.0
-    prev_pose = None
-    prev_grey = None
-    motion = st.tracking.motion
-    img_scale = min(1.0, 480.0 / info.width)
-    n_expected = len(range(start, stop if stop is not None else info.frame_count, stride))
-    done = 0
-    for k, t_s, frame in vf.frames(start=start, stop=stop, stride=stride):
-        t_utc = video_start_utc + t_s
-        ps = traj.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s)
-        done += 1
-        if progress is not None:
-            progress(done, n_expected)
-        if not ps.valid[0]:
-            skipped["no_pose"] += 1
-            out.skipped_frames.append((k, "no_pose"))
-            prev_pose = None
-            continue
-        C, R = camera_poses(cam, ps.pos_enu, ps.R_enu_body, ps.R_enu_mount)
+class FrameProcessor:
+    """The per-frame work shared by post-flight, batch and live processing: pose -> camera,
+    camera motion, detection, tracking, geotags; observations appended to ``out``.
+
+    ``on_frame(frame, k, det, track_ids, ground, C, R, ground_z)`` is called after each frame
+    (the annotated video, the live map).
+    """
+
+    def __init__(
+        self,
+        camera: Camera,
+        fps: float,
+        frame_of_reference: LocalFrame,
+        settings: Settings | None = None,
+        frames_total: int = 0,
+        on_frame: Callable[..., None] | None = None,
+    ):
+        self.st = settings or Settings()
+        self.cam = camera
+        self.tracker = Tracker(self.st.tracking, (camera.width, camera.height), fps)
+        self.out = TrackedVideo(
+            frames_total=frames_total, frame_of_reference=frame_of_reference, camera=camera
+        )
+        self.out.skipped = {"no_pose": 0, "no_ground": 0}
+        self.on_frame = on_frame
+        self.prev_pose: tuple[np.ndarray, np.ndarray] | None = None
+        self.prev_grey: np.ndarray | None = None
+        self.img_scale = min(1.0, 480.0 / camera.width)
+        self.t_mot = self.t_det = self.t_trk = 0.0
+
+    def skip(self, k: int, reason: str) -> None:
+        """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
+        self.out.skipped[reason] = self.out.skipped.get(reason, 0) + 1
+        self.out.skipped_frames.append((k, reason))
+        self.prev_pose = None
+
+    def process(self, k: int, t_utc: float, frame: np.ndarray, poses) -> int:
+        """One frame with its pose (``Poses`` of length 1); returns the detections tracked."""
+        st, cam, out = self.st, self.cam, self.out
+        if not poses.valid[0]:
+            self.skip(k, "no_pose")
+            return 0
+        C, R = camera_poses(cam, poses.pos_enu, poses.R_enu_body, poses.R_enu_mount)
         C, R = C[0], R[0]
-        ground_z = float(C[2] - ps.height_m[0])
+        ground_z = float(C[2] - poses.height_m[0])
         try:
             gsd = gsd_at_centre(C, R, cam, ground_z)
         except Exception:  # the principal ray misses the ground: a frame of sky
-            skipped["no_ground"] += 1
-            out.skipped_frames.append((k, "no_ground"))
-            prev_pose = None
-            continue
+            self.skip(k, "no_ground")
+            return 0
         t0 = time.perf_counter()
         warp = None
+        motion = st.tracking.motion
         if motion in ("image", "both"):
             g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            g = cv2.resize(g, None, fx=img_scale, fy=img_scale, interpolation=cv2.INTER_AREA)
-            if prev_grey is not None:
-                warp = image_warp(prev_grey, g, img_scale)
-            prev_grey = g
-        if warp is None and motion in ("telemetry", "both") and prev_pose is not None:
-            warp = telemetry_warp(prev_pose[0], prev_pose[1], C, R, cam, ground_z)
+            g = cv2.resize(
+                g, None, fx=self.img_scale, fy=self.img_scale, interpolation=cv2.INTER_AREA
+            )
+            if self.prev_grey is not None:
+                warp = image_warp(self.prev_grey, g, self.img_scale)
+            self.prev_grey = g
+        if warp is None and motion in ("telemetry", "both") and self.prev_pose is not None:
+            warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, ground_z)
         t1 = time.perf_counter()
         det = detect_canopies(
             frame,
@@ -171,13 +179,13 @@ def track_video(
             gsd_at=lambda uv, C=C, R=R, z=ground_z: gsd_at_pixels(uv, C, R, cam, z),
         )
         t2 = time.perf_counter()
-        fa = tracker.step(
+        fa = self.tracker.step(
             k, det.uv, partial=det.partial, diameter_m=det.diameter_m, score=det.score, warp=warp
         )
         t3 = time.perf_counter()
-        t_mot += t1 - t0
-        t_det += t2 - t1
-        t_trk += t3 - t2
+        self.t_mot += t1 - t0
+        self.t_det += t2 - t1
+        self.t_trk += t3 - t2
         ground, _ = pixel_to_ground(det.uv, C, R, cam, ground_z)
         shade = np.zeros((len(det), 2))
         if det.shading is not None and len(det):
@@ -200,17 +208,58 @@ def track_video(
         )
         out.frames_processed += 1
         out.frame_poses.append((k, t_utc, C, R, ground_z))
-        prev_pose = (C, R)
-    out.tracks = tracker.summaries
-    out.confirmed = tracker.confirmed()
-    out.skipped = skipped
-    n = max(out.frames_processed, 1)
-    out.timings_ms = {
-        "motion": 1000 * t_mot / n,
-        "detect": 1000 * t_det / n,
-        "track": 1000 * t_trk / n,
-    }
-    return out
+        self.prev_pose = (C, R)
+        if self.on_frame is not None:
+            self.on_frame(frame, k, det, fa.track_id, ground, C, R, ground_z)
+        return len(det)
+
+    def result(self) -> TrackedVideo:
+        """The observations so far with the tracks summarised (call again for a newer one)."""
+        out = self.out
+        out.tracks = self.tracker.summaries
+        out.confirmed = self.tracker.confirmed()
+        n = max(out.frames_processed, 1)
+        out.timings_ms = {
+            "motion": 1000 * self.t_mot / n,
+            "detect": 1000 * self.t_det / n,
+            "track": 1000 * self.t_trk / n,
+        }
+        return out
+
+
+def track_video(
+    video: str,
+    traj: Trajectory,
+    camera: Camera,
+    video_start_utc: float,
+    settings: Settings | None = None,
+    *,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    progress: Callable[[int, int], None] | None = None,
+    on_frame: Callable[..., None] | None = None,
+) -> TrackedVideo:
+    """Every frame ``start:stop:stride`` of a video file, streamed (see FrameProcessor)."""
+    st = settings or Settings()
+    vf = VideoFile(video)
+    info = vf.info
+    cam = (
+        camera
+        if (camera.width, camera.height) == (info.width, info.height)
+        else camera.scaled(info.width, info.height)
+    )
+    fp = FrameProcessor(cam, info.fps / stride, traj.frame, st, info.frame_count, on_frame)
+    n_expected = len(range(start, stop if stop is not None else info.frame_count, stride))
+    for done, (k, t_s, frame) in enumerate(vf.frames(start=start, stop=stop, stride=stride), 1):
+        t_utc = video_start_utc + t_s
+        if progress is not None:
+            progress(done, n_expected)
+        fp.process(k, t_utc, frame, traj.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s))
+    for k in vf.undecodable:
+        if (k - start) % stride == 0:
+            fp.skip(k, "undecodable")
+    return fp.result()
 
 
 def write_tracks_csv(

@@ -6,12 +6,16 @@ sync (``video_start_utc``) that becomes UTC on the vehicle clock.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
-import numpy as np
+# FFmpeg's own messages about a damaged stream would flood stderr; damage is counted instead
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
 
 from ..errors import InputFileError, VideoError
 
@@ -67,26 +71,45 @@ class VideoFile:
     def __init__(self, path: str | Path):
         self.info = probe_video(path)
         self.path = Path(path)
+        self.undecodable: list[int] = []
 
     def frames(
-        self, start: int = 0, stop: int | None = None, stride: int = 1
+        self, start: int = 0, stop: int | None = None, stride: int = 1, max_bad_run: int = 250
     ) -> Iterator[tuple[int, float, np.ndarray]]:
         """Frames ``start, start + stride, ...`` below ``stop``: (index, seconds from the first
-        frame, BGR uint8 image). Frames that fail to decode in the middle are skipped; the
-        iteration ends at the end of the stream."""
+        frame, BGR uint8 image). A frame that fails to decode is skipped and listed in
+        ``undecodable``; past a damaged stretch the reader seeks on to the next frame that
+        decodes, and gives up after ``max_bad_run`` bad frames in a row (the end of a truncated
+        file)."""
+        self.undecodable: list[int] = []
+        n = self.info.frame_count
+        end = stop if stop is not None else (n if n > 0 else None)
         cap = _open(self.path)
         try:
             if start > 0:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, start)
             k = start
-            while stop is None or k < stop:
+            bad_run = 0
+            while end is None or k < end:
                 ok = cap.grab()
                 if not ok:
-                    return
+                    if n <= 0 or k >= n - 1 or bad_run >= max_bad_run:
+                        return
+                    bad_run += 1
+                    self.undecodable.append(k)
+                    k += 1
+                    cap.set(cv2.CAP_PROP_POS_FRAMES, k)  # resynchronise past the damage
+                    continue
                 if (k - start) % stride == 0:
                     ok, frame = cap.retrieve()
                     if ok and frame is not None:
+                        bad_run = 0
                         yield k, k / self.info.fps, frame
+                    else:
+                        bad_run += 1
+                        self.undecodable.append(k)
+                else:
+                    bad_run = 0
                 k += 1
         finally:
             cap.release()
