@@ -10,7 +10,6 @@ difference, counts); then a scaling model for N machines from the measured parts
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import tempfile
 import time
@@ -19,25 +18,23 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
+from fieldcount.evaluate import read_table
 from fieldcount.geo.frames import LocalFrame
 from fieldcount.pipeline import process_flight
 from fieldcount.scale.batch import run_batch
 from fieldcount.scale.manifest import FlightSpec
 
 
-def trees_xy(folder: Path) -> np.ndarray:
-    rows = list(csv.DictReader(open(folder / "trees.csv")))
-    lat = np.array([float(r["lat"]) for r in rows])
-    lon = np.array([float(r["lon"]) for r in rows])
-    return LocalFrame(float(lat[0]), float(lon[0]), 0.0).to_enu(lat, lon)[:, :2], (lat[0], lon[0])
+def lat_lon(folder: Path) -> tuple[np.ndarray, np.ndarray]:
+    t = read_table(folder / "trees.csv", ("lat", "lon"))
+    return t["lat"].astype(float), t["lon"].astype(float)
 
 
 def compare(a: Path, b: Path) -> tuple[int, int, float]:
-    pa, ref = trees_xy(a)
-    rows = list(csv.DictReader(open(b / "trees.csv")))
-    fr = LocalFrame(float(ref[0]), float(ref[1]), 0.0)
-    pb = fr.to_enu(np.array([float(r["lat"]) for r in rows]),
-                   np.array([float(r["lon"]) for r in rows]))[:, :2]
+    la, oa = lat_lon(a)
+    lb, ob = lat_lon(b)
+    fr = LocalFrame(float(la[0]), float(oa[0]), 0.0)
+    pa, pb = fr.to_enu(la, oa)[:, :2], fr.to_enu(lb, ob)[:, :2]
     d = max(cKDTree(pb).query(pa)[0].max(), cKDTree(pa).query(pb)[0].max())
     return len(pa), len(pb), float(d)
 
@@ -52,33 +49,48 @@ def main() -> None:
     meta = json.loads((a.flight / "scenario.json").read_text())
     tmp = Path(tempfile.mkdtemp(prefix="bench_batch_"))
     t = time.perf_counter()
-    res = process_flight(a.flight / "flight.mp4", a.flight / "flight.tlog",
-                         a.flight / "camera.toml", tmp / "serial",
-                         video_start=meta["video"]["start_utc"])
+    res = process_flight(
+        a.flight / "flight.mp4",
+        a.flight / "flight.tlog",
+        a.flight / "camera.toml",
+        tmp / "serial",
+        video_start=meta["video"]["start_utc"],
+    )
     serial_s = time.perf_counter() - t
     frames = res.summary["frames"]["processed"]
-    print(f"serial: {frames} frames in {serial_s:.1f} s = {frames / serial_s:.1f} fps "
-          f"(frames stage {res.summary['timings']['frames_s']:.1f} s)")
-    spec = FlightSpec(name="f", video=str(a.flight / "flight.mp4"),
-                      telemetry=str(a.flight / "flight.tlog"),
-                      camera=str(a.flight / "camera.toml"), video_start=meta["video"]["start_utc"])
+    print(
+        f"serial: {frames} frames in {serial_s:.1f} s = {frames / serial_s:.1f} fps "
+        f"(frames stage {res.summary['timings']['frames_s']:.1f} s)"
+    )
+    spec = FlightSpec(
+        name="f",
+        video=str(a.flight / "flight.mp4"),
+        telemetry=str(a.flight / "flight.tlog"),
+        camera=str(a.flight / "camera.toml"),
+        video_start=meta["video"]["start_utc"],
+    )
     for n in a.workers:
         t = time.perf_counter()
-        b = run_batch([spec], tmp / f"batch{n}", workers=n, segment_s=a.segment_s,
-                      overlap_s=a.overlap_s)
+        b = run_batch(
+            [spec], tmp / f"batch{n}", workers=n, segment_s=a.segment_s, overlap_s=a.overlap_s
+        )
         wall = time.perf_counter() - t
         fs = json.loads((tmp / f"batch{n}" / "flights" / "f" / "summary.json").read_text())
         na, nb, d = compare(tmp / "serial", tmp / f"batch{n}" / "flights" / "f")
         seg = fs["batch"]
-        print(f"workers {n}: {wall:.1f} s wall = {frames / wall:.1f} fps, x{serial_s / wall:.2f} "
-              f"of serial; {seg['segments']} segments, {seg['worker_frame_seconds']:.1f} "
-              f"worker-seconds of frames; trees {nb} vs serial {na}, largest difference "
-              f"{d * 100:.1f} cm; {b.summary['failed'] or 'no failures'}")
+        print(
+            f"workers {n}: {wall:.1f} s wall = {frames / wall:.1f} fps, x{serial_s / wall:.2f} "
+            f"of serial; {seg['segments']} segments, {seg['worker_frame_seconds']:.1f} "
+            f"worker-seconds of frames; trees {nb} vs serial {na}, largest difference "
+            f"{d * 100:.1f} cm; {b.summary['failed'] or 'no failures'}"
+        )
     # scaling model: wall(N) = fixed + ceil(S / N) * t_seg, with t_seg measured on 1 worker
     fixed = wall - seg["worker_frame_seconds"] / max(a.workers[-1], 1)
-    print("model (one flight of S segments on N single-core machines): "
-          "wall(N) ~= t_prepare + ceil(S/N) * t_segment + t_finish; many flights fill "
-          f"the machines, so throughput ~= N x {frames / serial_s:.0f} fps x efficiency")
+    print(
+        "model (one flight of S segments on N single-core machines): "
+        "wall(N) ~= t_prepare + ceil(S/N) * t_segment + t_finish; many flights fill "
+        f"the machines, so throughput ~= N x {frames / serial_s:.0f} fps x efficiency"
+    )
     print(f"measured fixed part (cluster start, prepare, stitch, outputs): ~{fixed:.1f} s")
 
 

@@ -183,3 +183,47 @@ def tlog_until(data: bytes, t_utc: float) -> bytes:
     while pos < len(data) and struct.unpack_from(">Q", data, pos)[0] / 1e6 < t_utc:
         pos += 8 + 12 + data[pos + 9]  # record: time, 10-byte header, payload, CRC
     return data[:pos]
+
+
+def replay_tlog(
+    data: bytes,
+    port: int,
+    *,
+    t_from_utc: float | None = None,
+    t_to_utc: float | None = None,
+    speed: float = 1.0,
+    stop=None,
+    edit=None,
+    host: str = "127.0.0.1",
+    sock=None,
+) -> int:
+    """Send the packets of a .tlog to ``host:port`` over UDP at their recorded pace (a MAVLink
+    stream as a radio would deliver it). ``edit(t_rx, packet) -> list of datagrams`` may change,
+    drop or add datagrams (fault injection). Returns the number of datagrams sent."""
+    import socket
+    import time
+
+    own = sock is None
+    sock = sock or socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    recs = [
+        (t, a, b)
+        for t, a, b in tlog_records(data)
+        if (t_from_utc is None or t >= t_from_utc) and (t_to_utc is None or t < t_to_utc)
+    ]
+    if not recs:
+        return 0
+    t0_log, t0 = recs[0][0], time.time()
+    sent = 0
+    for t, a, b in recs:
+        if stop is not None and stop.is_set():
+            break
+        delay = t0 + (t - t0_log) / speed - time.time()
+        if delay > 0:
+            time.sleep(delay)
+        pkt = data[a + 8 : b]
+        for d in edit(t, pkt) if edit is not None else [pkt]:
+            sock.sendto(d, (host, port))
+            sent += 1
+    if own:
+        sock.close()
+    return sent

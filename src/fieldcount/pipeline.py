@@ -55,7 +55,9 @@ def _feature_collection(features: list[dict]) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
-def _write_trees(inv: Inventory, out: Path) -> None:
+def write_trees(inv: Inventory, out: Path) -> None:
+    """trees.csv and trees.geojson of an inventory (rewritten atomically)."""
+
     def diameter(i: int) -> float | None:
         d = inv.diameter_m[i]
         return round(float(d), 3) if np.isfinite(d) else None
@@ -348,7 +350,7 @@ def finish_flight(
     inv = build_inventory(tv, st.survey)
     timings["survey_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    _write_trees(inv, out)
+    write_trees(inv, out)
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
     area_m2 = _write_footprints(tv, out, st.output.footprint_every)

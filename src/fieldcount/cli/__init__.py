@@ -34,7 +34,7 @@ def cli() -> None:
 
 
 def _register() -> None:
-    from . import batch, demo, detect, evaluate, info, process, report, simulate, sync
+    from . import batch, demo, detect, evaluate, info, live, process, report, simulate, sync
 
     cli.add_command(simulate.simulate_cmd)
     cli.add_command(evaluate.evaluate_cmd)
@@ -45,6 +45,7 @@ def _register() -> None:
     cli.add_command(process.process_cmd)
     cli.add_command(report.report_cmd)
     cli.add_command(batch.batch_cmd)
+    cli.add_command(live.live_cmd)
 
 
 _register()

@@ -27,7 +27,15 @@ from ..inputs import read_input_bytes
 from .clock import min_latency_offset, robust_offset, split_boots
 from .trajectory import ClockReport, Trajectory, quat_enu_from_ned_euler, quat_enu_from_ned_quat
 
-__all__ = ["MsgTable", "TlogScan", "scan_tlog", "read_tlog", "trajectory_from_scan", "WANTED"]
+__all__ = [
+    "MsgTable",
+    "TlogScan",
+    "scan_tlog",
+    "scan_tlog_bytes",
+    "read_tlog",
+    "trajectory_from_scan",
+    "WANTED",
+]
 
 WANTED = (
     "HEARTBEAT", "SYSTEM_TIME", "GLOBAL_POSITION_INT", "GPS_RAW_INT", "ATTITUDE",
@@ -139,7 +147,13 @@ def _resync(data: bytes, start: int, last_ts: int | None) -> int:
 def scan_tlog(path: str | Path) -> TlogScan:
     """Frame every record of a .tlog and decode the wanted messages (see module doc)."""
     p = Path(path)
-    data = read_input_bytes(p, "a .tlog file")
+    return scan_tlog_bytes(read_input_bytes(p, "a .tlog file"), str(p))
+
+
+def scan_tlog_bytes(data: bytes, name: str) -> TlogScan:
+    """As ``scan_tlog`` on the bytes of a .tlog (``name`` names it in messages): the live
+    service scans the recent part of the log it records."""
+    p = name
     if not data:
         raise TelemetryError(f"{p}: empty file, expected a MAVLink .tlog")
     scan = TlogScan(str(p))
@@ -307,8 +321,15 @@ def _empty(name: str) -> MsgTable:
     return MsgTable(name, z, z.astype(np.uint8), z.astype(np.uint8), z.astype(np.int64), {})
 
 
-def trajectory_from_scan(scan: TlogScan, sysid: int | None = None) -> Trajectory:
+def trajectory_from_scan(
+    scan: TlogScan,
+    sysid: int | None = None,
+    home: tuple[float, float, float] | None = None,
+) -> Trajectory:
+    """The Trajectory of one system of a scan; ``home`` (lat, lon, alt AMSL) fixes the local
+    frame's origin (a live session keeps one frame while its window of telemetry moves on)."""
     src = scan.path
+    fixed_home = home
     sid = _pick_system(scan, sysid)
     rec: dict[str, MsgTable] = {}
     for name, t in scan.tables.items():
@@ -418,6 +439,8 @@ def trajectory_from_scan(scan: TlogScan, sysid: int | None = None) -> Trajectory
             home = (float(lat[0]), float(lon[0]), float(alt[0]))
         rel = alt - home[2]
         warn.append(f"{src}: no GLOBAL_POSITION_INT: positions from GPS_RAW_INT (raw GNSS)")
+    if fixed_home is not None:
+        home = fixed_home
     frame = LocalFrame(float(home[0]), float(home[1]), float(home[2]))
     o = np.argsort(t_pos, kind="stable")
     t_pos, lat, lon, alt, rel, vel = t_pos[o], lat[o], lon[o], alt[o], rel[o], vel[o]

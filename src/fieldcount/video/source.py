@@ -7,6 +7,8 @@ sync (``video_start_utc``) that becomes UTC on the vehicle clock.
 from __future__ import annotations
 
 import os
+import queue
+import threading
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,14 +76,67 @@ class VideoFile:
         self.undecodable: list[int] = []
 
     def frames(
-        self, start: int = 0, stop: int | None = None, stride: int = 1, max_bad_run: int = 250
+        self,
+        start: int = 0,
+        stop: int | None = None,
+        stride: int = 1,
+        max_bad_run: int = 250,
+        prefetch: int = 3,
     ) -> Iterator[tuple[int, float, np.ndarray]]:
         """Frames ``start, start + stride, ...`` below ``stop``: (index, seconds from the first
         frame, BGR uint8 image). A frame that fails to decode is skipped and listed in
         ``undecodable``; past a damaged stretch the reader seeks on to the next frame that
         decodes, and gives up after ``max_bad_run`` bad frames in a row (the end of a truncated
-        file)."""
-        self.undecodable: list[int] = []
+        file). With ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the
+        decoder releases the GIL, so decoding overlaps the caller's work on another core)."""
+        self.undecodable = []
+        gen = self._decode(start, stop, stride, max_bad_run)
+        if prefetch <= 0:
+            yield from gen
+            return
+        q: queue.Queue = queue.Queue(maxsize=prefetch)
+        done = object()
+        halt = threading.Event()
+
+        def reader() -> None:
+            try:
+                for item in gen:
+                    while not halt.is_set():
+                        try:
+                            q.put(item, timeout=0.1)
+                            break
+                        except queue.Full:
+                            continue
+                    if halt.is_set():
+                        break
+            except BaseException as exc:  # handed to the consumer, raised there
+                q.put(exc)
+                return
+            finally:
+                gen.close()
+            q.put(done)
+
+        th = threading.Thread(target=reader, name="fieldcount-decode", daemon=True)
+        th.start()
+        try:
+            while True:
+                item = q.get()
+                if item is done:
+                    return
+                if isinstance(item, BaseException):
+                    raise item
+                yield item
+        finally:
+            halt.set()
+            while th.is_alive():  # unblock a reader waiting on a full queue
+                try:
+                    q.get_nowait()
+                except queue.Empty:
+                    th.join(0.05)
+
+    def _decode(
+        self, start: int, stop: int | None, stride: int, max_bad_run: int
+    ) -> Iterator[tuple[int, float, np.ndarray]]:
         n = self.info.frame_count
         end = stop if stop is not None else (n if n > 0 else None)
         cap = _open(self.path)

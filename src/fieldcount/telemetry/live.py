@@ -1,0 +1,277 @@
+"""Live telemetry: MAVLink over any pymavlink connection, recorded and turned into poses.
+
+``LiveLink`` is a thread that receives MAVLink (``udpin:``, ``udpout:``, ``tcp:``, serial...),
+keeps the packets of the vehicle (the first autopilot that sends a HEARTBEAT, or ``sysid``),
+appends each to ``telemetry.tlog`` (the .tlog format: 8-byte receive time, then the packet), and
+keeps the last ``window_s`` seconds in memory. ``trajectory()`` decodes that window with the
+post-flight .tlog reader, so live geotags use the same clock rules as post-flight ones (UTC from
+SYSTEM_TIME per boot, reboots split). Garbage datagrams, packets of other systems and reboots
+are counted, never fatal. Messages for the ground station (NAMED_VALUE_INT, STATUSTEXT) are
+queued and sent by the same thread on the same link.
+
+``LiveClock`` estimates the offset between this computer's clock (frames are stamped on it when
+they arrive) and the vehicle's UTC: from TIMESYNC round trips where the autopilot answers them,
+else the minimum-latency method over the recent messages (the lowest observed lag is the link's
+own latency plus the offset).
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import struct
+import threading
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import TelemetryError
+from .tlog import scan_tlog_bytes, trajectory_from_scan
+from .trajectory import Trajectory
+
+__all__ = ["LiveClock", "LiveLink", "LinkStats"]
+
+_GCS, _INVALID_AUTOPILOT = 6, 8
+_ONBOARD_COMPUTER = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+
+
+class LiveClock:
+    """Host clock minus vehicle UTC (s), estimated continuously (see module doc)."""
+
+    def __init__(self, window_s: float = 30.0):
+        self.window_s = window_s
+        self._lags: collections.deque[tuple[float, float]] = collections.deque()
+        self._sync: collections.deque[float] = collections.deque(maxlen=9)
+        self.boot_to_utc: float | None = None
+
+    def add_system_time(self, time_boot_ms: int, time_unix_usec: int) -> None:
+        if time_unix_usec > 0:
+            self.boot_to_utc = time_unix_usec / 1e6 - time_boot_ms / 1000.0
+
+    def reset_boot(self) -> None:
+        """The autopilot rebooted: its boot clock no longer maps to UTC as before."""
+        self.boot_to_utc = None
+        self._lags.clear()
+        self._sync.clear()
+
+    def vehicle_utc(self, time_boot_ms: int) -> float | None:
+        return None if self.boot_to_utc is None else time_boot_ms / 1000.0 + self.boot_to_utc
+
+    def add_message(self, t_host: float, time_boot_ms: int) -> None:
+        """A message with ``time_boot_ms`` received at ``t_host``."""
+        v = self.vehicle_utc(time_boot_ms)
+        if v is None:
+            return
+        self._lags.append((t_host, t_host - v))
+        while self._lags and self._lags[0][0] < t_host - self.window_s:
+            self._lags.popleft()
+
+    def add_timesync(self, t_sent_host: float, t_reply_host: float, vehicle_boot_s: float) -> None:
+        """A TIMESYNC round trip: the vehicle's boot time at the midpoint of the exchange."""
+        v = self.vehicle_utc(int(vehicle_boot_s * 1000))
+        if v is None or t_reply_host - t_sent_host > 1.0:  # a slow round trip says little
+            return
+        self._sync.append((t_sent_host + t_reply_host) / 2 - (v + vehicle_boot_s % 0.001))
+
+    @property
+    def method(self) -> str:
+        if self._sync:
+            return "timesync"
+        return "min_latency" if self._lags else "none"
+
+    @property
+    def host_minus_vehicle_s(self) -> float | None:
+        """Add to a vehicle UTC time to get this computer's clock; None until known."""
+        if self._sync:
+            return float(np.median(self._sync))
+        if self._lags:
+            return float(min(lag for _, lag in self._lags))
+        return None
+
+
+@dataclass
+class LinkStats:
+    packets: int = 0
+    bad_data: int = 0
+    foreign: int = 0
+    reboots: int = 0
+    sent: int = 0
+    last_rx_host: float | None = None
+    counts: dict[str, int] = field(default_factory=dict)
+
+
+class LiveLink(threading.Thread):
+    """The MAVLink receiver thread (see module doc)."""
+
+    def __init__(
+        self,
+        url: str,
+        record_path: str | Path,
+        *,
+        sysid: int | None = None,
+        window_s: float = 120.0,
+        timesync: bool = True,
+    ):
+        super().__init__(name="fieldcount-mavlink", daemon=True)
+        self.url = url
+        self.record_path = Path(record_path)
+        self.sysid = sysid
+        self.window_s = window_s
+        self.timesync = timesync
+        self.clock = LiveClock()
+        self.stats = LinkStats()
+        self.home: tuple[float, float, float] | None = None
+        self.error: str | None = None
+        self._window: collections.deque[tuple[float, bytes]] = collections.deque()
+        self._lock = threading.Lock()
+        self._outbox: collections.deque = collections.deque(maxlen=100)
+        self._halt = threading.Event()
+        self._ready = threading.Event()
+        self._last_boot_ms: int | None = None
+        self._ts_pending: dict[int, float] = {}
+        self._traj: Trajectory | None = None
+        self._traj_at = 0.0
+
+    # -- the thread ----------------------------------------------------------------------
+    def run(self) -> None:
+        from pymavlink import mavutil
+
+        try:
+            conn = mavutil.mavlink_connection(
+                self.url,
+                source_system=self.sysid or 1,
+                source_component=_ONBOARD_COMPUTER,
+                robust_parsing=True,
+                autoreconnect=True,
+            )
+        except Exception as exc:  # pymavlink raises bare OSError, ValueError, SerialException
+            self.error = f"{self.url}: cannot open the MAVLink connection ({exc})"
+            self._ready.set()
+            return
+        self._ready.set()
+        self.record_path.parent.mkdir(parents=True, exist_ok=True)
+        last_flush = last_ts = time.time()
+        with open(self.record_path, "ab") as rec:
+            while not self._halt.is_set():
+                try:
+                    msg = conn.recv_match(blocking=True, timeout=0.1)
+                except (OSError, ValueError, struct.error):
+                    msg = None  # a damaged datagram; robust parsing goes on
+                    self.stats.bad_data += 1
+                now = time.time()
+                self._send_queued(conn, now)
+                if self.timesync and self.sysid is not None and now - last_ts > 2.0:
+                    ns = time.time_ns()
+                    self._ts_pending[ns] = now
+                    self._outbox.append(("timesync", 0, ns))
+                    last_ts = now
+                if msg is not None:
+                    self._handle(msg, now, rec, conn)
+                if now - last_flush > 0.5:
+                    rec.flush()
+                    last_flush = now
+            rec.flush()
+            os.fsync(rec.fileno())
+        conn.close()
+
+    def _send_queued(self, conn, now: float) -> None:
+        while self._outbox:
+            kind, *args = self._outbox.popleft()
+            try:
+                if kind == "timesync":
+                    conn.mav.timesync_send(args[0], args[1])
+                elif kind == "named_int":
+                    conn.mav.named_value_int_send(
+                        int(now * 1000) & 0xFFFFFFFF, args[0].encode()[:10], int(args[1])
+                    )
+                elif kind == "text":
+                    conn.mav.statustext_send(6, args[0].encode()[:50])  # MAV_SEVERITY_INFO
+                self.stats.sent += 1
+            except (OSError, ValueError, AttributeError):
+                return  # no peer yet (udpin before the first packet): try again later
+
+    def _handle(self, msg, now: float, rec, conn) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            self.stats.bad_data += 1
+            return
+        sid = msg.get_srcSystem()
+        if self.sysid is None:
+            if mtype == "HEARTBEAT" and msg.autopilot != _INVALID_AUTOPILOT and msg.type != _GCS:
+                self.sysid = sid
+                conn.mav.srcSystem = sid  # speak as a component of the vehicle
+            else:
+                return  # nothing is kept before the vehicle has said who it is
+        if sid != self.sysid:
+            self.stats.foreign += 1
+            return
+        tb = getattr(msg, "time_boot_ms", None)
+        if tb is not None:
+            if self._last_boot_ms is not None and tb < self._last_boot_ms - 1000:
+                self.stats.reboots += 1
+                self.clock.reset_boot()
+            self._last_boot_ms = tb
+        if mtype == "SYSTEM_TIME":
+            self.clock.add_system_time(msg.time_boot_ms, msg.time_unix_usec)
+        elif mtype == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in self._ts_pending:
+            self.clock.add_timesync(self._ts_pending.pop(msg.ts1), now, msg.tc1 / 1e9)
+        elif mtype == "HOME_POSITION" and self.home is None and (msg.latitude or msg.longitude):
+            self.home = (msg.latitude / 1e7, msg.longitude / 1e7, msg.altitude / 1000.0)
+        elif mtype == "GLOBAL_POSITION_INT" and self.home is None and (msg.lat or msg.lon):
+            self.home = (msg.lat / 1e7, msg.lon / 1e7, (msg.alt - msg.relative_alt) / 1000.0)
+        if tb is not None:
+            self.clock.add_message(now, tb)
+        record = struct.pack(">Q", int(now * 1e6)) + msg.get_msgbuf()
+        rec.write(record)
+        with self._lock:
+            self._window.append((now, record))
+            while self._window and self._window[0][0] < now - self.window_s:
+                self._window.popleft()
+        st = self.stats
+        st.packets += 1
+        st.last_rx_host = now
+        st.counts[mtype] = st.counts.get(mtype, 0) + 1
+
+    # -- for the other threads -----------------------------------------------------------------
+    def wait_ready(self, timeout: float = 10.0) -> None:
+        """Until the connection is open; raises TelemetryError if it could not be."""
+        self._ready.wait(timeout)
+        if self.error:
+            raise TelemetryError(self.error)
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    def send_named_int(self, name: str, value: int) -> None:
+        self._outbox.append(("named_int", name, value))
+
+    def send_text(self, text: str) -> None:
+        self._outbox.append(("text", text))
+
+    def age_s(self, now: float | None = None) -> float | None:
+        t = self.stats.last_rx_host
+        return None if t is None else (now or time.time()) - t
+
+    def trajectory(self, max_age_s: float = 0.25) -> Trajectory | None:
+        """The poses of the recent window (rebuilt when older than ``max_age_s``); None while
+        there is not yet a position and an attitude."""
+        now = time.time()
+        if self._traj is not None and now - self._traj_at < max_age_s:
+            return self._traj
+        with self._lock:
+            data = b"".join(r for _, r in self._window)
+        if not data or self.home is None:
+            return None
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # the clock caveats are in the status instead
+                traj = trajectory_from_scan(
+                    scan_tlog_bytes(data, str(self.record_path)), self.sysid, home=self.home
+                )
+        except TelemetryError:
+            return None
+        self._traj, self._traj_at = traj, now
+        return traj

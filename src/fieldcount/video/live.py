@@ -1,0 +1,157 @@
+"""Live frames: a camera device, a network stream (RTSP/UDP/HTTP through OpenCV's FFmpeg
+backend) or a file played at its own frame rate, into a bounded queue.
+
+Each frame is stamped on this computer's clock when it arrives. When the consumer falls
+behind, the oldest queued frame is dropped and counted, so latency stays bounded instead of
+growing. A stream that stops delivering is reopened (a camera unplugged and plugged back, a
+radio link that drops); a file ends the stream at its end.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+__all__ = ["LiveFrame", "LiveFrames"]
+
+
+@dataclass(frozen=True)
+class LiveFrame:
+    """Frame ``k`` (arrival order), its arrival time on this computer, and, for a file with a
+    known start, its time on the vehicle clock."""
+
+    k: int
+    t_host: float
+    image: np.ndarray
+    t_vehicle: float | None = None
+
+
+class LiveFrames(threading.Thread):
+    """The frame reader thread. ``source``: a device number, a URL or a file path.
+
+    ``realtime`` plays a file at its frame rate; with ``video_start_utc`` and ``host_offset``
+    (a callable giving host clock minus vehicle UTC, or None while unknown) a file's frame k is
+    released when the vehicle's clock reaches ``video_start_utc + k / fps``, so a recorded video
+    plays in step with a telemetry replay.
+    """
+
+    def __init__(
+        self,
+        source: str | int,
+        *,
+        queue_size: int = 4,
+        realtime: bool = False,
+        video_start_utc: float | None = None,
+        host_offset: Callable[[], float | None] | None = None,
+        reconnect_s: float = 1.0,
+    ):
+        super().__init__(name="fieldcount-frames", daemon=True)
+        self.source = source
+        self.is_file = isinstance(source, str) and Path(source).exists()
+        self.realtime = realtime
+        self.video_start_utc = video_start_utc
+        self.host_offset = host_offset
+        self.reconnect_s = reconnect_s
+        self.q: queue.Queue[LiveFrame] = queue.Queue(maxsize=queue_size)
+        self.dropped = 0
+        self.received = 0
+        self.losses = 0
+        self.state = "starting"
+        self.fps: float | None = None
+        self.size: tuple[int, int] | None = None
+        self.ended = threading.Event()
+        self._halt = threading.Event()
+
+    def stop(self) -> None:
+        self._halt.set()
+
+    def _open(self) -> cv2.VideoCapture | None:
+        src = self.source
+        if isinstance(src, str) and src.isdigit():
+            src = int(src)
+        cap = (
+            cv2.VideoCapture(src)
+            if isinstance(src, int)
+            else cv2.VideoCapture(str(src), cv2.CAP_FFMPEG)
+        )
+        if not cap.isOpened():
+            cap.release()
+            return None
+        fps = cap.get(cv2.CAP_PROP_FPS)
+        self.fps = fps if fps and 1.0 <= fps <= 240.0 else 25.0
+        return cap
+
+    def _wait_until(self, t_host: float) -> bool:
+        while not self._halt.is_set():
+            dt = t_host - time.time()
+            if dt <= 0:
+                return True
+            time.sleep(min(dt, 0.05))
+        return False
+
+    def _push(self, frame: LiveFrame) -> None:
+        while True:
+            try:
+                self.q.put_nowait(frame)
+                return
+            except queue.Full:
+                try:
+                    self.q.get_nowait()  # the consumer is behind: the oldest frame goes
+                    self.dropped += 1
+                except queue.Empty:
+                    pass
+
+    def run(self) -> None:
+        k = 0
+        while not self._halt.is_set():
+            cap = self._open()
+            if cap is None:
+                if self.is_file:
+                    self.state = "failed"
+                    break
+                self.state = "lost"
+                self._halt.wait(self.reconnect_s)
+                continue
+            self.state = "streaming"
+            t0, k_file = time.time(), 0
+            while not self._halt.is_set():
+                if self.is_file and self.realtime:
+                    if self.video_start_utc is not None and self.host_offset is not None:
+                        off = self.host_offset()
+                        while off is None and not self._halt.is_set():  # wait for telemetry
+                            self._halt.wait(0.05)
+                            off = self.host_offset()
+                        if off is None or not self._wait_until(
+                            self.video_start_utc + k_file / self.fps + off
+                        ):
+                            break
+                    elif not self._wait_until(t0 + k_file / self.fps):
+                        break
+                ok, img = cap.read()
+                if not ok or img is None:
+                    break
+                now = time.time()
+                self.size = (img.shape[1], img.shape[0])
+                t_v = None
+                if self.is_file and self.video_start_utc is not None:
+                    t_v = self.video_start_utc + k_file / self.fps
+                self._push(LiveFrame(k, now, img, t_v))
+                self.received += 1
+                k += 1
+                k_file += 1
+            cap.release()
+            if self.is_file or self._halt.is_set():
+                break
+            self.losses += 1
+            self.state = "lost"
+            self._halt.wait(self.reconnect_s)
+        if self.state != "failed":
+            self.state = "ended"
+        self.ended.set()
