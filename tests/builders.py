@@ -175,6 +175,11 @@ def tlog_without(data: bytes, t0_utc: float, t1_utc: float) -> bytes:
     return b"".join(data[a:b] for t, a, b in tlog_records(data) if not t0_utc <= t < t1_utc)
 
 
+def tlog_between(data: bytes, t0_utc: float, t1_utc: float) -> bytes:
+    """The records of a .tlog received in [t0, t1)."""
+    return b"".join(data[a:b] for t, a, b in tlog_records(data) if t0_utc <= t < t1_utc)
+
+
 def tlog_until(data: bytes, t_utc: float) -> bytes:
     """The records of a MAVLink 2 .tlog received before ``t_utc`` (a log cut short)."""
     import struct

@@ -303,3 +303,196 @@ def test_status_page_in_headless_chromium(tiny_flight, tmp_path):
     sess.stop()
     runner.join(30)
     rep.join(10)
+
+
+def _mavplayback(tlog, port, tmp_path):
+    """pymavlink's own Tk replay program on a virtual screen, sending to ``port``."""
+    import os
+    import sys
+
+    xvfb = shutil.which("Xvfb")
+    script = shutil.which("mavplayback.py") or str(
+        __import__("pathlib").Path(sys.executable).parent / "mavplayback.py"
+    )
+    if xvfb is None or not __import__("pathlib").Path(script).exists():
+        pytest.skip("needs Debian's xvfb and pymavlink's mavplayback.py (.ci/run installs them)")
+    display = f":{free_port(socket.SOCK_STREAM) % 400 + 100}"
+    x = subprocess.Popen(
+        [xvfb, display, "-screen", "0", "800x600x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    time.sleep(1.0)
+    env = {**os.environ, "DISPLAY": display}
+    p = subprocess.Popen(
+        [
+            sys.executable,
+            script,
+            "--out",
+            f"127.0.0.1:{port}",
+            "--fgout",
+            f"127.0.0.1:{free_port()}",
+            str(tlog),
+        ],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=tmp_path,
+    )
+    return x, p
+
+
+def _replay_with_mavplayback(flight, post, tmp_path, watch_latency=False):
+    from builders import read_csv, tlog_between
+
+    out, meta = flight
+    v0 = meta["video"]["start_unix_s"]
+    v1 = v0 + meta["video"]["duration_s"]
+    cut = tmp_path / "replay.tlog"
+    cut.write_bytes(tlog_between((out / "flight.tlog").read_bytes(), v0 - 4.0, v1 + 3.0))
+    port = free_port()
+    sess = live(flight, tmp_path, port)
+    seen: dict[tuple[float, float], float] = {}
+    stop = threading.Event()
+
+    def watch():  # when each tree first appears in trees.geojson
+        path = tmp_path / "live" / "trees.geojson"
+        while not stop.is_set():
+            try:
+                fc = json.loads(path.read_text())
+                now = time.time()
+                for f in fc["features"]:
+                    lon, lat = f["geometry"]["coordinates"]
+                    seen.setdefault((lat, lon), now)
+            except (OSError, ValueError):
+                pass
+            time.sleep(0.2)
+
+    w = threading.Thread(target=watch, daemon=True)
+    if watch_latency:
+        w.start()
+    x, p = _mavplayback(cut, port, tmp_path)
+    try:
+        s = sess.run()
+    finally:
+        stop.set()
+        p.terminate()
+        x.terminate()
+        p.wait(10)
+        x.wait(10)
+    res = tmp_path / "live"
+    ev_live, ev_post = evaluate(res, out), evaluate(post, out)
+    n_post = json.loads((post / "summary.json").read_text())["counts"]["trees"]
+    assert abs(ev_live.trees.f1 - ev_post.trees.f1) <= 0.01
+    assert abs(s["counts"]["trees"] - n_post) <= max(1, 0.01 * n_post)
+    assert s["live"]["link"]["packets"] > 100
+    if not watch_latency:
+        return s, None
+    # latency: from the frame a tree left the view in to its first appearance in trees.geojson
+    host_of = {int(r["frame"]): float(r["t_host"]) for r in read_csv(res / "frames.csv")}
+    # a tree first leaves the frame when its first track ends (later passes see it again)
+    track_end: dict[tuple[int, int], int] = {}
+    for r in read_csv(res / "tracks.csv"):
+        key = (int(r["tree_id"]), int(r["track_id"]))
+        track_end[key] = max(track_end.get(key, -1), int(r["frame"]))
+    last: dict[int, int] = {}
+    for (tree, _), f in track_end.items():
+        last[tree] = min(last.get(tree, f), f)
+    trees = read_csv(res / "trees.csv")
+    from fieldcount.geo.frames import LocalFrame
+
+    fr = LocalFrame(float(trees[0]["lat"]), float(trees[0]["lon"]), 0.0)
+    keys = list(seen)
+    kxy = fr.to_enu(np.array([k[0] for k in keys]), np.array([k[1] for k in keys]))[:, :2]
+    lat_s = []
+    for t in trees:
+        xy = fr.to_enu(float(t["lat"]), float(t["lon"]))[..., :2].reshape(2)
+        d = np.linalg.norm(kxy - xy, axis=1)
+        first = min((seen[keys[i]] for i in np.nonzero(d < 1.0)[0]), default=None)
+        if first is not None and int(t["id"]) in last:
+            lat_s.append(first - host_of[last[int(t["id"])]])
+    return s, np.array(lat_s)
+
+
+def test_mavplayback_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path):
+    _replay_with_mavplayback(tiny_flight, post_flight, tmp_path)
+
+
+@pytest.mark.slow
+def test_demo_flight_live_through_mavplayback(demo_flight, demo_results, tmp_path):
+    s, latency = _replay_with_mavplayback(demo_flight, demo_results[0], tmp_path, True)
+    assert len(latency) >= 0.9 * s["counts"]["trees"]
+    assert latency.max() <= 3.0
+    print(
+        f"latency after leaving the frame: median {np.median(latency):.2f} s, "
+        f"max {latency.max():.2f} s; dropped {s['counts']['frames_dropped']}"
+    )
+
+
+def test_video_stream_lost_and_back(tiny_flight, tmp_path):
+    """A UDP MPEG-TS stream (as many drone links send) stops for a while, then comes back."""
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        pytest.skip("needs Debian's ffmpeg (.ci/run installs it)")
+    out, meta = tiny_flight
+    vport, port = free_port(), free_port()
+
+    def stream():
+        return subprocess.Popen(
+            [
+                ffmpeg,
+                "-v",
+                "error",
+                "-re",
+                "-i",
+                str(out / "flight.mp4"),
+                "-c:v",
+                "mpeg4",
+                "-q:v",
+                "3",
+                "-f",
+                "mpegts",
+                f"udp://127.0.0.1:{vport}?pkt_size=1316",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+
+    opt = LiveOptions(
+        mavlink=f"udpin:127.0.0.1:{port}",
+        video=f"udp://127.0.0.1:{vport}",
+        camera=str(out / "camera.toml"),
+        out_dir=tmp_path / "live",
+        status_port=None,
+        publish_s=0.5,
+        duration_s=40.0,
+    )
+    sess = LiveSession(opt)
+    sess.frames.read_timeout_s = 1.5
+    sess.frames.open_timeout_s = 20.0
+    rep = Replay(tiny_flight, port, lead_s=6.0)
+    runner = threading.Thread(target=sess.run, daemon=True)
+    runner.start()
+    rep.start()
+    first = stream()
+    first.wait(30)  # the whole clip once
+    states = []
+    for _ in range(40):  # the stream is silent: the reader notices and reopens
+        states.append(sess.frames.state)
+        if sess.frames.losses:
+            break
+        time.sleep(0.1)
+    n_first = sess.frames.received
+    second = stream()
+    second.wait(30)
+    time.sleep(2.0)
+    sess.stop()
+    runner.join(30)
+    rep.join(10)
+    assert n_first > 0.5 * meta["video"]["frames"]
+    assert sess.frames.losses >= 1
+    assert sess.frames.received > n_first + 0.5 * meta["video"]["frames"]  # it came back
+    summary = json.loads((tmp_path / "live" / "summary.json").read_text())
+    assert summary["live"]["video_losses"] >= 1
+    assert (tmp_path / "live" / "frames.csv").exists()

@@ -95,7 +95,7 @@ class LiveSession:
             queue_size=opt.queue_size,
             realtime=opt.realtime,
             video_start_utc=self.video_start_utc,
-            host_offset=lambda: self.link.clock.host_minus_vehicle_s,
+            vehicle_now=lambda: self.link.clock.latest_vehicle_utc,
         )
         self.server: StatusServer | None = None
         self.fp: FrameProcessor | None = None

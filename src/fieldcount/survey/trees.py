@@ -65,9 +65,19 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
     fr = tv.frame
     shd = tv.shading_enu
     ids, xy, spread, diam, nobs, frames, shading = [], [], [], [], [], [], []
-    for t, s in conf.items():
-        m = (tid == t) & full & np.isfinite(g[:, 0])
-        if not m.any():
+    # group observations by track once (sorting), not one full mask per track
+    order = np.argsort(tid, kind="stable")
+    st_tid = tid[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(st_tid)) + 1] if len(st_tid) else np.zeros(0, int)
+    ends = np.r_[starts[1:], len(st_tid)] if len(st_tid) else np.zeros(0, int)
+    for a, b in zip(starts, ends, strict=True):
+        t = int(st_tid[a])
+        s = conf.get(t)
+        if s is None:
+            continue
+        rows = order[a:b]
+        m = rows[full[rows] & np.isfinite(g[rows, 0])]
+        if not len(m):
             continue
         pts = g[m, :2]
         c = np.median(pts, axis=0)
@@ -75,8 +85,8 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
         xy.append(c)
         spread.append(float(np.median(np.linalg.norm(pts - c, axis=1))))
         diam.append(s.diameter_m)
-        nobs.append(int((tid == t).sum()))
-        frames.append(np.unique(fr[tid == t]))
+        nobs.append(int(b - a))
+        frames.append(np.unique(fr[rows]))
         shading.append(shd[m].mean(axis=0))
     return TrackTrees(
         np.array(ids, int),

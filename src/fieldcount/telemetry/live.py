@@ -46,6 +46,7 @@ class LiveClock:
         self._lags: collections.deque[tuple[float, float]] = collections.deque()
         self._sync: collections.deque[float] = collections.deque(maxlen=9)
         self.boot_to_utc: float | None = None
+        self.latest_vehicle_utc: float | None = None  # the newest vehicle time heard
 
     def add_system_time(self, time_boot_ms: int, time_unix_usec: int) -> None:
         if time_unix_usec > 0:
@@ -54,6 +55,7 @@ class LiveClock:
     def reset_boot(self) -> None:
         """The autopilot rebooted: its boot clock no longer maps to UTC as before."""
         self.boot_to_utc = None
+        self.latest_vehicle_utc = None
         self._lags.clear()
         self._sync.clear()
 
@@ -65,6 +67,8 @@ class LiveClock:
         v = self.vehicle_utc(time_boot_ms)
         if v is None:
             return
+        if self.latest_vehicle_utc is None or v > self.latest_vehicle_utc:
+            self.latest_vehicle_utc = v
         self._lags.append((t_host, t_host - v))
         while self._lags and self._lags[0][0] < t_host - self.window_s:
             self._lags.popleft()

@@ -271,27 +271,39 @@ def write_tracks_csv(
     from ..timeutil import format_utc
 
     ok = {s.track_id for s in tv.confirmed} if confirmed_only else None
-    g = tv.ground_enu
-    lat, lon, _ = tv.frame_of_reference.to_geodetic(g) if len(g) else (np.zeros(0),) * 3
-    rows = []
-    for i, tid in enumerate(tv.track_id.tolist()):
-        if ok is not None and tid not in ok:
-            continue
-        tree = tid if tree_of_track is None else tree_of_track.get(tid, -1)
-        rows.append(
-            [
-                tv.frame[i],
-                format_utc(tv.t_utc[i]),
-                tid,
-                tree,
-                round(float(tv.uv[i, 0]), 2),
-                round(float(tv.uv[i, 1]), 2),
-                f"{lat[i]:.9f}",
-                f"{lon[i]:.9f}",
-                int(tv.partial[i]),
-                round(float(tv.diameter_m[i]), 3),
-            ]
-        )
+    tid_all = tv.track_id
+    keep = np.isin(tid_all, list(ok)) if ok is not None else np.ones(len(tid_all), bool)
+    idx = np.flatnonzero(keep)
+    times: dict[float, str] = {}  # one string per frame time, not per observation
+    count = [0]
+
+    def rows():  # streamed in chunks: a long flight's rows never sit in memory at once
+        for c0 in range(0, len(idx), 20000):
+            sel = idx[c0 : c0 + 20000]
+            g = tv.ground_enu[sel]
+            lat, lon, _ = tv.frame_of_reference.to_geodetic(g)
+            fr, tt, tids = tv.frame[sel], tv.t_utc[sel], tid_all[sel]
+            uv, part, diam = tv.uv[sel], tv.partial[sel], tv.diameter_m[sel]
+            for j in range(len(sel)):
+                t = float(tt[j])
+                ts = times.get(t)
+                if ts is None:
+                    ts = times[t] = format_utc(t)
+                tid = int(tids[j])
+                yield [
+                    int(fr[j]),
+                    ts,
+                    tid,
+                    tid if tree_of_track is None else tree_of_track.get(tid, -1),
+                    round(float(uv[j, 0]), 2),
+                    round(float(uv[j, 1]), 2),
+                    f"{lat[j]:.9f}",
+                    f"{lon[j]:.9f}",
+                    int(part[j]),
+                    round(float(diam[j]), 3),
+                ]
+                count[0] += 1
+
     write_csv_atomic(
         path,
         [
@@ -306,9 +318,9 @@ def write_tracks_csv(
             "partial",
             "diameter_m",
         ],
-        rows,
+        rows(),
     )
-    return len(rows)
+    return count[0]
 
 
 def write_track_summary_csv(tv: TrackedVideo, path) -> int:

@@ -36,10 +36,10 @@ class LiveFrame:
 class LiveFrames(threading.Thread):
     """The frame reader thread. ``source``: a device number, a URL or a file path.
 
-    ``realtime`` plays a file at its frame rate; with ``video_start_utc`` and ``host_offset``
-    (a callable giving host clock minus vehicle UTC, or None while unknown) a file's frame k is
-    released when the vehicle's clock reaches ``video_start_utc + k / fps``, so a recorded video
-    plays in step with a telemetry replay.
+    ``realtime`` plays a file at its frame rate; with ``video_start_utc`` and ``vehicle_now``
+    (a callable giving the newest vehicle UTC heard on the link, or None) a file's frame k is
+    released once the telemetry has passed ``video_start_utc + k / fps`` by ``lead_s``, so a
+    recorded video plays in step with a telemetry replay, however that replay's pace drifts.
     """
 
     def __init__(
@@ -49,16 +49,22 @@ class LiveFrames(threading.Thread):
         queue_size: int = 4,
         realtime: bool = False,
         video_start_utc: float | None = None,
-        host_offset: Callable[[], float | None] | None = None,
+        vehicle_now: Callable[[], float | None] | None = None,
         reconnect_s: float = 1.0,
+        lead_s: float = 0.15,
+        open_timeout_s: float = 10.0,
+        read_timeout_s: float = 3.0,
     ):
         super().__init__(name="fieldcount-frames", daemon=True)
         self.source = source
         self.is_file = isinstance(source, str) and Path(source).exists()
         self.realtime = realtime
         self.video_start_utc = video_start_utc
-        self.host_offset = host_offset
+        self.vehicle_now = vehicle_now
+        self.lead_s = lead_s
         self.reconnect_s = reconnect_s
+        self.open_timeout_s = open_timeout_s
+        self.read_timeout_s = read_timeout_s
         self.q: queue.Queue[LiveFrame] = queue.Queue(maxsize=queue_size)
         self.dropped = 0
         self.received = 0
@@ -123,14 +129,14 @@ class LiveFrames(threading.Thread):
             t0, k_file = time.time(), 0
             while not self._halt.is_set():
                 if self.is_file and self.realtime:
-                    if self.video_start_utc is not None and self.host_offset is not None:
-                        off = self.host_offset()
-                        while off is None and not self._halt.is_set():  # wait for telemetry
-                            self._halt.wait(0.05)
-                            off = self.host_offset()
-                        if off is None or not self._wait_until(
-                            self.video_start_utc + k_file / self.fps + off
-                        ):
+                    if self.video_start_utc is not None and self.vehicle_now is not None:
+                        due = self.video_start_utc + k_file / self.fps + self.lead_s
+                        while not self._halt.is_set():  # in step with the telemetry
+                            v = self.vehicle_now()
+                            if v is not None and v >= due:
+                                break
+                            self._halt.wait(0.01)
+                        if self._halt.is_set():
                             break
                     elif not self._wait_until(t0 + k_file / self.fps):
                         break
