@@ -95,7 +95,7 @@ class LiveSession:
             queue_size=opt.queue_size,
             realtime=opt.realtime,
             video_start_utc=self.video_start_utc,
-            vehicle_now=lambda: self.link.clock.latest_vehicle_utc,
+            vehicle_now=self.link.clock.vehicle_now,
         )
         self.server: StatusServer | None = None
         self.fp: FrameProcessor | None = None

@@ -47,6 +47,7 @@ class LiveClock:
         self._sync: collections.deque[float] = collections.deque(maxlen=9)
         self.boot_to_utc: float | None = None
         self.latest_vehicle_utc: float | None = None  # the newest vehicle time heard
+        self.latest_host: float | None = None  # when it was heard
 
     def add_system_time(self, time_boot_ms: int, time_unix_usec: int) -> None:
         if time_unix_usec > 0:
@@ -68,7 +69,7 @@ class LiveClock:
         if v is None:
             return
         if self.latest_vehicle_utc is None or v > self.latest_vehicle_utc:
-            self.latest_vehicle_utc = v
+            self.latest_vehicle_utc, self.latest_host = v, t_host
         self._lags.append((t_host, t_host - v))
         while self._lags and self._lags[0][0] < t_host - self.window_s:
             self._lags.popleft()
@@ -79,6 +80,13 @@ class LiveClock:
         if v is None or t_reply_host - t_sent_host > 1.0:  # a slow round trip says little
             return
         self._sync.append((t_sent_host + t_reply_host) / 2 - (v + vehicle_boot_s % 0.001))
+
+    def vehicle_now(self, t_host: float | None = None) -> float | None:
+        """The vehicle's clock now, carried on from the newest message heard (it keeps running
+        through a telemetry silence)."""
+        if self.latest_vehicle_utc is None or self.latest_host is None:
+            return None
+        return self.latest_vehicle_utc + ((t_host or time.time()) - self.latest_host)
 
     @property
     def method(self) -> str:

@@ -17,7 +17,13 @@ import numpy as np
 
 from ..geo.camera import Camera, ground_to_pixel_homography
 
-__all__ = ["telemetry_warp", "image_similarity", "image_warp", "similarity_motion"]
+__all__ = [
+    "telemetry_warp",
+    "image_similarity",
+    "image_warp",
+    "similarity_motion",
+    "PointTracker",
+]
 
 
 def telemetry_warp(C0, R0, C1, R1, camera: Camera, ground_z: float = 0.0) -> np.ndarray:
@@ -27,10 +33,19 @@ def telemetry_warp(C0, R0, C1, R1, camera: Camera, ground_z: float = 0.0) -> np.
     return W / W[2, 2]
 
 
-def image_similarity(prev: np.ndarray, cur: np.ndarray, min_points: int = 12) -> np.ndarray | None:
-    """2x3 similarity mapping ``prev`` to ``cur`` (greyscale images of one size), or None."""
-    p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
+def image_similarity(
+    prev: np.ndarray, cur: np.ndarray, min_points: int = 12, tracker: PointTracker | None = None
+) -> np.ndarray | None:
+    """2x3 similarity mapping ``prev`` to ``cur`` (greyscale images of one size), or None.
+
+    With a ``tracker``, the corners that followed the last step are followed again and new
+    corners are found only when too few are left (corner detection is the slow part)."""
+    p0 = tracker.points if tracker is not None else None
+    if p0 is None or len(p0) < max(min_points, 80):
+        p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
     if p0 is None or len(p0) < min_points:
+        if tracker is not None:
+            tracker.points = None
         return None
     p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, winSize=(21, 21), maxLevel=3)
     good = st.ravel() == 1
@@ -40,13 +55,30 @@ def image_similarity(prev: np.ndarray, cur: np.ndarray, min_points: int = 12) ->
         p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=1.0
     )
     if M is None or inl is None or inl.sum() < min_points:
+        if tracker is not None:
+            tracker.points = None
         return None
+    if tracker is not None:  # the inliers, where they are now, start the next step
+        h, w = cur.shape[:2]
+        q = p1[good][inl.ravel() == 1].reshape(-1, 1, 2)
+        inside = (q[:, 0, 0] >= 8) & (q[:, 0, 0] < w - 8) & (q[:, 0, 1] >= 8) & (q[:, 0, 1] < h - 8)
+        tracker.points = q[inside]
     return M
 
 
-def image_warp(prev: np.ndarray, cur: np.ndarray, scale: float) -> np.ndarray | None:
+class PointTracker:
+    """Corners carried from one image-motion step to the next (``points``: (P, 1, 2) float32
+    in the current image, or None to detect afresh)."""
+
+    def __init__(self) -> None:
+        self.points: np.ndarray | None = None
+
+
+def image_warp(
+    prev: np.ndarray, cur: np.ndarray, scale: float, tracker: PointTracker | None = None
+) -> np.ndarray | None:
     """Full-resolution 3x3 warp from a similarity measured on images scaled by ``scale``."""
-    M = image_similarity(prev, cur)
+    M = image_similarity(prev, cur, tracker=tracker)
     if M is None:
         return None
     S = np.diag([scale, scale, 1.0])

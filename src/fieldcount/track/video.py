@@ -20,7 +20,7 @@ from ..geo.frames import LocalFrame
 from ..outputs import write_csv_atomic
 from ..telemetry.trajectory import Trajectory
 from ..video.source import VideoFile
-from .motion import image_warp, telemetry_warp
+from .motion import PointTracker, image_warp, telemetry_warp
 from .tracker import Tracker, TrackSummary
 
 __all__ = [
@@ -136,6 +136,7 @@ class FrameProcessor:
         self.prev_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.prev_grey: np.ndarray | None = None
         self.img_scale = min(1.0, 480.0 / camera.width)
+        self.corners = PointTracker()
         self.t_mot = self.t_det = self.t_trk = 0.0
 
     def skip(self, k: int, reason: str) -> None:
@@ -143,6 +144,7 @@ class FrameProcessor:
         self.out.skipped[reason] = self.out.skipped.get(reason, 0) + 1
         self.out.skipped_frames.append((k, reason))
         self.prev_pose = None
+        self.corners.points = None
 
     def process(self, k: int, t_utc: float, frame: np.ndarray, poses) -> int:
         """One frame with its pose (``Poses`` of length 1); returns the detections tracked."""
@@ -167,7 +169,7 @@ class FrameProcessor:
                 g, None, fx=self.img_scale, fy=self.img_scale, interpolation=cv2.INTER_AREA
             )
             if self.prev_grey is not None:
-                warp = image_warp(self.prev_grey, g, self.img_scale)
+                warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
             self.prev_grey = g
         if warp is None and motion in ("telemetry", "both") and self.prev_pose is not None:
             warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, ground_z)

@@ -82,11 +82,16 @@ class LiveFrames(threading.Thread):
         src = self.source
         if isinstance(src, str) and src.isdigit():
             src = int(src)
-        cap = (
-            cv2.VideoCapture(src)
-            if isinstance(src, int)
-            else cv2.VideoCapture(str(src), cv2.CAP_FFMPEG)
-        )
+        if isinstance(src, int):
+            cap = cv2.VideoCapture(src)
+        else:  # a stream that goes quiet must end a read, or a lost link would hang us
+            params = [
+                cv2.CAP_PROP_OPEN_TIMEOUT_MSEC,
+                int(self.open_timeout_s * 1000),
+                cv2.CAP_PROP_READ_TIMEOUT_MSEC,
+                int(self.read_timeout_s * 1000),
+            ]
+            cap = cv2.VideoCapture(str(src), cv2.CAP_FFMPEG, params)
         if not cap.isOpened():
             cap.release()
             return None
