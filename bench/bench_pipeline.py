@@ -9,7 +9,7 @@ times (1) decoding every frame with OpenCV and nothing else, (2) ``process_fligh
 frame, (3) ``process_flight --stride 2``; prints frames per second and the ratios to decode-only.
 
 memory: simulates a 1-minute and a 10-minute flight (640x360, to keep the render short) and
-runs ``fieldcount process`` on each in a child process; prints the child's peak RSS.
+runs ``fieldcount process`` on each in a child process; prints the child's peak RSS (VmHWM).
 """
 
 from __future__ import annotations
@@ -126,11 +126,13 @@ def memory() -> None:
             str(out / "res"),
             "--quiet",
         ]
-        # the child reports its own peak (RUSAGE_CHILDREN would mix the two flights)
+        # the child reports its own peak, VmHWM: getrusage's ru_maxrss survives exec and would
+        # carry this process's size at the fork (the simulated 10-minute flight)
         code = (
-            "import resource, sys\nfrom fieldcount.cli import cli\n"
+            "import sys\nfrom fieldcount.cli import cli\n"
             "try:\n    cli.main(args=sys.argv[1:], standalone_mode=False)\n"
-            "finally:\n    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)"
+            "finally:\n    print(next(int(x.split()[1]) for x in open('/proc/self/status')"
+            " if x.startswith('VmHWM')))"
         )
         t = time.perf_counter()
         r = subprocess.run(

@@ -232,3 +232,39 @@ def replay_tlog(
     if own:
         sock.close()
     return sent
+
+
+def process_args(flight_dir, meta: dict, out, *extra: str) -> list[str]:
+    """`fieldcount process` arguments for a simulated flight with its true video start."""
+    return [
+        "process",
+        "--video", str(flight_dir / "flight.mp4"),
+        "--telemetry", str(flight_dir / "flight.tlog"),
+        "--camera", str(flight_dir / "camera.toml"),
+        "--video-start", meta["video"]["start_utc"],
+        "--out", str(out),
+        *extra,
+    ]  # fmt: skip
+
+
+def process_sim(flight_dir, meta: dict, out, **kw):
+    """``process_flight`` on a simulated flight with its true video start."""
+    from fieldcount.pipeline import process_flight
+
+    return process_flight(
+        flight_dir / "flight.mp4",
+        flight_dir / "flight.tlog",
+        flight_dir / "camera.toml",
+        out,
+        video_start=meta["video"]["start_utc"],
+        **kw,
+    )
+
+
+def chromium_flags(tmp_path) -> list[str]:
+    """Headless Chromium as root on a closed network, with a fresh profile."""
+    return [
+        "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        f"--user-data-dir={tmp_path / 'profile'}",
+    ]  # fmt: skip

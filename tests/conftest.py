@@ -47,15 +47,9 @@ def scenario_flight(tmp_path_factory):
 @pytest.fixture(scope="session")
 def demo_results(demo_flight, tmp_path_factory) -> tuple[Path, Path, dict]:
     """The demo flight processed once: (results folder, flight folder, scenario.json)."""
-    from fieldcount.pipeline import process_flight
+    from builders import process_sim
 
     out, meta = demo_flight
     res = tmp_path_factory.mktemp("demo_results")
-    process_flight(
-        out / "flight.mp4",
-        out / "flight.tlog",
-        out / "camera.toml",
-        res,
-        video_start=meta["video"]["start_utc"],
-    )
+    process_sim(out, meta, res)
     return res, out, meta

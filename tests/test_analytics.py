@@ -7,7 +7,7 @@ import subprocess
 
 import numpy as np
 import pytest
-from builders import read_csv
+from builders import chromium_flags, read_csv
 from click.testing import CliRunner
 
 from fieldcount.analytics import build_report
@@ -151,17 +151,7 @@ def test_report_renders_in_headless_chromium(results, tmp_path):
     page = res / "report.html"
     html = page.read_text()
     assert "<script" not in html and "http" not in html.split("<body>")[1]  # self-contained
-    flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-    ]
+    flags = chromium_flags(tmp_path)
     dom = subprocess.run(
         [_chromium(), *flags, "--dump-dom", page.as_uri()],
         capture_output=True,

@@ -12,7 +12,7 @@ import urllib.request
 
 import numpy as np
 import pytest
-from builders import replay_tlog
+from builders import chromium_flags, process_sim, replay_tlog
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from fieldcount.evaluate import evaluate
@@ -30,13 +30,7 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
 def post_flight(tiny_flight, tmp_path_factory):
     out, meta = tiny_flight
     res = tmp_path_factory.mktemp("post")
-    process_flight(
-        out / "flight.mp4",
-        out / "flight.tlog",
-        out / "camera.toml",
-        res,
-        video_start=meta["video"]["start_utc"],
-    )
+    process_sim(out, meta, res)
     return res
 
 
@@ -264,17 +258,7 @@ def test_status_page_in_headless_chromium(tiny_flight, tmp_path):
     assert e.value.code == 405
     st = json.loads(urllib.request.urlopen(url + "status.json", timeout=2).read())
     assert {"trees", "fps", "frames_dropped", "telemetry_age_s", "link", "video_state"} <= set(st)
-    flags = [
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-quic",
-        "--no-first-run",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        f"--user-data-dir={tmp_path / 'profile'}",
-    ]
+    flags = chromium_flags(tmp_path)
     dom = subprocess.run(
         [chromium, *flags, "--virtual-time-budget=3000", "--dump-dom", url],
         capture_output=True,

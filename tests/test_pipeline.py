@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from builders import read_csv, tlog_until, tlog_without
+from builders import process_args, read_csv, tlog_until, tlog_without
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
@@ -74,22 +74,7 @@ def test_process_command_contract(tiny_flight, tmp_path):
     out, meta = tiny_flight
     r = CliRunner().invoke(
         cli,
-        [
-            "process",
-            "--video",
-            str(out / "flight.mp4"),
-            "--telemetry",
-            str(out / "flight.tlog"),
-            "--camera",
-            str(out / "camera.toml"),
-            "--video-start",
-            meta["video"]["start_utc"],
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-            "--frames",
-            "0:50",
-        ],
+        process_args(out, meta, tmp_path / "r", "--quiet", "--frames", "0:50"),
     )
     assert r.exit_code == 0, r.output
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
@@ -198,24 +183,9 @@ def test_annotated_video(tiny_flight, tmp_path):
     av = tmp_path / "annotated.mp4"
     r = CliRunner().invoke(
         cli,
-        [
-            "process",
-            "--video",
-            str(out / "flight.mp4"),
-            "--telemetry",
-            str(out / "flight.tlog"),
-            "--camera",
-            str(out / "camera.toml"),
-            "--video-start",
-            meta["video"]["start_utc"],
-            "--out",
-            str(tmp_path / "r"),
-            "--quiet",
-            "--annotated-video",
-            str(av),
-            "--stride",
-            "2",
-        ],
+        process_args(
+            out, meta, tmp_path / "r", "--quiet", "--annotated-video", str(av), "--stride", "2"
+        ),
     )
     assert r.exit_code == 0, r.output
     cap = cv2.VideoCapture(str(av))

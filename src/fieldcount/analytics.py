@@ -185,13 +185,17 @@ def read_trees_table(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
-def _read_geojson(path: Path) -> dict:
+def _read_json(path: Path, what: str) -> object:
     try:
-        fc = json.loads(path.read_text())
+        return json.loads(path.read_text())
     except FileNotFoundError:
         raise InputFileError(f"{path}: not found (is this a fieldcount results folder?)") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: not valid GeoJSON ({exc})") from None
+        raise InputFileError(f"{path}: not valid {what} ({exc})") from None
+
+
+def _read_geojson(path: Path) -> dict:
+    fc = _read_json(path, "GeoJSON")
     if not isinstance(fc, dict) or fc.get("type") != "FeatureCollection":
         raise InputFileError(f"{path}: expected a GeoJSON FeatureCollection")
     return fc
@@ -362,12 +366,7 @@ def build_report(
     if not out.is_dir():
         raise InputFileError(f"{out}: not a folder (expected a fieldcount results folder)")
     summary_path = out / "summary.json"
-    try:
-        summary = json.loads(summary_path.read_text())
-    except FileNotFoundError:
-        raise InputFileError(f"{summary_path}: not found (is this a results folder?)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{summary_path}: not valid JSON ({exc})") from None
+    summary = _read_json(summary_path, "JSON")
     if not isinstance(summary, dict):
         raise InputFileError(f"{summary_path}: expected a JSON object")
     st = settings or Settings()

@@ -399,6 +399,8 @@ def finish_flight(
         "survey": {
             "merge_radius_m": inv.merge_radius_m,
             "flat_patches_rejected": inv.flat_rejected,
+            "joined_at_one_grid_place": inv.lattice_joined,
+            "fragments_dropped": inv.fragments_dropped,
         },
         "settings": dataclasses.asdict(st),
         "camera": dataclasses.asdict(cam_cfg),

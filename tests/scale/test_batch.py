@@ -9,11 +9,10 @@ import time
 from pathlib import Path
 
 import pytest
-from builders import read_csv
+from builders import process_sim, read_csv
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
-from fieldcount.pipeline import process_flight
 from fieldcount.scale.batch import run_batch
 from fieldcount.scale.manifest import FlightSpec
 
@@ -53,13 +52,7 @@ def same_trees(a: Path, b: Path, tol_m: float = 0.05) -> None:
 def serial(tiny_flight, tmp_path_factory):
     out, meta = tiny_flight
     res = tmp_path_factory.mktemp("serial")
-    process_flight(
-        out / "flight.mp4",
-        out / "flight.tlog",
-        out / "camera.toml",
-        res,
-        video_start=meta["video"]["start_utc"],
-    )
+    process_sim(out, meta, res)
     return res
 
 

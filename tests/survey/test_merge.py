@@ -40,3 +40,42 @@ def test_co_visible_tracks_are_different_trees_unless_one_crown():
     assert groups(merge_tracks(split, cfg)[0]) == 1  # one crown detected twice for a while
     later = tracks([[0.0, 0.0], [1.2, 0.0]], [range(0, 10), range(100, 110)])
     assert groups(merge_tracks(later, cfg)[0]) == 1  # not co-visible, within the radius
+
+
+def _orchard_tracks(shift=(1.3, 0.0), overlap=3, extra=()):
+    """Four rows of 8 trees (4 m x 6 m) seen on pass A; the first row again on pass B, moved by
+    a GNSS jump larger than the merge radius; ``extra`` tracks appended as (xy, frames)."""
+    xy, frames = [], []
+    for r in range(4):
+        for p in range(8):
+            xy.append([4.0 * p, 6.0 * r])
+            frames.append(range(100 * r, 100 * r + 60))
+    for p in range(8):
+        xy.append([4.0 * p + shift[0], shift[1]])
+        frames.append(range(57 - overlap + 3, 900))  # a few frames shared with pass A's row
+    for e_xy, e_frames in extra:
+        xy.append(e_xy)
+        frames.append(e_frames)
+    return tracks(xy, frames)
+
+
+def test_lattice_pass_joins_drifted_passes_and_drops_fragments():
+    from fieldcount.survey.trees import _lattice_pass
+
+    cfg = SurveyConfig(merge_radius_m=1.0)
+    t = _orchard_tracks(overlap=3)
+    labels, _ = merge_tracks(t, cfg)
+    assert groups(labels) == 40  # 1.3 m apart: beyond the merge radius
+    new, joined, fragments = _lattice_pass(t, labels)
+    assert joined == 8 and groups(new) == 32 and not fragments
+    # two real trees at one place would be seen together nearly always: not joined
+    t2 = _orchard_tracks(overlap=60)
+    new2, joined2, _ = _lattice_pass(t2, merge_tracks(t2, cfg)[0])
+    assert joined2 == 0 and groups(new2) == 40
+    # a short track off the grid is a fragment; a long one off the grid is kept
+    t3 = _orchard_tracks(extra=[([2.0, 3.0], range(0, 3)), ([2.0, 9.0], range(0, 80))])
+    t3 = TrackTrees(
+        t3.track_id, t3.xy_enu, t3.spread_m, t3.diameter_m, np.r_[np.full(40, 10), 0, 10], t3.frames
+    )
+    new3, _, frag3 = _lattice_pass(t3, merge_tracks(t3, cfg)[0])
+    assert len(frag3) == 1 and new3[40] in frag3 and new3[41] not in frag3

@@ -17,6 +17,7 @@ import shapely
 from scipy.spatial import cKDTree
 
 from ..evaluate import match_points
+from .trees import merge_closest_first
 
 __all__ = ["merge_flights", "Change", "survey_change", "planting_distance"]
 
@@ -39,26 +40,7 @@ def merge_flights(
     if radius_m is None:
         d = planting_distance(xy)
         radius_m = float(np.clip(0.4 * d, 0.3, 2.0)) if np.isfinite(d) else 1.0
-    parent = np.arange(n)
-    flights = {i: {int(flight[i])} for i in range(n)}
-
-    def find(i: int) -> int:
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
-    if n > 1:
-        pairs = np.array(sorted(cKDTree(xy).query_pairs(radius_m)), int).reshape(-1, 2)
-        if len(pairs):
-            dist = np.linalg.norm(xy[pairs[:, 0]] - xy[pairs[:, 1]], axis=1)
-            for a, b in pairs[np.argsort(dist)]:
-                ra, rb = find(int(a)), find(int(b))
-                if ra == rb or flights[ra] & flights[rb]:
-                    continue
-                parent[rb] = ra
-                flights[ra] |= flights.pop(rb)
-    roots = np.array([find(i) for i in range(n)])
+    roots = merge_closest_first(xy, radius_m, [{int(f)} for f in flight])
     _, labels = np.unique(roots, return_inverse=True)
     w = np.asarray(weight, float).reshape(-1)
     g = labels.max() + 1 if n else 0

@@ -26,7 +26,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-__all__ = ["Lattice", "fit_lattice", "lattice_places"]
+__all__ = ["Lattice", "fit_lattice", "lattice_places", "nearest_places"]
 
 # a tree farther than this fraction of a spacing from its lattice place is off the grid
 _TOL = 0.3
@@ -228,6 +228,13 @@ def fit_lattice(
         else:
             b0 = float(np.median(side[side < 1.5 * np.quantile(side, 0.1)]))
             b, score = _period(w, 0.8 * b0, 1.25 * b0)
+            # a comb of half the spacing fits every row too: stray trees between the rows can
+            # make it the rough pick; the true spacing is the largest that fits about as well
+            for _ in range(3):
+                b2, s2 = _period(w, 1.9 * b, 2.1 * b)
+                if s2 < 0.8 * score or 2 * b > max_spacing_m:
+                    break
+                b, score = b2, s2
             b, w0, r, ok = _fit_rows(w, b)
         if score < min_score:
             return _irregular(n, f"rows are not evenly spaced (comb fit {score:.2f})")
@@ -277,6 +284,25 @@ def fit_lattice(
         )
     assert result is not None
     return result
+
+
+def nearest_places(lat: Lattice, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nearest lattice place of each point (N, 2): 1-based row, position (any integer,
+    also beyond the fitted rows) and the distance to it (m)."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    d = xy - lat.origin_xy
+    b = lat.row_spacing_m if np.isfinite(lat.row_spacing_m) else np.inf
+    r = np.round((d @ lat.across) / b) if np.isfinite(b) else np.zeros(len(xy))
+    rows = np.clip(r.astype(int), 0, lat.rows - 1)
+    shift = lat.row_shift_m[rows]
+    p = np.round((d @ lat.along - shift) / lat.tree_spacing_m).astype(int)
+    across = r * (b if np.isfinite(b) else 0.0)
+    place = (
+        lat.origin_xy
+        + (p * lat.tree_spacing_m + shift)[:, None] * lat.along
+        + across[:, None] * lat.across
+    )
+    return r.astype(int) + 1, p + 1, np.linalg.norm(xy - place, axis=1)
 
 
 def _row_ends(lat: Lattice) -> dict[int, tuple[int, int]]:

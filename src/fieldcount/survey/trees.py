@@ -10,6 +10,7 @@ are two detections of one crown that was split for a few frames).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,14 @@ from ..config import SurveyConfig
 from ..detect.canopy import size_classes
 from ..track.video import TrackedVideo
 
-__all__ = ["TrackTrees", "Inventory", "tracks_to_points", "merge_tracks", "build_inventory"]
+__all__ = [
+    "TrackTrees",
+    "Inventory",
+    "tracks_to_points",
+    "merge_closest_first",
+    "merge_tracks",
+    "build_inventory",
+]
 
 
 @dataclass(frozen=True)
@@ -51,6 +59,8 @@ class Inventory:
     tree_of_track: dict[int, int]
     merge_radius_m: float
     flat_rejected: int = 0
+    lattice_joined: int = 0  # pairs joined at one planting-grid place (see _lattice_pass)
+    fragments_dropped: int = 0
 
     @property
     def count(self) -> int:
@@ -136,13 +146,18 @@ def _auto_radius(xy: np.ndarray, cfg: SurveyConfig) -> float:
     return float(np.clip(0.4 * spacing, 0.3, 2.0))
 
 
-def merge_tracks(tt: TrackTrees, cfg: SurveyConfig) -> tuple[np.ndarray, float]:
-    """Group label per track (K,) and the merge radius used."""
-    n = len(tt.track_id)
-    radius = _auto_radius(tt.xy_enu, cfg)
+def merge_closest_first(
+    xy: np.ndarray,
+    radius: float,
+    tags: list[set],
+    may_share: Callable[[float], bool] = lambda _d: False,
+) -> np.ndarray:
+    """Group label per point (N,): pairs within ``radius`` joined closest first (union-find),
+    except two groups whose ``tags`` overlap (seen in one frame, from one flight), unless
+    ``may_share(distance)``. Labels are the groups' root indices."""
+    n = len(xy)
     parent = np.arange(n)
-    members = {i: [i] for i in range(n)}
-    frames = {i: set(tt.frames[i].tolist()) for i in range(n)}
+    groups = {i: set(tags[i]) for i in range(n)}
 
     def find(i: int) -> int:
         while parent[i] != i:
@@ -151,22 +166,91 @@ def merge_tracks(tt: TrackTrees, cfg: SurveyConfig) -> tuple[np.ndarray, float]:
         return i
 
     if n > 1:
-        pairs = np.array(sorted(cKDTree(tt.xy_enu).query_pairs(radius)), int).reshape(-1, 2)
+        pairs = np.array(sorted(cKDTree(xy).query_pairs(radius)), int).reshape(-1, 2)
         if len(pairs):
-            d = np.linalg.norm(tt.xy_enu[pairs[:, 0]] - tt.xy_enu[pairs[:, 1]], axis=1)
+            d = np.linalg.norm(xy[pairs[:, 0]] - xy[pairs[:, 1]], axis=1)
             for (a, b), dist in zip(pairs[np.argsort(d)], np.sort(d), strict=True):
                 ra, rb = find(int(a)), find(int(b))
-                if ra == rb:
-                    continue
-                # seen together in one frame: two trees, unless so close that they are two
-                # detections of one crown (a crown split for a few frames)
-                if frames[ra] & frames[rb] and dist > 0.5 * radius:
+                if ra == rb or (groups[ra] & groups[rb] and not may_share(float(dist))):
                     continue
                 parent[rb] = ra
-                members[ra] += members.pop(rb)
-                frames[ra] |= frames.pop(rb)
-    labels = np.array([find(i) for i in range(n)])
+                groups[ra] |= groups.pop(rb)
+    return np.array([find(i) for i in range(n)])
+
+
+def merge_tracks(tt: TrackTrees, cfg: SurveyConfig) -> tuple[np.ndarray, float]:
+    """Group label per track (K,) and the merge radius used: tracks seen together in one frame
+    are two trees, unless so close that they are two detections of one crown (a crown split
+    for a few frames)."""
+    radius = _auto_radius(tt.xy_enu, cfg)
+    labels = merge_closest_first(
+        tt.xy_enu, radius, [set(f.tolist()) for f in tt.frames], lambda d: d <= 0.5 * radius
+    )
     return labels, radius
+
+
+def _group_positions(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    groups = np.unique(labels)
+    w = np.maximum(tt.observations.astype(float), 1e-9)
+    xy = np.array(
+        [
+            (tt.xy_enu[labels == g] * w[labels == g, None]).sum(0) / w[labels == g].sum()
+            for g in groups
+        ]
+    ).reshape(-1, 2)
+    return groups, xy
+
+
+def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, set]:
+    """Where the trees stand on a planting grid, two groups at one lattice place (within half a
+    spacing) are one tree seen on two passes that the GNSS drift put too far apart for the merge
+    radius, or split for a few frames: joined unless they were seen together in more than a
+    quarter of the smaller one's frames; and a group off the grid with fewer
+    than a tenth of the median group's observations is a fragment (a crown cut at the frame's
+    edge, a weed clump seen in passing), dropped. Returns the new labels, how many groups were
+    joined, and the fragments' labels."""
+    from .grid import fit_lattice, nearest_places
+
+    groups, gxy = _group_positions(tt, labels)
+    if len(groups) < 8:
+        return labels, 0, set()
+    lat = fit_lattice(gxy)
+    if not lat.found:
+        return labels, 0, set()
+    spacing = min(lat.tree_spacing_m, lat.row_spacing_m)
+    row, pos, dist = nearest_places(lat, gxy)
+    frames = {
+        g: set(np.concatenate([tt.frames[i] for i in np.flatnonzero(labels == g)]).tolist())
+        for g in groups
+    }
+    new = labels.copy()
+    joined = 0
+    by_place: dict[tuple[int, int], list[int]] = {}
+    for i, key in enumerate(zip(row.tolist(), pos.tolist(), strict=True)):
+        by_place.setdefault(key, []).append(i)
+    for members in by_place.values():
+        if len(members) < 2:
+            continue
+        members.sort(key=lambda i: dist[i])
+        keep = members[0]
+        for j in members[1:]:
+            a, b = groups[keep], groups[j]
+            close = np.linalg.norm(gxy[keep] - gxy[j]) < 0.5 * spacing
+            # a few frames together (a crown split once, two tracks overlapping at an edge)
+            # do not make two trees of one place: two real trees would share nearly all
+            shared = len(frames[a] & frames[b])
+            if close and shared <= max(5, 0.25 * min(len(frames[a]), len(frames[b]))):
+                new[new == b] = a
+                frames[a] |= frames[b]
+                joined += 1
+    groups, gxy = _group_positions(tt, new)
+    obs = np.array([tt.observations[new == g].sum() for g in groups])
+    _, _, dist = nearest_places(lat, gxy)
+    off = dist > 0.3 * spacing
+    fragments = (
+        set(groups[off & (obs < 0.1 * np.median(obs[~off]))].tolist()) if (~off).any() else set()
+    )
+    return new, joined, fragments
 
 
 def build_inventory(
@@ -186,6 +270,7 @@ def build_inventory(
             tt.shading_enu[keep],
         )
     labels, radius = merge_tracks(tt, cfg)
+    labels, lattice_merged, fragments = _lattice_pass(tt, labels)
     groups = np.unique(labels)
     xy, diam, nobs, ntr = [], [], [], []
     tree_of_track: dict[int, int] = {}
@@ -193,7 +278,7 @@ def build_inventory(
     tree_id = 0
     for g in groups:
         m = labels == g
-        if tt.observations[m].sum() < min_obs:
+        if tt.observations[m].sum() < min_obs or g in fragments:
             continue
         tree_id += 1
         w = tt.observations[m].astype(float)
@@ -219,4 +304,6 @@ def build_inventory(
         tree_of_track,
         radius,
         int(flat.sum()),
+        lattice_merged,
+        len(fragments),
     )
