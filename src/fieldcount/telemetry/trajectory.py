@@ -207,6 +207,12 @@ class Trajectory:
     def _slerp(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> Rotation:
         if len(t_samples) == 1:
             return Rotation.from_quat(np.repeat(quats[:1], len(t), axis=0))
+        # only the samples around the asked times: a frame's pose needs two of the log's
+        # thousands (building the interpolator over all of them cost milliseconds a frame)
+        if len(t):
+            lo = max(int(np.searchsorted(t_samples, t.min(), side="right")) - 2, 0)
+            hi = min(int(np.searchsorted(t_samples, t.max(), side="left")) + 2, len(t_samples))
+            t_samples, quats = t_samples[lo:hi], quats[lo:hi]
         # duplicate sample times break Slerp: keep the last of each
         keep = np.ones(len(t_samples), bool)
         keep[:-1] = np.diff(t_samples) > 0
