@@ -79,3 +79,33 @@ def test_lattice_pass_joins_drifted_passes_and_drops_fragments():
     )
     new3, _, frag3 = _lattice_pass(t3, merge_tracks(t3, cfg)[0])
     assert len(frag3) == 1 and new3[40] in frag3 and new3[41] not in frag3
+
+
+def test_flat_crown_at_an_empty_grid_place_is_kept():
+    from fieldcount.survey.trees import _merge, _shaded_by_neighbours
+
+    cfg = SurveyConfig()
+    xy, frames = [], []
+    for r in range(4):
+        for p in range(8):
+            if (r, p) != (1, 3):  # the place of the shaded tree
+                xy.append([4.0 * p, 6.0 * r])
+                frames.append(range(100 * r, 100 * r + 60))
+    n = len(xy)
+    extra = [([12.1, 6.1], 2.2), ([12.3, 6.0 + 2.9], 2.2), ([20.2, 12.1], 0.8)]
+    for e, _ in extra:  # at the empty place; off the grid; a small patch at a taken place
+        xy.append(e)
+        frames.append(range(0, 50))
+    t = tracks(xy, frames)
+    t = TrackTrees(
+        t.track_id,
+        t.xy_enu,
+        t.spread_m,
+        np.r_[np.full(n, 3.0), [d for _, d in extra]],
+        t.observations,
+        t.frames,
+    )
+    flat = np.r_[np.zeros(n, bool), True, True, True]
+    kept, labels, _, _ = _merge(t, flat, cfg)
+    shaded = _shaded_by_neighbours(t, flat, kept, labels, cfg)
+    assert shaded.tolist() == [False] * n + [True, False, False]

@@ -132,6 +132,60 @@ def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
     return proj < 0.4 * med
 
 
+def _subset(tt: TrackTrees, keep: np.ndarray) -> TrackTrees:
+    return TrackTrees(
+        tt.track_id[keep],
+        tt.xy_enu[keep],
+        tt.spread_m[keep],
+        tt.diameter_m[keep],
+        tt.observations[keep],
+        [f for f, k in zip(tt.frames, keep, strict=True) if k],
+        tt.shading_enu[keep] if tt.shading_enu is not None else None,
+    )
+
+
+def _merge(everything: TrackTrees, flat: np.ndarray, cfg: SurveyConfig):
+    """The tracks that are not flat patches, merged: (tracks, labels, joins, fragments)."""
+    tt = _subset(everything, ~flat) if flat.any() else everything
+    labels, _ = merge_tracks(tt, cfg)
+    labels, joined, fragments = _lattice_pass(tt, labels)
+    return tt, labels, joined, fragments
+
+
+def _shaded_by_neighbours(
+    everything: TrackTrees,
+    flat: np.ndarray,
+    kept: TrackTrees,
+    labels: np.ndarray,
+    cfg: SurveyConfig,
+) -> np.ndarray:
+    """Flat tracks that are trees all the same (K,) bool: a crown in a taller neighbour's shadow
+    has no sunlit side either. Kept when it stands at an empty place of the planting grid that
+    the merged trees draw, and is at least as large as the small class's edge; a weed clump is
+    off the grid or small."""
+    from .grid import fit_lattice, nearest_places
+
+    out = np.zeros(len(flat), bool)
+    if not flat.any():
+        return out
+    _, gxy = _group_positions(kept, labels)
+    if len(gxy) < 8:
+        return out
+    lat = fit_lattice(gxy)
+    if not lat.found:
+        return out
+    spacing = min(lat.tree_spacing_m, lat.row_spacing_m)
+    idx = np.flatnonzero(flat)
+    row, pos, dist = nearest_places(lat, everything.xy_enu[idx])
+    inside = (row >= 1) & (row <= lat.rows)
+    places = lat.place_xy(np.clip(row, 1, lat.rows), pos)
+    d_tree, _ = cKDTree(gxy).query(places)
+    keep = inside & (dist < 0.3 * spacing) & (d_tree > 0.35 * spacing)
+    keep &= np.nan_to_num(everything.diameter_m[idx], nan=0.0) >= cfg.small_max_m
+    out[idx[keep]] = True
+    return out
+
+
 def _auto_radius(xy: np.ndarray, cfg: SurveyConfig) -> float:
     """Half the typical distance to the nearest other track, capped: passes of one tree land
     within the GNSS drift, neighbouring trees a planting distance away."""
@@ -256,21 +310,16 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
 def build_inventory(
     tv: TrackedVideo, cfg: SurveyConfig, min_observations: int | None = None
 ) -> Inventory:
-    tt = tracks_to_points(tv)
-    flat = flat_patches(tt)
-    if flat.any():
-        keep = ~flat
-        tt = TrackTrees(
-            tt.track_id[keep],
-            tt.xy_enu[keep],
-            tt.spread_m[keep],
-            tt.diameter_m[keep],
-            tt.observations[keep],
-            [f for f, k in zip(tt.frames, keep, strict=True) if k],
-            tt.shading_enu[keep],
-        )
-    labels, radius = merge_tracks(tt, cfg)
-    labels, lattice_merged, fragments = _lattice_pass(tt, labels)
+    everything = tracks_to_points(tv)
+    flat = flat_patches(everything)
+    tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
+    # a flat track at an empty place of the grid the other trees draw may be a crown in a
+    # neighbour's shadow: merged again with those kept
+    shaded = _shaded_by_neighbours(everything, flat, tt, labels, cfg)
+    if shaded.any():
+        flat &= ~shaded
+        tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
+    radius = _auto_radius(tt.xy_enu, cfg)
     groups = np.unique(labels)
     xy, diam, nobs, ntr = [], [], [], []
     tree_of_track: dict[int, int] = {}
