@@ -63,7 +63,7 @@ class LiveOptions:
     status_port: int | None = 8765  # None: no status server; 0: any free port
     publish_s: float = 2.0
     max_wait_s: float = 1.0
-    queue_size: int = 4
+    queue_size: int = 12  # about half a second of video: a publish pass does not drop frames
     duration_s: float | None = None
     statustext_s: float = 30.0
 
