@@ -480,3 +480,27 @@ def test_video_stream_lost_and_back(tiny_flight, tmp_path):
     summary = json.loads((tmp_path / "live" / "summary.json").read_text())
     assert summary["live"]["video_losses"] >= 1
     assert (tmp_path / "live" / "frames.csv").exists()
+
+
+def test_a_missing_video_file_is_one_line(tiny_flight, tmp_path):
+    from click.testing import CliRunner
+
+    from fieldcount.cli import cli
+
+    r = CliRunner().invoke(
+        cli,
+        [
+            "live",
+            "--mavlink",
+            f"udpin:127.0.0.1:{free_port()}",
+            "--video",
+            str(tmp_path / "nope.mp4"),
+            "--camera",
+            str(tiny_flight[0] / "camera.toml"),
+            "--out",
+            str(tmp_path / "o"),
+            "--no-status",
+        ],
+    )
+    assert r.exit_code == 1 and "nope.mp4: no such file" in r.output
+    assert len(r.output.strip().splitlines()) == 1

@@ -89,6 +89,11 @@ class LiveSession:
         self.video_start_utc = (
             parse_utc(opt.video_start, what="--video-start") if (opt.video_start) else None
         )
+        src = str(opt.video)
+        if "://" not in src and not src.isdigit() and not Path(src).exists():
+            raise InputFileError(
+                f"{src}: no such file (expected a camera number, a stream URL or a video file)"
+            )
         self.link = LiveLink(opt.mavlink, self.out / "telemetry.tlog", sysid=opt.sysid)
         self.frames = LiveFrames(
             opt.video,
