@@ -13,6 +13,7 @@ the analytics section of ``summary.json``. ``fieldcount process`` calls it on it
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,13 +94,11 @@ class Analytics:
         }
 
 
-def reproject(geom: shapely.Geometry, tr: Transformer) -> shapely.Geometry:
-    """A geometry through a pyproj transformer (x, y order)."""
-    return (
-        shapely.transform(geom, lambda x, y: tr.transform(x, y), interleaved=False)
-        if not geom.is_empty
-        else geom
-    )
+def reproject(geom, tr: Transformer):
+    """A geometry, or an array of them, through a pyproj transformer (x, y order)."""
+    if np.all(shapely.is_empty(geom)):
+        return geom
+    return shapely.transform(geom, lambda x, y: tr.transform(x, y), interleaved=False)
 
 
 def _to_utm(crs: CRS) -> Transformer:
@@ -219,8 +218,14 @@ def read_surveyed_area(results: Path) -> shapely.Geometry:
 # Writing
 
 
-def _lonlat(an: Analytics, geom: shapely.Geometry) -> shapely.Geometry:
-    return reproject(geom, Transformer.from_crs(an.crs, "EPSG:4326", always_xy=True))
+@functools.lru_cache(maxsize=8)
+def _to_wgs84(crs: CRS) -> Transformer:
+    return Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+
+
+def _lonlat(an: Analytics, geom):
+    """Grid metres to lon/lat: one geometry, or an array of them in one call."""
+    return reproject(geom, _to_wgs84(an.crs))
 
 
 def _rounded(geom: shapely.Geometry) -> dict:
@@ -273,10 +278,10 @@ def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None
 
 def _density_features(an: Analytics) -> list[dict]:
     g = an.grid
-    boxes = g.cell_boxes()
+    ii, jj = np.nonzero(g.covered)
+    cells = _lonlat(an, g.cell_boxes()[ii, jj]) if len(ii) else []
     feats = []
-    for i, j in zip(*np.nonzero(g.covered), strict=True):
-        cell = _lonlat(an, boxes[i, j])
+    for i, j, cell in zip(ii, jj, cells, strict=True):
         props = {
             "row": int(i),
             "col": int(j),
@@ -333,17 +338,17 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
     except ImportError:
         have_ogr = False
         notes.append("GIS layers skipped: pyogrio is not installed (pip install 'fieldcount[gis]')")
-    if have_ogr and an.zones:
-        geoms, cols = _zone_layer(an)
+    zone_layer = _zone_layer(an) if have_ogr and an.zones else None
+    if zone_layer is not None:
+        geoms, cols = zone_layer
         write_shapefile(out / "zones.shp", geoms, cols, "MultiPolygon", "EPSG:4326")
         write_layers(out / "zones.gpkg", [("zones", geoms, cols, "MultiPolygon")], "GPKG")
     if have_ogr:
         names = ("trees", "missing", "density", "footprints", "flight_path")
         paths = {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
         layers = geojson_layers(paths)
-        if an.zones:
-            geoms, cols = _zone_layer(an)
-            layers.append(("zones", geoms, cols, "MultiPolygon"))
+        if zone_layer is not None:
+            layers.append(("zones", *zone_layer, "MultiPolygon"))
         for fmt, driver in (("gpkg", "GPKG"), ("kml", "KML")):
             if fmt not in st.output.formats:
                 continue

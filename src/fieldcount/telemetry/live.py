@@ -146,6 +146,7 @@ class LiveLink(threading.Thread):
         self._ts_pending: dict[int, float] = {}
         self._traj: Trajectory | None = None
         self._traj_at = 0.0
+        self._traj_packets = -1
 
     # -- the thread ----------------------------------------------------------------------
     def run(self) -> None:
@@ -268,11 +269,14 @@ class LiveLink(threading.Thread):
         return None if t is None else (now or time.time()) - t
 
     def trajectory(self, max_age_s: float = 0.25) -> Trajectory | None:
-        """The poses of the recent window (rebuilt when older than ``max_age_s``); None while
-        there is not yet a position and an attitude."""
+        """The poses of the recent window (rebuilt when older than ``max_age_s`` and a packet
+        has come since); None while there is not yet a position and an attitude."""
         now = time.time()
-        if self._traj is not None and now - self._traj_at < max_age_s:
+        if self._traj is not None and (
+            now - self._traj_at < max_age_s or self._traj_packets == self.stats.packets
+        ):
             return self._traj
+        packets = self.stats.packets
         with self._lock:
             data = b"".join(r for _, r in self._window)
         if not data or self.home is None:
@@ -285,5 +289,5 @@ class LiveLink(threading.Thread):
                 )
         except TelemetryError:
             return None
-        self._traj, self._traj_at = traj, now
+        self._traj, self._traj_at, self._traj_packets = traj, now, packets
         return traj
