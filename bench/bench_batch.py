@@ -89,7 +89,7 @@ def main() -> None:
     print(
         "model (one flight of S segments on N single-core machines): "
         "wall(N) ~= t_prepare + ceil(S/N) * t_segment + t_finish; many flights fill "
-        f"the machines, so throughput ~= N x {frames / serial_s:.0f} fps x efficiency"
+        "the machines, so throughput ~= N x one worker's frames/s x (1 - overlap share)"
     )
     print(f"measured fixed part (cluster start, prepare, stitch, outputs): ~{fixed:.1f} s")
 
