@@ -181,7 +181,8 @@ def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, post_flight, tm
 def test_telemetry_silence_keeps_detecting_and_says_so(tiny_flight, tmp_path):
     out, meta = tiny_flight
     v0 = meta["video"]["start_unix_s"]
-    quiet = (v0 + 2.0, v0 + 4.0)
+    # 3 s: clearly past the status page's 2 s threshold (a 2 s gap only grazed it)
+    quiet = (v0 + 1.5, v0 + 4.5)
 
     def edit(t, pkt):
         return [] if quiet[0] <= t < quiet[1] else [pkt]
@@ -206,8 +207,8 @@ def test_telemetry_silence_keeps_detecting_and_says_so(tiny_flight, tmp_path):
     s = run_with(sess, Replay(tiny_flight, port, edit))
     assert any("telemetry silent" in " ".join(x["warnings"]) for x in seen)
     skipped = s["frames"]["skipped"].get("no_pose", 0)
-    # the 2 s of silence, widened by the link latency and the interpolation limit at its edges
-    assert 1.5 * meta["video"]["fps"] <= skipped <= 3.5 * meta["video"]["fps"]
+    # the 3 s of silence, widened by the link latency and the interpolation limit at its edges
+    assert 2.5 * meta["video"]["fps"] <= skipped <= 4.5 * meta["video"]["fps"]
     assert s["counts"]["trees"] > 0
     assert s["live"]["frames_received"] == meta["video"]["frames"]
 
