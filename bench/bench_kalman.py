@@ -24,20 +24,33 @@ def main() -> None:
     a = ap.parse_args()
     rng = np.random.default_rng(0)
     n = a.tracks
-    # a field of n trees, all in view, a camera drifting 3 px per frame
-    world = rng.uniform([0, 0], [4000, 2000], (n, 2))
+    # a field of n trees 4 m apart in rows 6 m apart (3 cm a pixel), all in view, a camera
+    # drifting 3 px per frame
+    cols = int(np.ceil(np.sqrt(n)))
+    grid = np.array([(i % cols, i // cols) for i in range(n)], float)
+    world = grid * [133.0, 200.0] + rng.normal(0, 5.0, (n, 2))
     W = np.array([[1.0, 0, -3.0], [0, 1.0, 0.5], [0, 0, 1.0]])
-    tr = Tracker(TrackingConfig(motion="telemetry"), (100000, 100000), 25.0)
-    times = []
-    M = np.eye(3)
-    for k in range(a.frames):
-        M = W @ M
-        uv = world @ M[:2, :2].T + M[:2, 2] + rng.normal(0, 0.5, (n, 2))
-        t = time.perf_counter()
-        tr.step(k, uv, warp=W if k else None)
-        times.append(time.perf_counter() - t)
-    ms = 1000 * float(np.median(times[20:]))
-    print(f"Tracker.step with {tr.n_live} live tracks: {ms:.3f} ms per frame (median)")
+    # image only, then with the detections' geotags (3 cm a pixel, 5 cm of noise) and crown
+    # diameters, which turn on the ground rules (re-identification, crown pieces)
+    for with_ground in (False, True):
+        tr = Tracker(TrackingConfig(motion="telemetry"), (100000, 100000), 25.0)
+        times = []
+        M = np.eye(3)
+        for k in range(a.frames):
+            M = W @ M
+            uv = world @ M[:2, :2].T + M[:2, 2] + rng.normal(0, 0.5, (n, 2))
+            kw = {}
+            if with_ground:
+                kw = dict(
+                    ground_xy=0.03 * world + rng.normal(0, 0.05, (n, 2)),
+                    diameter_m=np.full(n, 3.0) + rng.normal(0, 0.1, n),
+                )
+            t = time.perf_counter()
+            tr.step(k, uv, warp=W if k else None, **kw)
+            times.append(time.perf_counter() - t)
+        ms = 1000 * float(np.median(times[20:]))
+        what = "with geotags" if with_ground else "image only"
+        print(f"Tracker.step with {tr.n_live} live tracks, {what}: {ms:.3f} ms per frame (median)")
 
     # the Kalman part alone, bank against one filterpy filter per track
     dt = 0.04

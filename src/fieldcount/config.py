@@ -416,6 +416,18 @@ class TrackingConfig(Validated):
     gate_px: float = setting(40.0, lo=0.5, hi=5000.0, doc="for gate = 'metric'")
     max_skipped: int = setting(8, lo=0, hi=10000)
     min_hits: int = setting(3, lo=1, hi=1000)
+    reid_s: float = setting(
+        3.0, lo=0.0, hi=60.0, doc="a lost track is found again by ground position this long; 0 off"
+    )
+    reid_gate_m: float = setting(
+        0.5, lo=0.0, hi=50.0, doc="ground gate of re-identification, at least (else half a crown)"
+    )
+    min_seen_rate: float = setting(
+        0.6,
+        lo=0.0,
+        hi=1.0,
+        doc="a track counts if detected in view this often, relative to the flight's median; 0 off",
+    )
 
 
 @dataclass(frozen=True)

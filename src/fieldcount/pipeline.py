@@ -366,6 +366,7 @@ def finish_flight(
             "tracks_confirmed": len(tv.confirmed),
             "tracks_started": len(tv.tracks),
         },
+        "tracking": dict(tv.track_stats),
         "area_covered_ha": area_m2 / 1e4,
         "inputs": {
             "video": prep.video,

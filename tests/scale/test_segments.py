@@ -53,7 +53,7 @@ def test_stitched_segments_equal_the_serial_run(tiny_flight):
     segs = plan_segments(prep.info.frame_count, prep.info.fps, segment_s=1.5, overlap_s=1.0)
     assert len(segs) >= 3
     parts = [track_flight(prep, st_, start=s.run_start, stop=s.core_stop) for s in segs]
-    tv = stitch(segs, parts, st_.tracking.min_hits)
+    tv = stitch(segs, parts, st_.tracking)
     assert tv.frames_processed == serial.frames_processed
     assert len(tv) == len(serial)
     assert np.array_equal(np.sort(tv.frame), np.sort(serial.frame))

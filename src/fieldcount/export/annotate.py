@@ -71,12 +71,17 @@ class AnnotatedVideo:
     ) -> None:
         """Annotate and write one frame (BGR, modified in place)."""
         for t, g in zip(track_id.tolist(), ground_enu, strict=True):
+            if t < 0:  # a piece of a crown tracked in this frame
+                continue
             self.hits[t] += 1
             if np.all(np.isfinite(g[:2])):
                 self.where[t] = np.asarray(g[:2], float)
         for (u, v), r, t, p in zip(uv, radius_px, track_id.tolist(), partial, strict=True):
             colour = YELLOW if p else GREEN if self.hits[t] >= self.min_hits else WHITE
             c = (int(round(u)), int(round(v)))
+            if t < 0:  # a piece of a crown: drawn thin, no id
+                cv2.circle(frame, c, max(3, int(round(r))), WHITE, 1, cv2.LINE_AA)
+                continue
             cv2.circle(frame, c, max(3, int(round(r))), colour, 2, cv2.LINE_AA)
             cv2.putText(
                 frame,

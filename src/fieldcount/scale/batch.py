@@ -108,7 +108,7 @@ def _finish_task(
 
 def _finish(prep, segs, st, out, spec, *tvs) -> dict:
     t = time.perf_counter()
-    tv = stitch(segs, list(tvs), st.tracking.min_hits)
+    tv = stitch(segs, list(tvs), st.tracking)
     tv.camera = prep.camera
     wall = sum(x.timings_ms.pop("segment_wall_s", 0.0) for x in tvs)
     tv.timings_ms.pop("segment_wall_s", None)

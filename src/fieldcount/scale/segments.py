@@ -16,8 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..config import TrackingConfig
 from ..track.tracker import confirmed_tracks, summarise
-from ..track.video import OBS_COLUMNS, TrackedVideo
+from ..track.video import OBS_COLUMNS, TrackedVideo, counted_tracks
 
 __all__ = ["Segment", "plan_segments", "stitch"]
 
@@ -85,7 +86,7 @@ def _identity(
     votes: Counter[tuple[int, int]] = Counter()
     for f, (u, v), t in zip(cf[cm], cur.uv[cm], cur.track_id[cm], strict=True):
         g = key.get((int(f), round(float(u), 2), round(float(v), 2)))
-        if g is not None:
+        if g is not None and t >= 0 and g >= 0:
             votes[(int(t), g)] += 1
     best: dict[int, tuple[int, int]] = {}
     for (t, g), n in votes.items():
@@ -94,8 +95,11 @@ def _identity(
     return {t: g for t, (_, g) in best.items()}
 
 
-def stitch(segments: list[Segment], tracked: list[TrackedVideo], min_hits: int) -> TrackedVideo:
-    """One TrackedVideo from the segments' (in order), as if tracked in one go."""
+def stitch(
+    segments: list[Segment], tracked: list[TrackedVideo], cfg: TrackingConfig
+) -> TrackedVideo:
+    """One TrackedVideo from the segments' (in order), as if tracked in one go (``cfg``: the
+    tracking settings they were tracked with, for the counting rules)."""
     if not tracked:
         raise ValueError("no segments to stitch")
     first = tracked[0]
@@ -113,7 +117,9 @@ def stitch(segments: list[Segment], tracked: list[TrackedVideo], min_hits: int) 
         ident = _identity(prev[0], prev[1], tv, seg) if prev is not None else {}
         gid_of: dict[int, int] = {}
         for t in np.unique(tid).tolist():
-            if t in ident:
+            if t < 0:  # a piece of a crown: no track in any segment
+                gid_of[t] = t
+            elif t in ident:
                 gid_of[t] = ident[t]
             else:
                 gid_of[t] = next_id
@@ -141,5 +147,11 @@ def stitch(segments: list[Segment], tracked: list[TrackedVideo], min_hits: int) 
     }
     out.timings_ms = {k: v / max(frames, 1) for k, v in weights.items()}
     out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
-    out.confirmed = confirmed_tracks(out.tracks, min_hits)
+    out.confirmed, dropped = counted_tracks(
+        out, confirmed_tracks(out.tracks, cfg.min_hits), cfg.min_seen_rate
+    )
+    stats: Counter[str] = Counter()
+    for tv in tracked:
+        stats.update(tv.track_stats)
+    out.track_stats = dict(stats) | {"intermittent": dropped}
     return out

@@ -57,6 +57,16 @@ class KalmanBank:
         self.P = np.concatenate([self.P, np.repeat(self.p0[None], len(z), axis=0)])
         return np.arange(start, start + len(z))
 
+    def reset(self, idx: np.ndarray, z: np.ndarray) -> None:
+        """Tracks ``idx`` (M,) start again at measured positions z (M, 2), at rest, with the
+        initial covariance (a track found again after its prediction went astray)."""
+        idx = np.asarray(idx, int)
+        if not len(idx):
+            return
+        self.x[idx] = 0.0
+        self.x[idx, :2] = np.asarray(z, float).reshape(-1, 2)
+        self.P[idx] = self.p0
+
     def keep(self, mask: np.ndarray) -> None:
         self.x, self.P = self.x[mask], self.P[mask]
 

@@ -21,11 +21,13 @@ from ..outputs import write_csv_atomic
 from ..telemetry.trajectory import Trajectory
 from ..video.source import VideoFile
 from .motion import PointTracker, image_warp, telemetry_warp
-from .tracker import Tracker, TrackSummary
+from .tracker import VIEW_MARGIN, Tracker, TrackSummary
 
 __all__ = [
     "TrackedVideo",
     "FrameProcessor",
+    "seen_in_view",
+    "counted_tracks",
     "track_video",
     "write_tracks_csv",
     "write_track_summary_csv",
@@ -70,6 +72,8 @@ class TrackedVideo:
     skipped: dict[str, int] = field(default_factory=dict)
     skipped_frames: list[tuple[int, str]] = field(default_factory=list)
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # re-identified detections, crown pieces, tracks dropped as intermittent (see tracker)
+    track_stats: dict[str, int] = field(default_factory=dict)
     _chunks: dict[str, list[np.ndarray]] = field(
         default_factory=lambda: {k: [] for k in OBS_COLUMNS}, repr=False
     )
@@ -84,6 +88,12 @@ class TrackedVideo:
                 a = np.broadcast_to(a, (n, *shape)).copy()
             self._chunks[k].append(a)
         self._joined.clear()
+
+    def set_track_ids(self, track_id: np.ndarray) -> None:
+        """Replace every observation's ``track_id`` (N,) (tracks found to be one)."""
+        assert len(track_id) == len(self)
+        self._chunks["track_id"] = [np.asarray(track_id, np.int64)]
+        self._joined.pop("track_id", None)
 
     def column(self, name: str) -> np.ndarray:
         if name not in self._joined:
@@ -180,15 +190,21 @@ class FrameProcessor:
             st.detection,
             gsd_at=lambda uv, C=C, R=R, z=ground_z: gsd_at_pixels(uv, C, R, cam, z),
         )
+        ground, _ = pixel_to_ground(det.uv, C, R, cam, ground_z)
         t2 = time.perf_counter()
         fa = self.tracker.step(
-            k, det.uv, partial=det.partial, diameter_m=det.diameter_m, score=det.score, warp=warp
+            k,
+            det.uv,
+            partial=det.partial,
+            diameter_m=det.diameter_m,
+            score=det.score,
+            warp=warp,
+            ground_xy=ground[:, :2],
         )
         t3 = time.perf_counter()
         self.t_mot += t1 - t0
         self.t_det += t2 - t1
         self.t_trk += t3 - t2
-        ground, _ = pixel_to_ground(det.uv, C, R, cam, ground_z)
         shade = np.zeros((len(det), 2))
         if det.shading is not None and len(det):
             # the image-axis shading vector on the ground: where the sunlit side of the crown is
@@ -218,8 +234,17 @@ class FrameProcessor:
     def result(self) -> TrackedVideo:
         """The observations so far with the tracks summarised (call again for a newer one)."""
         out = self.out
+        if self.tracker.alias:
+            out.set_track_ids(self.tracker.relabel(out.frame, out.track_id, out.diameter_m))
         out.tracks = self.tracker.summaries
-        out.confirmed = self.tracker.confirmed()
+        out.confirmed, dropped = counted_tracks(
+            out, self.tracker.confirmed(), self.st.tracking.min_seen_rate
+        )
+        out.track_stats = {
+            "reidentified": self.tracker.reidentified,
+            "crown_pieces": self.tracker.pieces,
+            "intermittent": dropped,
+        }
         n = max(out.frames_processed, 1)
         out.timings_ms = {
             "motion": 1000 * self.t_mot / n,
@@ -227,6 +252,71 @@ class FrameProcessor:
             "track": 1000 * self.t_trk / n,
         }
         return out
+
+
+def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarray, np.ndarray]:
+    """Per track (K,): the frames it was detected well inside the image, and the frames its
+    crown (the median of its full-canopy geotags) was well inside the image by the frames'
+    poses, from its first detection to its last (``VIEW_MARGIN`` from the border). (K,) int
+    each; a track without a full-canopy geotag gets 0 frames in view."""
+    k = len(tracks)
+    hits_in, frames_in = np.zeros(k, int), np.zeros(k, int)
+    cam = tv.camera
+    if cam is None or not tv.frame_poses or not k:
+        return hits_in, frames_in
+    pf = np.array([p[0] for p in tv.frame_poses])
+    order = np.argsort(pf, kind="stable")
+    pf = pf[order]
+    C = np.array([tv.frame_poses[i][2] for i in order])
+    R = np.array([tv.frame_poses[i][3] for i in order])
+    m = VIEW_MARGIN * cam.width
+
+    def inside(q: np.ndarray) -> np.ndarray:
+        return (
+            (q[:, 0] >= m) & (q[:, 0] < cam.width - m) & (q[:, 1] >= m) & (q[:, 1] < cam.height - m)
+        )
+
+    tid, fr, g = tv.track_id, tv.frame, tv.ground_enu
+    det_in = inside(tv.uv)
+    full = ~tv.partial & np.isfinite(g[:, 0])
+    srt = np.argsort(tid, kind="stable")
+    st_tid = tid[srt]
+    for j, s in enumerate(tracks):
+        rows = srt[
+            np.searchsorted(st_tid, s.track_id) : np.searchsorted(st_tid, s.track_id, "right")
+        ]
+        hits_in[j] = len(np.unique(fr[rows[det_in[rows]]]))
+        rf = rows[full[rows]]
+        if not len(rf):
+            continue
+        X = np.median(g[rf], axis=0)
+        a, b = np.searchsorted(pf, s.first_frame), np.searchsorted(pf, s.last_frame, "right")
+        pc = np.einsum("ni,nij->nj", X - C[a:b], R[a:b])  # world_to_camera, pose by pose
+        front = pc[:, 2] > 1e-9
+        if front.any():
+            frames_in[j] = int(inside(cam.project(pc[front])).sum())
+    return hits_in, frames_in
+
+
+def counted_tracks(
+    tv: TrackedVideo, candidates: list[TrackSummary], min_seen_rate: float, min_frames: int = 10
+) -> tuple[list[TrackSummary], int]:
+    """The confirmed tracks that count, and how many were dropped as intermittent: a crown in
+    plain view is detected in nearly every frame, while a weed clump or a patch of cover crop
+    at the detector's thresholds comes and goes. The rate that is normal for this flight is
+    the median over the tracks seen well in view for ``min_frames`` or more frames (blur or a
+    harsh light lower it for every crown alike); such a track detected in fewer than
+    ``min_seen_rate`` times that rate does not count."""
+    if min_seen_rate <= 0 or not candidates:
+        return list(candidates), 0
+    hits_in, frames_in = seen_in_view(tv, candidates)
+    judged = frames_in >= min_frames
+    if judged.sum() < 10:  # too few tracks to know what is normal here
+        return list(candidates), 0
+    rate = np.minimum(hits_in / np.maximum(frames_in, 1), 1.0)
+    normal = float(np.median(rate[judged]))
+    drop = judged & (rate < min_seen_rate * normal)
+    return [s for s, d in zip(candidates, drop, strict=True) if not d], int(drop.sum())
 
 
 def track_video(
