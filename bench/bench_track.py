@@ -9,7 +9,7 @@ trees fully seen in it; ``count err`` is the sum over passes, ``worst`` the larg
 pass.
 
     python bench/bench_track.py SIM_DIR [SIM_DIR ...] [--motion none,telemetry,image,both]
-        [--frames N] [--tracking reid_s=0,min_seen_rate=0]
+        [--frames N] [--tracking ground_rules=false,min_seen_rate=0]
 
 ``--tracking`` overrides tracking settings (comma-separated KEY=VALUE), to compare the rules.
 """
@@ -167,7 +167,8 @@ def main() -> None:
     overrides = {}
     for kv in filter(None, a.tracking.split(",")):
         k, v = kv.split("=")
-        overrides[k] = type(getattr(base, k))(v)
+        kind = type(getattr(base, k))
+        overrides[k] = v.lower() in ("1", "true", "yes") if kind is bool else kind(v)
     print(
         f"{'flight':<11} {'motion':<10} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'FP':>5} {'miss':>5} "
         f"{'passes':>6} {'tracks':>6} {'trees':>6} {'count err':>9} {'worst':>7} "

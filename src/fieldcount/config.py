@@ -416,6 +416,7 @@ class TrackingConfig(Validated):
     gate_px: float = setting(40.0, lo=0.5, hi=5000.0, doc="for gate = 'metric'")
     max_skipped: int = setting(8, lo=0, hi=10000)
     min_hits: int = setting(3, lo=1, hi=1000)
+    ground_rules: bool = True  # use the detections' geotags (re-identification, pieces)
     reid_s: float = setting(
         3.0, lo=0.0, hi=60.0, doc="a lost track is found again by ground position this long; 0 off"
     )

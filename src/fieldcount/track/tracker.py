@@ -103,7 +103,7 @@ class Tracker:
         self.kf = KalmanBank(q=cfg.process_noise_px**2, r=cfg.measurement_sigma_px**2)
         self.s = _empty_state()  # live tracks
         self.lost = _empty_state()  # removed tracks, re-identifiable for reid_s after "last"
-        self.reid_frames = int(round(cfg.reid_s * fps))
+        self.reid_frames = int(round(cfg.reid_s * fps)) if cfg.ground_rules else 0
         # out of view a track coasts as long as a lost one can be re-identified
         default_out = self.reid_frames if self.reid_frames > 0 else 6 * cfg.max_skipped + 10
         self.max_out = max_out_of_view if max_out_of_view is not None else default_out
@@ -159,7 +159,7 @@ class Tracker:
         diam = np.full(n_det, np.nan) if diameter_m is None else np.asarray(diameter_m, float)
         g = (
             np.full((n_det, 2), np.nan)
-            if ground_xy is None
+            if ground_xy is None or not self.cfg.ground_rules
             else np.asarray(ground_xy, float).reshape(-1, 2)[:, :2]
         )
         gap = 1 if self.frame < 0 else max(1, frame - self.frame)
