@@ -147,6 +147,7 @@ def run(folder: Path, motion: str, stop: int | None, overrides: dict | None = No
         "visits": visits,
         "count_err_pct": 100.0 * (len(tracks_in) - visits) / max(visits, 1),
         "worst_pass_pct": 100.0 * worst,
+        "per_pass": per_pass,
         "passes": n_pass,
         "track_ms": res.timings_ms["track"],
         "motion_ms": res.timings_ms["motion"],
@@ -172,7 +173,7 @@ def main() -> None:
     print(
         f"{'flight':<11} {'motion':<10} {'MOTA':>6} {'IDF1':>6} {'IDsw':>5} {'FP':>5} {'miss':>5} "
         f"{'passes':>6} {'tracks':>6} {'trees':>6} {'count err':>9} {'worst':>7} "
-        f"{'track ms':>8} {'motion ms':>9}"
+        f"{'track ms':>8} {'motion ms':>9}  tracks/trees per pass"
     )
     for f in a.folders:
         for m in a.motion.split(","):
@@ -181,7 +182,8 @@ def main() -> None:
                 f"{f.name:<11} {m:<10} {r['mota']:>6.3f} {r['idf1']:>6.3f} {r['switches']:>5} "
                 f"{r['fp']:>5} {r['misses']:>5} {r['passes']:>6} {r['count']:>6} "
                 f"{r['visits']:>6} {r['count_err_pct']:>+8.2f}% {r['worst_pass_pct']:>6.2f}% "
-                f"{r['track_ms']:>8.3f} {r['motion_ms']:>9.2f}"
+                f"{r['track_ms']:>8.3f} {r['motion_ms']:>9.2f}  "
+                + " ".join(f"{a_}/{b_}" for a_, b_ in r["per_pass"])
             )
 
 

@@ -27,6 +27,9 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     assert not list(tmp_path.glob(".*.part*"))
     summ = read_csv(tmp_path / "track_summary.csv")
     assert sum(r["confirmed"] == "1" for r in summ) == len(tv.confirmed)
+    # a crown in plain view is detected in (nearly) every frame it is in view
+    rates = [float(r["seen_rate"]) for r in summ if r["confirmed"] == "1" and r["seen_rate"]]
+    assert len(rates) >= 0.5 * len(tv.confirmed) and np.median(rates) > 0.9
     # one pass, straight: each truth tree that is fully seen gets exactly one confirmed track
     truth = read_csv(out / "truth.csv")
     seen = sum(int(t["frames_full"]) >= st.tracking.min_hits for t in truth)

@@ -417,20 +417,25 @@ def write_tracks_csv(
 
 def write_track_summary_csv(tv: TrackedVideo, path) -> int:
     """One row per track: frames seen, full-canopy frames, diameter (median of full-canopy
-    observations), mean detection score, confirmed or not, first and last frame."""
+    observations), mean detection score, the frames its crown was well in view and the share of
+    them it was detected in (see ``counted_tracks``), counted or not, first and last frame."""
     conf = {s.track_id for s in tv.confirmed}
+    tracks = [s for _, s in sorted(tv.tracks.items())]
+    hits_in, frames_in = seen_in_view(tv, tracks)
     rows = []
-    for tid, s in sorted(tv.tracks.items()):
+    for s, h, f in zip(tracks, hits_in.tolist(), frames_in.tolist(), strict=True):
         rows.append(
             [
-                tid,
+                s.track_id,
                 s.first_frame,
                 s.last_frame,
                 s.hits,
                 s.full_hits,
                 round(s.diameter_m, 3) if np.isfinite(s.diameter_m) else "",
                 round(float(np.mean(s.scores)), 3) if s.scores else "",
-                int(tid in conf),
+                f,
+                round(min(h / f, 1.0), 3) if f else "",
+                int(s.track_id in conf),
             ]
         )
     write_csv_atomic(
@@ -443,6 +448,8 @@ def write_track_summary_csv(tv: TrackedVideo, path) -> int:
             "full_frames",
             "diameter_m",
             "score",
+            "frames_in_view",
+            "seen_rate",
             "confirmed",
         ],
         rows,
