@@ -166,9 +166,11 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
     # statistic: every other pixel is plenty); flat patches (weeds, strips) leave here, with a
     # margin since a split part may differ a little from its component
     lab_s = labels[::2, ::2].ravel()
-    g = grey[::2, ::2].ravel().astype(np.float64)
+    on = np.flatnonzero(lab_s)  # vegetation pixels only: the background's statistics go unused
+    lab_s = lab_s[on]
+    g = grey[::2, ::2].ravel()[on].astype(np.float64)
     cnt = np.maximum(np.bincount(lab_s, minlength=n), 1)
-    mean_idx = np.bincount(lab_s, weights=idx[::2, ::2].ravel(), minlength=n) / cnt
+    mean_idx = np.bincount(lab_s, weights=idx[::2, ::2].ravel()[on], minlength=n) / cnt
     mean_g = np.bincount(lab_s, weights=g, minlength=n) / cnt
     var_g = np.bincount(lab_s, weights=g * g, minlength=n) / cnt - mean_g**2
     texture = np.sqrt(np.maximum(var_g, 0.0)) / np.maximum(mean_g, 1.0)
@@ -176,6 +178,7 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
     # times 4 (a brightness plane I = a (1 + k x / r) over a disc gives k): a sunlit dome is
     # bright on one side, a flat patch is not (used per flight, see survey)
     xs, ys = _subsample_grid(labels.shape)
+    xs, ys = xs[on], ys[on]
     sg = np.maximum(np.bincount(lab_s, weights=g, minlength=n), 1e-9)
     # against the component's own centroid (from connectedComponentsWithStats)
     off_x = np.bincount(lab_s, weights=g * xs, minlength=n) / sg - cents[:, 0]
