@@ -442,6 +442,9 @@ class GeolocationConfig(Validated):
     sync_sigma_s: float = setting(0.02, lo=0.0, hi=10.0)
     height_sigma_m: float = setting(0.3, lo=0.0, hi=100.0)
     max_pose_gap_s: float = setting(0.5, lo=0.01, hi=60.0)
+    crown_height_m: float = setting(
+        0.0, lo=0.0, hi=50.0, doc="geotag crowns on a plane this high above the ground; 0 = ground"
+    )
 
     def _check(self) -> None:
         if self.ground == "constant" and self.ground_alt_amsl_m is None:

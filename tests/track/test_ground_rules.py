@@ -274,3 +274,52 @@ def test_relabel_leaves_one_observation_per_track_and_frame(obs):
 def test_reid_off_or_on_both_track_a_plain_flight(reid_s):
     tr, ids = fly(orchard(), cfg=TrackingConfig(motion="telemetry", reid_s=reid_s))
     assert all(len(v) == 1 for v in final_ids(tr, ids).values())
+
+
+@pytest.mark.parametrize("crown_h", [0.0, 3.0])
+def test_crowns_are_geotagged_on_their_own_plane(crown_h):
+    """A 3 m crown whose top is 3 m up, seen 25 deg off nadir: placed on the ground plane its
+    geotag moves outward by the height times the tangent (about 1.4 m); on the crown plane
+    (``crown_height_m``) it is where the crown stands, and its diameter is not inflated by the
+    shorter range."""
+    import dataclasses
+
+    from builders import scene
+
+    from fieldcount.config import Settings
+    from fieldcount.geo.frames import LocalFrame
+    from fieldcount.telemetry.trajectory import Poses
+    from fieldcount.track.video import FrameProcessor
+
+    st = Settings()
+    st = dataclasses.replace(
+        st, geolocation=dataclasses.replace(st.geolocation, crown_height_m=crown_h)
+    )
+    C = np.array([0.0, 0.0, 30.0])
+    R_body = body_to_enu(np.radians(-25.0), 0.0, 0.0)  # rolled left: looking east of nadir
+    R = R_body @ CAM.R_body_cam
+    crown = np.array([30.0 * np.tan(np.radians(25.0)) * 27.0 / 30.0, 0.0, 3.0])
+    (uv,), _ = world_to_pixel(crown[None], C, R, CAM)
+    # its radius in pixels at the crown's own range
+    edge, _ = world_to_pixel((crown + [0.0, 1.5, 0.0])[None], C, R, CAM)
+    r_px = float(np.hypot(*(edge[0] - uv)))
+    img = scene([(uv[0], uv[1], r_px)], size=(CAM.height, CAM.width))
+    fp = FrameProcessor(CAM, FPS, LocalFrame(0.0, 0.0, 0.0), st)
+    poses = Poses(
+        t_utc=np.zeros(1),
+        valid=np.ones(1, bool),
+        pos_enu=C[None],
+        R_enu_body=R_body[None],
+        height_m=np.array([30.0]),
+        vel_enu=np.zeros((1, 3)),
+        h_acc_m=np.zeros(1),
+    )
+    assert fp.process(0, 0.0, img, poses) == 1
+    g = fp.out.ground_enu[0]
+    err = float(np.hypot(*(g[:2] - crown[:2])))
+    d = float(fp.out.diameter_m[0])
+    if crown_h:
+        assert err < 0.15 and abs(d - 3.0) < 0.2
+    else:
+        assert 1.0 < err < 2.0 and g[0] > crown[0]  # outward, away from nadir
+        assert d > 3.15  # measured at the ground's range: too large

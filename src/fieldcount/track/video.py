@@ -165,8 +165,10 @@ class FrameProcessor:
         C, R = camera_poses(cam, poses.pos_enu, poses.R_enu_body, poses.R_enu_mount)
         C, R = C[0], R[0]
         ground_z = float(C[2] - poses.height_m[0])
+        # crowns stand above the ground: their geotags and sizes are taken on their own plane
+        crown_z = ground_z + st.geolocation.crown_height_m
         try:
-            gsd = gsd_at_centre(C, R, cam, ground_z)
+            gsd = gsd_at_centre(C, R, cam, crown_z)
         except Exception:  # the principal ray misses the ground: a frame of sky
             self.skip(k, "no_ground")
             return 0
@@ -182,15 +184,15 @@ class FrameProcessor:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
             self.prev_grey = g
         if warp is None and motion in ("telemetry", "both") and self.prev_pose is not None:
-            warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, ground_z)
+            warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, crown_z)
         t1 = time.perf_counter()
         det = detect_canopies(
             frame,
             gsd,
             st.detection,
-            gsd_at=lambda uv, C=C, R=R, z=ground_z: gsd_at_pixels(uv, C, R, cam, z),
+            gsd_at=lambda uv, C=C, R=R, z=crown_z: gsd_at_pixels(uv, C, R, cam, z),
         )
-        ground, _ = pixel_to_ground(det.uv, C, R, cam, ground_z)
+        ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
         fa = self.tracker.step(
             k,
@@ -208,8 +210,8 @@ class FrameProcessor:
         shade = np.zeros((len(det), 2))
         if det.shading is not None and len(det):
             # the image-axis shading vector on the ground: where the sunlit side of the crown is
-            gu, _ = pixel_to_ground(det.uv + [1.0, 0.0], C, R, cam, ground_z)
-            gv_, _ = pixel_to_ground(det.uv + [0.0, 1.0], C, R, cam, ground_z)
+            gu, _ = pixel_to_ground(det.uv + [1.0, 0.0], C, R, cam, crown_z)
+            gv_, _ = pixel_to_ground(det.uv + [0.0, 1.0], C, R, cam, crown_z)
             eu, ev = gu[:, :2] - ground[:, :2], gv_[:, :2] - ground[:, :2]
             scale = np.maximum(np.linalg.norm(eu, axis=1), 1e-9)[:, None]
             shade = (det.shading[:, :1] * eu + det.shading[:, 1:2] * ev) / scale
