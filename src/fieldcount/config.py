@@ -417,6 +417,7 @@ class TrackingConfig(Validated):
     max_skipped: int = setting(8, lo=0, hi=10000)
     min_hits: int = setting(3, lo=1, hi=1000)
     ground_rules: bool = True  # use the detections' geotags (re-identification, pieces)
+    remove_drift: bool = False  # align each frame's geotags to the tracks first (poor GNSS)
     reid_s: float = setting(
         3.0, lo=0.0, hi=60.0, doc="a lost track is found again by ground position this long; 0 off"
     )

@@ -54,10 +54,12 @@ def fly(
     jump_m=0.0,
     cfg=None,
     tv=None,
+    geotag_error=None,
 ):
     """Run the tracker over the flight. ``hide(k, tree) -> bool`` drops a detection;
-    ``extra(k, C, R) -> (uv (M, 2), diameter (M,))`` adds detections. Returns the tracker and
-    the ids each tree got."""
+    ``extra(k, C, R) -> (uv (M, 2), diameter (M,))`` adds detections; ``geotag_error(k) -> (2,)``
+    shifts every geotag of frame k (a GNSS walk). Returns the tracker and the ids each tree
+    got."""
     tr = Tracker(cfg or TrackingConfig(motion="telemetry"), (CAM.width, CAM.height), FPS)
     ids: dict[int, set[int]] = {}
     prev = None
@@ -72,6 +74,8 @@ def fly(
             euv, ed = extra(k, C, R)
             uv, d = np.vstack([uv, euv]), np.r_[d, ed]
         g, _ = pixel_to_ground(uv, C, R, CAM)
+        if geotag_error is not None:
+            g[:, :2] += geotag_error(k)
         # a camera jump that the telemetry does not know about: no warp across it
         warp = None if prev is None or k == jump_at else telemetry_warp(*prev, C, R, CAM)
         fa = tr.step(
@@ -323,3 +327,24 @@ def test_crowns_are_geotagged_on_their_own_plane(crown_h):
     else:
         assert 1.0 < err < 2.0 and g[0] > crown[0]  # outward, away from nadir
         assert d > 3.15  # measured at the ground's range: too large
+
+
+def test_remove_drift_follows_a_gnss_walk():
+    # the geotags walk 1.3 m a second (a poor GNSS fix) while three trees go undetected in view
+    # for 40 frames: their old ground positions are 2.1 m off when they come back, beyond
+    # their gate (1.5 m)
+    trees = orchard()
+    hidden = {14, 15, 16}
+
+    def hide(k, t):
+        return t in hidden and 120 <= k < 160
+
+    def walk(k):
+        return np.array([0.05 * k, -0.02 * k])
+
+    on = TrackingConfig(motion="telemetry", remove_drift=True)
+    tr, ids = fly(trees, hide=hide, geotag_error=walk, cfg=on)
+    assert all(len(final_ids(tr, ids)[t]) == 1 for t in hidden)
+    assert np.hypot(*tr.drift_xy) > 5.0  # it followed the walk
+    tr0, ids0 = fly(trees, hide=hide, geotag_error=walk)
+    assert sum(len(final_ids(tr0, ids0)[t]) > 1 for t in hidden) >= 2

@@ -113,6 +113,9 @@ class Tracker:
         self.reidentified = 0  # detections that continued a lost track
         self.pieces = 0  # detections taken for pieces of a crown tracked in the same frame
         self.alias: dict[int, int] = {}  # a new track found to continue a lost one: new -> old
+        # the geotags' error common to a frame (GNSS walk), against the tracks' settled ground
+        # positions: removed before any ground comparison when ``remove_drift`` is on
+        self.drift_xy = np.zeros(2)
         self._log: list[tuple[np.ndarray, ...]] = []
         self.frame = -1
 
@@ -167,7 +170,12 @@ class Tracker:
         use_warp = warp if self.cfg.motion != "none" else None
         self.kf.predict(self.dt * gap, use_warp, self.cfg.motion_sigma_px)
         assign = np.full(n_det, -1, int)
+        g_raw = g
+        g = g_raw - self.drift_xy  # last frame's drift: the gate of coasted tracks
         ti, di = self._associate(uv, g)
+        if self.cfg.remove_drift and len(ti):
+            self._update_drift(ti, g_raw[di], partial[di])
+            g = g_raw - self.drift_xy
         self.kf.update(ti, uv[di])
         self._matched(ti, di, assign, g, diam, partial)
         matched_t = np.zeros(self.n_live, bool)
@@ -239,6 +247,17 @@ class Tracker:
         cd = s["dia"][ti]
         d_est = np.where(np.isfinite(cd), cd + _EMA * (diam - cd), diam)
         s["dia"][ti[dok]] = d_est[dok]
+
+    def _update_drift(self, ti: np.ndarray, g_raw: np.ndarray, part: np.ndarray) -> None:
+        """The geotags' error common to every crown in a frame (a GNSS walk, a slow attitude
+        bias), against the ground positions the tracks have settled on: the median offset of
+        this frame's full-canopy geotags from their tracks' full-canopy estimates (at least 5
+        tracks followed for 5 frames or more). Static crowns do not move, so that is the drift
+        to remove before any ground comparison."""
+        s = self.s
+        ok = ~part & np.isfinite(g_raw[:, 0]) & s["gfull"][ti] & (s["hits"][ti] >= 5)
+        if ok.sum() >= 5:
+            self.drift_xy = np.median(g_raw[ok] - s["gxy"][ti[ok]], axis=0)
 
     def _matched(self, ti, di, assign, g, diam, partial) -> None:
         if not len(ti):
