@@ -40,6 +40,8 @@ def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
     assert s["counts"]["trees"] == res.inventory.count
     assert s["frames"]["processed"] == meta["video"]["frames"]
     assert s["area_covered_ha"] > 0
+    assert set(s["tracking"]) == {"reidentified", "crown_pieces", "intermittent"}
+    assert all(isinstance(v, int) and v >= 0 for v in s["tracking"].values())
     ev = evaluate(tmp_path, out)
     # a few seconds of one pass: every tree fully seen is found, in its place
     assert ev.trees.recall >= 0.95 and ev.trees.precision >= 0.95
