@@ -85,6 +85,13 @@ _STATE: dict[str, tuple[tuple[int, ...], type, float]] = {
 }
 
 
+def in_view(p: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Pixels (N, 2) well inside a width x height image (N,) bool: ``VIEW_MARGIN`` of the width
+    from the border, where a crown is cut and its detection may be lost."""
+    m = VIEW_MARGIN * width
+    return (p[:, 0] >= m) & (p[:, 0] < width - m) & (p[:, 1] >= m) & (p[:, 1] < height - m)
+
+
 def _empty_state() -> dict[str, np.ndarray]:
     return {k: np.full((0, *shape), fill, dtype) for k, (shape, dtype, fill) in _STATE.items()}
 
@@ -131,12 +138,6 @@ class Tracker:
     def n_live(self) -> int:
         return len(self.s["ids"])
 
-    def _in_view(self, p: np.ndarray) -> np.ndarray:
-        """Predicted well inside the image: near the border a crown is cut and its detection
-        may be lost, so a track there coasts like one outside the view (2.5 % of the width)."""
-        m = VIEW_MARGIN * self.W
-        return (p[:, 0] >= m) & (p[:, 0] < self.W - m) & (p[:, 1] >= m) & (p[:, 1] < self.H - m)
-
     def _gate_m(self, dia: np.ndarray) -> np.ndarray:
         """Ground gate per track (m): half its crown diameter, at least ``reid_gate_m``."""
         return np.fmax(self.cfg.reid_gate_m, 0.5 * dia)
@@ -171,7 +172,7 @@ class Tracker:
         self.kf.predict(self.dt * gap, use_warp, self.cfg.motion_sigma_px)
         assign = np.full(n_det, -1, int)
         g_raw = g
-        g = g_raw - self.drift_xy  # last frame's drift: the gate of coasted tracks
+        g = g_raw - self.drift_xy  # (drift zero unless remove_drift; then last frame's)
         ti, di = self._associate(uv, g)
         if self.cfg.remove_drift and len(ti):
             self._update_drift(ti, g_raw[di], partial[di])
@@ -181,7 +182,7 @@ class Tracker:
         matched_t = np.zeros(self.n_live, bool)
         matched_t[ti] = True
         if self.reid_frames > 0:
-            ri, rdi = self._reidentify(uv, g, diam, partial, assign, matched_t)
+            ri, _ = self._reidentify(uv, g, diam, partial, assign, matched_t)
             matched_t = np.zeros(self.n_live, bool)  # revived tracks were appended
             matched_t[ti] = True
             matched_t[ri] = True
@@ -279,7 +280,8 @@ class Tracker:
             self.lost = {k: v[young] for k, v in self.lost.items()}
         if not len(s["ids"]):
             return
-        inview = self._in_view(self.kf.x[:, :2])
+        # near the border a track coasts like one outside the view
+        inview = in_view(self.kf.x[:, :2], self.W, self.H)
         s["skipped"][~matched_t & inview] += 1
         s["out"][~matched_t & ~inview] += 1
         tentative = s["hits"] < self.cfg.min_hits
@@ -347,6 +349,10 @@ class Tracker:
         # Euclidean centroid distance (the paper's cost)
         return solve_pairs(r, c, np.hypot(y[:, 0], y[:, 1]))
 
+    def _candidates(self, live: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+        """State ``keys`` of live tracks ``live`` followed by every lost track's."""
+        return {k: np.concatenate([self.s[k][live], self.lost[k]]) for k in keys}
+
     def _reidentify(self, uv, g, diam, partial, assign, matched_t):
         """Unmatched detections on the crown of a track that lost its detection (live and
         unmatched, or removed within ``reid_s``) continue it. Returns the continued live
@@ -360,13 +366,13 @@ class Tracker:
         live = np.flatnonzero(
             ~matched_t & np.isfinite(s["gxy"][:, 0]) & (self.frame - s["last"] <= self.reid_frames)
         )
-        cg = np.concatenate([s["gxy"][live], lost["gxy"]])
-        if not len(cg):
+        c = self._candidates(live, ("gxy", "dia"))
+        if not len(c["gxy"]):
             return none
-        cd = np.concatenate([s["dia"][live], lost["dia"]])
+        cd = c["dia"]
         recent = np.r_[np.ones(len(live), bool), self.frame - lost["last"] <= self.reid_frames]
         gate = self._gate_m(cd)
-        i, j, dist = pairs_within(g[free], cg, float(np.max(gate)))
+        i, j, dist = pairs_within(g[free], c["gxy"], float(np.max(gate)))
         ok = (dist <= gate[j]) & recent[j]
         # the same crown has about the same size (a cut one is smaller)
         ratio = diam[free][i] / cd[j]
@@ -416,10 +422,7 @@ class Tracker:
             return matched_t
         live = np.flatnonzero(np.isfinite(s["gxy"][:, 0]))
         nl = len(live)
-        c = {
-            k: np.concatenate([s[k][live], lost[k]])
-            for k in ("gxy", "dia", "last", "first", "gfull", "ids")
-        }
+        c = self._candidates(live, ("gxy", "dia", "last", "first", "gfull", "ids"))
         yd, yf = s["dia"][young], s["first"][young]
         gate = self._gate_m(c["dia"])
         r_max = max(

@@ -21,7 +21,7 @@ from ..outputs import write_csv_atomic
 from ..telemetry.trajectory import Trajectory
 from ..video.source import VideoFile
 from .motion import PointTracker, image_warp, telemetry_warp
-from .tracker import VIEW_MARGIN, Tracker, TrackSummary
+from .tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 
 __all__ = [
     "TrackedVideo",
@@ -238,9 +238,12 @@ class FrameProcessor:
         out = self.out
         if self.tracker.alias:
             out.set_track_ids(self.tracker.relabel(out.frame, out.track_id, out.diameter_m))
-        out.tracks = self.tracker.summaries
+        # the observations are the tracker's log: summarised once, from them
+        out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
         out.confirmed, dropped = counted_tracks(
-            out, self.tracker.confirmed(), self.st.tracking.min_seen_rate
+            out,
+            confirmed_tracks(out.tracks, self.st.tracking.min_hits),
+            self.st.tracking.min_seen_rate,
         )
         out.track_stats = {
             "reidentified": self.tracker.reidentified,
@@ -259,7 +262,7 @@ class FrameProcessor:
 def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarray, np.ndarray]:
     """Per track (K,): the frames it was detected well inside the image, and the frames its
     crown (the median of its full-canopy geotags) was well inside the image by the frames'
-    poses, from its first detection to its last (``VIEW_MARGIN`` from the border). (K,) int
+    poses, from its first detection to its last (``in_view``). (K,) int
     each; a track without a full-canopy geotag gets 0 frames in view."""
     k = len(tracks)
     hits_in, frames_in = np.zeros(k, int), np.zeros(k, int)
@@ -271,15 +274,8 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
     pf = pf[order]
     C = np.array([tv.frame_poses[i][2] for i in order])
     R = np.array([tv.frame_poses[i][3] for i in order])
-    m = VIEW_MARGIN * cam.width
-
-    def inside(q: np.ndarray) -> np.ndarray:
-        return (
-            (q[:, 0] >= m) & (q[:, 0] < cam.width - m) & (q[:, 1] >= m) & (q[:, 1] < cam.height - m)
-        )
-
     tid, fr, g = tv.track_id, tv.frame, tv.ground_enu
-    det_in = inside(tv.uv)
+    det_in = in_view(tv.uv, cam.width, cam.height)
     full = ~tv.partial & np.isfinite(g[:, 0])
     srt = np.argsort(tid, kind="stable")
     st_tid = tid[srt]
@@ -296,7 +292,7 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
         pc = np.einsum("ni,nij->nj", X - C[a:b], R[a:b])  # world_to_camera, pose by pose
         front = pc[:, 2] > 1e-9
         if front.any():
-            frames_in[j] = int(inside(cam.project(pc[front])).sum())
+            frames_in[j] = int(in_view(cam.project(pc[front]), cam.width, cam.height).sum())
     return hits_in, frames_in
 
 
