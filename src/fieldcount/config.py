@@ -40,6 +40,8 @@ __all__ = [
     "Settings",
     "load_settings",
     "load_camera",
+    "looks_like_path",
+    "shipped_or_path",
     "load_zones",
     "resource_path",
 ]
@@ -369,8 +371,15 @@ class CameraConfig(Validated):
 
 @dataclass(frozen=True)
 class DetectionConfig(Validated):
-    """Canopy detection (ExG segmentation, morphology, canopy separation)."""
+    """Canopy detection: the backend, and the settings of each (see docs/detection.md)."""
 
+    backend: Literal["classical", "learned"] = "classical"
+    weights: str = setting(
+        "", doc="learned backend: an ONNX file; empty = the model shipped with fieldcount"
+    )
+    learned_threshold: float = setting(
+        0.3, lo=0.01, hi=0.99, doc="learned backend: lowest centre-heatmap peak that is a crown"
+    )
     index: Literal["exg", "exgr", "cive", "vari"] = "exg"
     threshold: Literal["otsu", "fixed"] = "otsu"
     threshold_value: float = setting(0.05, lo=-2.0, hi=2.0, doc="index units, for 'fixed'")
@@ -585,14 +594,49 @@ def load_zones(path: str | Path) -> ZoneConfig:
     return from_mapping(ZoneConfig, data["zones"], source=str(path), prefix="zones.")
 
 
+def looks_like_path(name_or_path: str | Path) -> bool:
+    """True when a command-line argument is meant as a file: it has a suffix (``x.toml``) or
+    a folder separator (``./x``, ``a/b``). A bare word (``calm``) is a shipped name."""
+    if isinstance(name_or_path, Path):
+        return True
+    p = Path(name_or_path)
+    return p.suffix != "" or len(p.parts) != 1 or "/" in name_or_path or "\\" in name_or_path
+
+
+def shipped_or_path(name_or_path: str | Path, folder: tuple[str, ...], what: str) -> Path:
+    """Resolve a shipped resource name (``calm``, ``sony_dsc_h90``) or a file path.
+
+    A bare word names the file ``<folder>/<word>.toml`` shipped with fieldcount, whatever
+    folders or files of that name lie in the working directory (``fieldcount demo`` leaves a
+    ``demo/`` folder behind, which must not hide the shipped ``demo`` scenario). A bare word
+    that is both a shipped name and an existing file here is ambiguous: an error naming both.
+    A bare word with no shipped file of that name is taken as a path (an extensionless file).
+    """
+    if looks_like_path(name_or_path):
+        return Path(name_or_path)
+    word = str(name_or_path)
+    shipped = resource_path(*folder, f"{word}.toml")
+    local = Path(word)
+    if shipped.is_file():
+        if local.is_file():
+            raise ConfigError(
+                f"{word}: ambiguous {what}: both the shipped {shipped} and the file ./{word}; "
+                f"write ./{word} for the file"
+            )
+        return shipped
+    if local.exists():
+        return local
+    names = sorted(q.stem for q in resource_path(*folder).glob("*.toml"))
+    raise ConfigError(
+        f"{word}: no shipped {what} of that name (shipped: {', '.join(names)}) and no such file"
+    )
+
+
 def load_camera(path_or_name: str | Path) -> CameraConfig:
     """Load a camera profile from a TOML file with a ``[camera]`` table, or by the name of a
-    profile shipped in ``configs/cameras/`` (for example ``sony_dsc_h90``)."""
-    p = Path(path_or_name)
-    if not p.exists() and p.suffix == "" and len(p.parts) == 1:
-        shipped = resource_path("configs", "cameras", f"{p.name}.toml")
-        if shipped.exists():
-            p = shipped
+    profile shipped in ``configs/cameras/`` (for example ``sony_dsc_h90``); see
+    :func:`shipped_or_path` for how a bare word and a path are told apart."""
+    p = shipped_or_path(path_or_name, ("configs", "cameras"), "camera profile")
     data = read_toml(p)
     if set(data) != {"camera"}:
         extra = sorted(set(data) - {"camera"})

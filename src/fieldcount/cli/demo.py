@@ -39,14 +39,25 @@ def _is_current(out: Path, scenario_toml: str) -> bool:
     type=click.Path(file_okay=False),
     help="Folder for the demo flight and its results.",
 )
-@click.option("--scenario", default="demo", show_default=True, help="Scenario to run instead.")
-@click.option("--quiet", is_flag=True, help="No progress bars.")
-def demo_cmd(out_dir: str, scenario: str, quiet: bool) -> None:
+@click.option(
+    "--scenario", default=None, help="Shipped scenario to run instead of demo (or a TOML path)."
+)
+@click.option(
+    "--scenario-file",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="A scenario TOML file to run instead of demo, whatever its name.",
+)
+@click.option("--quiet", is_flag=True, help="No progress bars (the result lines stay).")
+def demo_cmd(out_dir: str, scenario: str | None, scenario_file: str | None, quiet: bool) -> None:
     """Simulate the demo flight if it is not there, process it, print the count and score."""
     # simulate -> process -> evaluate
-    from ..sim import load_scenario, scenario_path, simulate
+    from ..sim import load_scenario, simulate
+    from .simulate import scenario_argument
 
-    path = scenario_path(scenario)
+    if scenario is None and scenario_file is None:
+        scenario = "demo"
+    path = scenario_argument(scenario, scenario_file)
     sc = load_scenario(path)
     out = Path(out_dir)
     flight_dir = out / "flight"

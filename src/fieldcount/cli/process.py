@@ -27,7 +27,7 @@ def _frames(text: str | None) -> tuple[int, int | None]:
 @click.option("--sysid", type=click.IntRange(1, 255), default=None)
 @click.option("--frames", "frames", default=None, help="A:B, only frames A to B-1.")
 @click.option("--stride", type=click.IntRange(1, 1000), default=1, show_default=True)
-@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--quiet", is_flag=True, help="No progress bar (the result line stays).")
 @click.option(
     "--annotated-video",
     "annotated_video",
@@ -74,10 +74,9 @@ def process_cmd(
             annotated_video=annotated_video,
         )
     s = res.summary
-    if not quiet:
-        c = s["counts"]
-        click.echo(
-            f"{c['trees']} trees ({', '.join(f'{k} {v}' for k, v in c['size_classes'].items())}) "
-            f"over {s['area_covered_ha']:.2f} ha; {s['frames']['processed']} frames at "
-            f"{s['timings']['fps']:.1f} fps; sync {s['sync']['method']} -> {out_dir}"
-        )
+    c = s["counts"]
+    click.echo(
+        f"{c['trees']} trees ({', '.join(f'{k} {v}' for k, v in c['size_classes'].items())}) "
+        f"over {s['area_covered_ha']:.2f} ha; {s['frames']['processed']} frames at "
+        f"{s['timings']['fps']:.1f} fps; sync {s['sync']['method']} -> {out_dir}"
+    )

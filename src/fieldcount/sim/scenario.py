@@ -7,7 +7,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..config import Validated, from_mapping, problem, read_toml, resource_path, setting, to_toml
+from ..config import (
+    Validated,
+    from_mapping,
+    problem,
+    read_toml,
+    setting,
+    shipped_or_path,
+    to_toml,
+)
 from ..errors import ConfigError, ScenarioError
 from ..timeutil import parse_utc
 
@@ -222,12 +230,10 @@ def _tuples_to_lists(obj: Any) -> Any:
 
 def scenario_path(name_or_path: str | Path) -> Path:
     """A scenario file by path, or by the name of a shipped one (``calm``, ``demo``, ...)."""
-    p = Path(name_or_path)
-    if not p.exists() and p.suffix == "" and len(p.parts) == 1:
-        shipped = resource_path("sim_logs", f"{p.name}.toml")
-        if shipped.exists():
-            return shipped
-    return p
+    try:
+        return shipped_or_path(name_or_path, ("sim_logs",), "scenario")
+    except ConfigError as exc:  # the scenario's own class, same one-line message
+        raise ScenarioError(str(exc)) from None
 
 
 def load_scenario(name_or_path: str | Path) -> Scenario:

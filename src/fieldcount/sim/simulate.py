@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from .._version import __version__
-from ..config import CameraConfig, load_camera, to_toml
+from ..config import CameraConfig, load_camera, looks_like_path, to_toml
 from ..errors import InputFileError, ScenarioError, VideoError
 from ..geo.camera import Camera, gsd_at_centre, pixel_to_ground, world_to_pixel
 from ..geo.frames import LocalFrame
@@ -72,9 +72,11 @@ class SimulatedFlight:
 
 def resolve_camera(sc: Scenario, base_dir: Path | None) -> CameraConfig:
     """The scenario's camera profile (a shipped name, or a path relative to the scenario)."""
-    ref = Path(sc.camera)
-    if base_dir is not None and not ref.is_absolute() and (base_dir / ref).exists():
-        ref = base_dir / ref
+    ref: str | Path = sc.camera
+    if looks_like_path(sc.camera):
+        ref = Path(sc.camera)
+        if base_dir is not None and not ref.is_absolute() and (base_dir / ref).exists():
+            ref = base_dir / ref
     cfg = load_camera(ref)
     v = sc.video
     if v.width is not None and (v.width, v.height) != (cfg.width, cfg.height):
