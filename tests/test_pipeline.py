@@ -129,12 +129,36 @@ def test_video_longer_than_the_log_skips_and_counts(tiny_flight, tmp_path):
         out / "camera.toml",
         tmp_path / "r",
         video_start=meta["video"]["start_utc"],
+        allow_partial=True,  # under half the frames have a pose: refused without it
     )
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     skipped = s["frames"]["skipped"]["no_pose"]
     assert skipped > 0.2 * meta["video"]["frames"]
     assert s["frames"]["processed"] + skipped == meta["video"]["frames"]
     assert res.inventory.count > 0  # what was covered is still counted
+    assert s["time_overlap"]["share"] < 0.5
+    assert s["health"]["verdict"] == "needs_look" and "had a pose" in s["health"]["problems"][0]
+
+
+def test_video_and_log_without_overlap_is_refused(tiny_flight, tmp_path):
+    """A start an hour off: one line naming both time ranges, nothing written."""
+    out, meta = tiny_flight
+    from fieldcount.errors import SyncError
+    from fieldcount.timeutil import format_utc
+
+    wrong = format_utc(meta["video"]["start_unix_s"] + 3600.0)
+    with pytest.raises(SyncError) as e:
+        process_flight(
+            out / "flight.mp4",
+            out / "flight.tlog",
+            out / "camera.toml",
+            tmp_path / "r",
+            video_start=wrong,
+        )
+    msg = str(e.value)
+    assert "0 of" in msg and "log 2026" in msg and "no overlap at all" in msg
+    assert "\n" not in msg and not (tmp_path / "r").exists()
+    assert not any(p.name.startswith(".r.") for p in tmp_path.iterdir())  # no staging left
 
 
 def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path):
@@ -147,6 +171,7 @@ def test_log_ending_before_the_video_gives_an_empty_result(tiny_flight, tmp_path
         out / "camera.toml",
         tmp_path / "r",
         video_start=meta["video"]["start_utc"],
+        allow_partial=True,
     )
     s = json.loads((tmp_path / "r" / "summary.json").read_text())
     assert res.inventory.count == 0 and s["counts"]["trees"] == 0
@@ -230,6 +255,7 @@ def test_interrupted_run_leaves_the_old_outputs_whole(demo_flight, demo_results,
         meta["video"]["start_utc"],
         "--out",
         str(res),
+        "--overwrite",
         "--quiet",
         "--annotated-video",
         str(res / "annotated.mp4"),

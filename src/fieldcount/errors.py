@@ -18,6 +18,7 @@ __all__ = [
     "SyncError",
     "GeometryError",
     "EvaluationError",
+    "ModelError",
 ]
 
 
@@ -55,3 +56,7 @@ class GeometryError(FieldcountError, ValueError):
 
 class EvaluationError(FieldcountError, ValueError):
     """Results or truth for scoring are missing or malformed."""
+
+
+class ModelError(InputFileError):
+    """A detector model file is missing, damaged or of another format."""

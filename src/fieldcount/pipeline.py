@@ -22,12 +22,19 @@ import numpy as np
 from ._version import __version__
 from .analytics import build_report
 from .config import CameraConfig, Settings, load_camera
-from .errors import GeometryError, InputFileError
+from .errors import GeometryError, InputFileError, SyncError
 from .geo.camera import Camera, footprint_polygon
 from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from .survey.trees import Inventory, build_inventory
 from .telemetry import Trajectory, read_log
-from .telemetry.sync import SyncResult, resolve_sync
+from .telemetry.sync import (
+    FULL_POSE_SHARE,
+    MIN_POSE_SHARE,
+    PoseOverlap,
+    SyncResult,
+    pose_overlap,
+    resolve_sync,
+)
 from .timeutil import format_utc
 from .track.video import TrackedVideo, track_video, write_track_summary_csv, write_tracks_csv
 from .video.source import VideoInfo, probe_video
@@ -39,6 +46,11 @@ __all__ = [
     "prepare_flight",
     "track_flight",
     "finish_flight",
+    "check_overlap",
+    "ResultSet",
+    "assess_health",
+    "HEALTH_OK",
+    "HEALTH_LOOK",
 ]
 
 
@@ -280,6 +292,140 @@ def _make_out(out_dir: str | Path) -> Path:
     return out
 
 
+class ResultSet:
+    """The result-set contract of ``process``: every output is written into a staging folder
+    beside ``--out`` and moved into place as one set when the run succeeds, so ``--out``
+    never mixes two runs and a failed run leaves nothing (nor an empty folder) behind.
+
+    ``check()`` runs before any frame: an existing non-empty ``--out`` is refused unless
+    ``overwrite``; a folder that cannot be written is found then, not after the last frame.
+    """
+
+    def __init__(self, out_dir: str | Path, overwrite: bool = False) -> None:
+        self.out = Path(out_dir)
+        self.overwrite = overwrite
+        self.staging: Path | None = None
+
+    def check(self) -> None:
+        out = self.out
+        if out.exists() and not out.is_dir():
+            raise InputFileError(f"{out}: exists and is not a folder (--out expects a folder)")
+        if out.is_dir() and any(out.iterdir()) and not self.overwrite:
+            raise InputFileError(
+                f"{out}: the output folder holds an earlier run; give --overwrite to replace "
+                "it, or another --out"
+            )
+
+    def holds(self, path: str | Path) -> bool:
+        """True when ``path`` lies inside ``--out``."""
+        return Path(path).absolute().is_relative_to(self.out.absolute())
+
+    def open(self) -> Path:
+        """Create the staging folder (after the inputs passed their checks)."""
+        import tempfile
+
+        self.check()
+        parent = self.out.absolute().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            self.staging = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.staging-", dir=parent))
+        except OSError as exc:
+            raise InputFileError(
+                f"{parent}: cannot write the output folder there ({exc.strerror})"
+            ) from None
+        return self.staging
+
+    def commit(self) -> Path:
+        """Move the staged set into ``--out`` (an earlier run there is replaced whole)."""
+        import shutil
+
+        assert self.staging is not None
+        old = None
+        if self.out.exists():
+            old = self.staging.with_name(self.staging.name.replace("staging", "old"))
+            self.out.rename(old)
+        self.staging.rename(self.out)
+        self.staging = None
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+        return self.out
+
+    def discard(self) -> None:
+        import shutil
+
+        if self.staging is not None:
+            shutil.rmtree(self.staging, ignore_errors=True)
+            self.staging = None
+
+
+HEALTH_OK = "ok"
+HEALTH_LOOK = "needs_look"  # the run finished, but its result needs a look (exit 3 with --strict)
+# more missing planting places than this share of the grid: the count is implausible
+MAX_MISSING_SHARE = 0.5
+
+
+def assess_health(
+    trees: int,
+    frames_processed: int,
+    detections: int,
+    overlap: PoseOverlap | None,
+    missing_trees: int | None = None,
+) -> dict[str, object]:
+    """The verdict on a finished run: ``ok``, or ``needs_look`` with what went wrong and the
+    likely fix (each problem one sentence)."""
+    problems: list[str] = []
+    if overlap is not None and overlap.share < FULL_POSE_SHARE:
+        problems.append(
+            f"only {overlap.share:.0%} of the frames had a pose ({overlap.likely_cause()}): "
+            "trees outside the log's time range are not counted"
+        )
+    if frames_processed == 0:
+        problems.append("no frame was processed: check --frames and the video")
+    elif trees == 0:
+        what = (
+            "the detector found nothing"
+            if detections == 0
+            else f"{detections} detections, none became a tree"
+        )
+        problems.append(
+            f"no tree in {frames_processed} frames ({what}): try --detector learned, or a "
+            "preset for the field (cover_crop, palms), see docs/detection.md"
+        )
+    if missing_trees and trees and missing_trees > MAX_MISSING_SHARE * (trees + missing_trees):
+        problems.append(
+            f"{missing_trees} missing trees beside {trees} found: far fewer trees than the "
+            "planting grid implies; the detector may miss most crowns (see docs/detection.md)"
+        )
+    return {"verdict": HEALTH_LOOK if problems else HEALTH_OK, "problems": problems}
+
+
+def check_overlap(
+    prep: PreparedFlight,
+    settings: Settings,
+    start: int = 0,
+    stop: int | None = None,
+    stride: int = 1,
+    allow_partial: bool = False,
+) -> PoseOverlap:
+    """The time-overlap check before any frame: frames that will get a pose. Below
+    ``MIN_POSE_SHARE`` a :class:`SyncError` naming both time ranges and the likely cause,
+    unless ``allow_partial``."""
+    n = prep.info.frame_count
+    ks = np.arange(start, n if stop is None else min(stop, n), stride)
+    ov = pose_overlap(
+        prep.trajectory,
+        prep.sync.video_start_utc,
+        ks / prep.info.fps if prep.info.fps > 0 else ks * 0.0,
+        settings.geolocation.max_pose_gap_s,
+    )
+    if ov.share < MIN_POSE_SHARE and not allow_partial:
+        raise SyncError(
+            f"{prep.video}: {ov.describe()}: {ov.likely_cause()}; check --video-start / "
+            "--time-offset and the log, or give --allow-partial"
+        )
+    return ov
+
+
 def process_flight(
     video: str | Path,
     telemetry: str | Path | Trajectory,
@@ -296,11 +442,27 @@ def process_flight(
     stride: int = 1,
     progress: Callable[[int, int], None] | None = None,
     annotated_video: str | Path | None = None,
+    overwrite: bool = False,
+    allow_partial: bool = False,
 ) -> FlightResult:
-    """Process one flight into ``out_dir`` (see module doc)."""
+    """Process one flight into ``out_dir`` (see module doc).
+
+    The inputs are checked first (video, log, camera, sync, the time overlap of video and
+    log); only then is a staging folder made beside ``out_dir``, and the outputs move into
+    ``out_dir`` as one set at the end (:class:`ResultSet`). An ``out_dir`` holding an earlier
+    run is refused unless ``overwrite``; less than half the frames with a pose is refused
+    unless ``allow_partial``.
+
+    Example:
+        >>> res = process_flight("f.mp4", "f.tlog", "sony_dsc_h90", "out",
+        ...                      video_start="2026-05-01T10:00:40Z")  # doctest: +SKIP
+        >>> res.inventory.count, res.summary["health"]["verdict"]  # doctest: +SKIP
+        (142, 'ok')
+    """
     t_all = time.perf_counter()
     st = settings or Settings()
-    out = _make_out(out_dir)
+    rs = ResultSet(out_dir, overwrite)
+    rs.check()
     prep = prepare_flight(
         video,
         telemetry,
@@ -310,20 +472,41 @@ def process_flight(
         sync=sync,
         sysid=sysid,
     )
-    t = time.perf_counter()
-    tv = track_flight(
-        prep,
-        st,
-        start=start,
-        stop=stop,
-        stride=stride,
-        progress=progress,
-        annotated_video=annotated_video,
-    )
-    frames_s = time.perf_counter() - t
-    return finish_flight(
-        prep, tv, out, st, start=start, stop=stop, stride=stride, frames_s=frames_s, t_all=t_all
-    )
+    overlap = check_overlap(prep, st, start, stop, stride, allow_partial)
+    staging = rs.open()
+    if annotated_video is not None and rs.holds(annotated_video):
+        # inside --out: written with the set, or it would be lost when the set moves in
+        annotated_video = staging / Path(annotated_video).absolute().relative_to(rs.out.absolute())
+        annotated_video.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        t = time.perf_counter()
+        tv = track_flight(
+            prep,
+            st,
+            start=start,
+            stop=stop,
+            stride=stride,
+            progress=progress,
+            annotated_video=annotated_video,
+        )
+        frames_s = time.perf_counter() - t
+        res = finish_flight(
+            prep,
+            tv,
+            staging,
+            st,
+            start=start,
+            stop=stop,
+            stride=stride,
+            frames_s=frames_s,
+            t_all=t_all,
+            overlap=overlap,
+        )
+        final = rs.commit()
+    except BaseException:
+        rs.discard()
+        raise
+    return dataclasses.replace(res, out_dir=str(final))
 
 
 def finish_flight(
@@ -337,6 +520,7 @@ def finish_flight(
     stride: int = 1,
     frames_s: float = float("nan"),
     t_all: float | None = None,
+    overlap: PoseOverlap | None = None,
 ) -> FlightResult:
     """From tracked frames to the outputs: the inventory, every file of DESIGN, the analytics."""
     st = settings or Settings()
@@ -383,6 +567,7 @@ def finish_flight(
             "method": sres.method,
             "confidence": sres.confidence,
             "detail": sres.describe(),
+            "assumed_utc": sres.assumed_utc,
         },
         "frames": {
             "processed": tv.frames_processed,
@@ -413,11 +598,21 @@ def finish_flight(
             else None,
         },
     }
+    if overlap is not None:
+        summary["time_overlap"] = overlap.as_dict()
+    summary["health"] = assess_health(inv.count, tv.frames_processed, len(tv.frame), overlap)
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     # the analytics read back what was just written: `fieldcount report` gives the same files
     t = time.perf_counter()
     summary["analytics"] = build_report(out, st)
     summary = json.loads((out / "summary.json").read_text())
     summary["timings"]["analytics_s"] = time.perf_counter() - t
+    summary["health"] = assess_health(
+        inv.count,
+        tv.frames_processed,
+        len(tv.frame),
+        overlap,
+        summary["analytics"].get("missing_trees"),
+    )
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

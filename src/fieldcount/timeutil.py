@@ -6,7 +6,7 @@ from datetime import UTC, datetime
 
 from .errors import ConfigError
 
-__all__ = ["parse_utc", "format_utc"]
+__all__ = ["parse_utc", "format_utc", "has_time_zone"]
 
 
 def parse_utc(text: str, *, what: str = "time") -> float:
@@ -20,6 +20,14 @@ def parse_utc(text: str, *, what: str = "time") -> float:
     if t.tzinfo is None:
         t = t.replace(tzinfo=UTC)
     return t.timestamp()
+
+
+def has_time_zone(text: str) -> bool:
+    """True when an ISO 8601 time names its zone (``Z`` or an offset such as ``+02:00``)."""
+    try:
+        return datetime.fromisoformat(text.strip().replace("Z", "+00:00")).tzinfo is not None
+    except (ValueError, AttributeError):
+        return False
 
 
 def format_utc(t_utc: float) -> str:

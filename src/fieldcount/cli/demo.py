@@ -87,6 +87,7 @@ def demo_cmd(out_dir: str, scenario: str | None, scenario_file: str | None, quie
             results,
             video_start=meta["video"]["start_utc"],
             progress=progress,
+            overwrite=True,  # the demo's own results folder: each run replaces the last
         )
     ev = evaluate(results, flight_dir)
     c = res.summary["counts"]

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from ._settings import detector_options, run_settings
+
 
 @click.command("detect")
 @click.argument("image", type=click.Path(dir_okay=False))
@@ -15,7 +17,7 @@ import click
     default=None,
     help="Metres per pixel (required for images that are not georeferenced).",
 )
-@click.option("--preset", default=None, help="Pipeline preset TOML (e.g. configs/oil_palm.toml).")
+@detector_options
 @click.option(
     "--tile",
     "tile_px",
@@ -25,12 +27,11 @@ import click
     help="Tile size for large images, pixels.",
 )
 @click.option("--no-overlay", is_flag=True, help="Do not write overlay.png.")
-def detect_cmd(image, out_dir, gsd_m, preset, tile_px, no_overlay):
+def detect_cmd(image, out_dir, gsd_m, preset, detector, tile_px, no_overlay):
     """Detect tree canopies in IMAGE (GeoTIFF orthomosaic, or any image with --gsd)."""
-    from ..config import load_settings
     from ..detect.ortho import detect_image, overview, write_outputs
 
-    settings = load_settings(preset)
+    settings = run_settings(preset, detector)
     res = detect_image(image, settings=settings, gsd_m=gsd_m, tile_px=tile_px)
     files = write_outputs(res, out_dir, None if no_overlay else overview(image))
     where = "WGS84" if res.georeferenced else "pixel coordinates"

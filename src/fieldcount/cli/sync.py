@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import warnings
-
 import click
 
 
@@ -39,23 +37,27 @@ def sync_options(f):
 @click.option("--sysid", type=click.IntRange(1, 255), default=None)
 @sync_options
 def sync_cmd(video, telemetry, camera_path, sysid, video_start, time_offset_s, sync_method):
-    """Put a video on the telemetry's clock and print the UTC of its first frame."""
-    from ..config import load_camera
-    from ..geo import Camera
-    from ..telemetry import read_log
-    from ..telemetry.sync import resolve_sync
-    from ..video import probe_video
+    """Put a video on the telemetry's clock and print the UTC of its first frame and how
+    much of the video the log covers (under half: an error naming both time ranges)."""
+    from ..config import Settings
+    from ..pipeline import check_overlap, prepare_flight
+    from ..telemetry.sync import FULL_POSE_SHARE
 
-    info = probe_video(video)
-    cam = Camera.from_config(load_camera(camera_path))
-    if (cam.width, cam.height) != (info.width, info.height):
-        cam = cam.scaled(info.width, info.height)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        traj = read_log(telemetry, sysid=sysid)
-    for w in caught:
-        click.echo(f"warning: {w.message}", err=True)
-    res = resolve_sync(
-        traj, video, cam, video_start=video_start, time_offset_s=time_offset_s, method=sync_method
+    prep = prepare_flight(
+        video,
+        telemetry,
+        camera_path,
+        video_start=video_start,
+        time_offset_s=time_offset_s,
+        sync=sync_method,
+        sysid=sysid,
     )
-    click.echo(res.describe())
+    for w in prep.log_warnings:
+        click.echo(f"warning: {w}", err=True)
+    click.echo(prep.sync.describe())
+    if prep.sync.assumed_utc:
+        click.echo("fieldcount: warning: --video-start has no time zone: taken as UTC", err=True)
+    ov = check_overlap(prep, Settings())
+    click.echo(f"overlap: {ov.describe()}")
+    if ov.share < FULL_POSE_SHARE:
+        click.echo(f"fieldcount: warning: {ov.likely_cause()}", err=True)

@@ -119,9 +119,14 @@ def detect_canopies(
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Detections:
     """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
-    per (full-resolution) pixel at its centre. ``gsd_at(uv) -> (N,)`` gives the GSD at any
-    pixels (a tilted frame: far crowns have a larger GSD); without it ``gsd_m`` holds for all."""
+    per (full-resolution) pixel at its centre, with the backend ``cfg.backend`` names
+    (``classical``: this module's chain; ``learned``: :mod:`fieldcount.detect.learned`).
+    ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a larger GSD); without it ``gsd_m`` holds for all."""
     cfg = cfg or DetectionConfig()
+    if cfg.backend == "learned":
+        from .learned import detect_learned  # the network's module needs this one's Detections
+
+        return detect_learned(frame, gsd_m, cfg, gsd_at)
     if not (gsd_m > 0 and math.isfinite(gsd_m)):
         raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
     H, W = frame.shape[:2]

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import SyncError
 from ..geo.camera import Camera
-from ..timeutil import format_utc, parse_utc
+from ..timeutil import format_utc, has_time_zone, parse_utc
 from ..track.motion import image_similarity, similarity_motion
 from ..video.source import VideoFile
 from .trajectory import Trajectory
@@ -33,7 +33,16 @@ __all__ = [
     "measure_image_motion",
     "predict_image_motion",
     "sync_auto",
+    "PoseOverlap",
+    "pose_overlap",
+    "MIN_POSE_SHARE",
+    "FULL_POSE_SHARE",
 ]
+
+# below this share of frames with a pose the run is refused (a wrong start, another log)
+MIN_POSE_SHARE = 0.5
+# below this share a run goes on with a warning (the log covers part of the video)
+FULL_POSE_SHARE = 0.99
 
 
 @dataclass(frozen=True)
@@ -42,14 +51,88 @@ class SyncResult:
     method: str
     confidence: float | None = None
     detail: str = ""
+    assumed_utc: bool = False  # --video-start had no time zone: taken as UTC (say so)
 
     def describe(self) -> str:
         c = "" if self.confidence is None else f", confidence {self.confidence:.2f}"
         return f"video start {format_utc(self.video_start_utc)} ({self.method}{c}){self.detail}"
 
 
+@dataclass(frozen=True)
+class PoseOverlap:
+    """How much of a video the log covers: frames that get a pose at the synced times."""
+
+    frames: int
+    frames_with_pose: int
+    video_utc: tuple[float, float]  # first and last frame time
+    log_utc: tuple[float, float]  # first and last pose time
+
+    @property
+    def share(self) -> float:
+        return self.frames_with_pose / self.frames if self.frames else 0.0
+
+    def describe(self) -> str:
+        v0, v1 = (format_utc(t) for t in self.video_utc)
+        g0, g1 = (format_utc(t) for t in self.log_utc)
+        return (
+            f"{self.frames_with_pose} of {self.frames} frames have a pose ({self.share:.0%}); "
+            f"video {v0} to {v1}, log {g0} to {g1}"
+        )
+
+    def likely_cause(self) -> str:
+        v0, v1 = self.video_utc
+        g0, g1 = self.log_utc
+        if v1 < g0 or v0 > g1:
+            gap = g0 - v1 if v1 < g0 else v0 - g1
+            return (
+                f"no overlap at all ({gap:.0f} s apart): a wrong video start (time zone?) "
+                "or the log of another flight"
+            )
+        if v0 < g0 or v1 > g1:
+            return "the log starts after or ends before the video (a cut log, or a wrong start)"
+        return "gaps in the log's position or attitude messages"
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "frames": self.frames,
+            "frames_with_pose": self.frames_with_pose,
+            "share": round(self.share, 4),
+            "video_utc": [format_utc(t) for t in self.video_utc],
+            "log_utc": [format_utc(t) for t in self.log_utc],
+        }
+
+
+def pose_overlap(
+    traj: Trajectory,
+    video_start_utc: float,
+    frame_t_s: np.ndarray,
+    max_gap_s: float = 0.5,
+) -> PoseOverlap:
+    """The share of frames at ``video_start_utc + frame_t_s`` (s, (N,)) with a pose, checked
+    before any frame is decoded (on every 5th frame for long videos: a share, not a list)."""
+    t = video_start_utc + np.asarray(frame_t_s, float)
+    if len(t) == 0:
+        return PoseOverlap(0, 0, (video_start_utc, video_start_utc), (traj.t_start, traj.t_end))
+    step = max(1, len(t) // 2000)
+    probe = t[::step]
+    n_ok = traj.poses_at(probe, max_gap_s).n_valid
+    share = n_ok / len(probe)
+    return PoseOverlap(
+        len(t),
+        int(round(share * len(t))),
+        (float(t[0]), float(t[-1])),
+        (float(traj.t_start), float(traj.t_end)),
+    )
+
+
 def sync_from_start(text: str) -> SyncResult:
-    return SyncResult(parse_utc(text, what="--video-start"), "video_start")
+    naive = not has_time_zone(text)
+    return SyncResult(
+        parse_utc(text, what="--video-start"),
+        "video_start",
+        detail=" (no time zone given: taken as UTC)" if naive else "",
+        assumed_utc=naive,
+    )
 
 
 def sync_from_offset(traj: Trajectory, offset_s: float) -> SyncResult:

@@ -1,0 +1,382 @@
+"""Train the ``learned`` crown detector and export it to ONNX for OpenCV's DNN module.
+
+    pip install -e '.[train]'          # CPU torch and onnx: for training only
+    python bench/train_detector.py [--minutes 40] [--sim DIR ...] [--out PATH]
+
+Data (see ``realdata.py`` for the split by area): only the **dev** parts of the real sets
+(tonga west half, the left half of each NEON image, the oil palm tiles left of x = 4608)
+and simulated frames (``fieldcount simulate NAME --out DIR``; every frame of a flight has
+its truth in ``frames_truth.csv``). Everything is resampled to ``NET_GSD_M`` and augmented
+hard for what the simulator and three real sets cannot cover: white balance, exposure,
+contrast, gamma, saturation, blur, sensor noise, JPEG, scale, flips and quarter turns.
+
+Targets on the stride-2 grid: a Gaussian at every crown centre (sigma from the crown size)
+with the CenterNet focal loss, and log diameter (net pixels) at the centres with an L1 loss
+where the size is known (the tonga points have none). Dead crowns (NEON SOAP) weigh nothing.
+
+Runs on the CPU within the time given (default 40 minutes on 2 cores) and writes
+``src/fieldcount/detect/models/crowns.onnx``; the export is checked against OpenCV's DNN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+try:
+    import torch
+    from torch import nn
+except ImportError:  # pragma: no cover - the message is the point
+    sys.exit("train_detector: needs torch (pip install -e '.[train]')")
+
+from realdata import SETS, Sample  # noqa: E402
+
+from fieldcount.detect.learned import NET_GSD_M, OUTPUT_STRIDE  # noqa: E402
+
+CROP = 192  # training crop, net pixels (29 m)
+DEFAULT_OUT = Path(__file__).resolve().parents[1] / "src/fieldcount/detect/models/crowns.onnx"
+TONGA_DIAMETER_M = 7.0  # heatmap sigma only, for points without a size (mostly coconut palms)
+SIM_FRAME_STEP = 10  # every 10th simulated frame (consecutive ones are near duplicates)
+
+
+@dataclass
+class Item:
+    """One training image at NET_GSD_M with crown centres (K, 2), diameters (K,) in net px
+    (NaN: unknown) and ignore discs (J, 3) x, y, r."""
+
+    img: np.ndarray
+    xy: np.ndarray
+    diam: np.ndarray
+    ignore: np.ndarray
+    source: str
+
+
+def _resample(img: np.ndarray, f: float) -> np.ndarray:
+    interp = cv2.INTER_AREA if f < 1 else cv2.INTER_LINEAR
+    return cv2.resize(img, None, fx=f, fy=f, interpolation=interp)
+
+
+def real_items(set_name: str) -> list[Item]:
+    items = []
+    for s in SETS[set_name]():
+        if s.split_x is None and s.whole_part != "dev":
+            continue
+        img = _read(s)
+        c = s.truth_centres()
+        dev = s.part_of(c) == "dev"
+        if s.split_x is not None:  # only the dev part's pixels are ever seen
+            img = img[:, : int(s.split_x)]
+        f = s.gsd_m / NET_GSD_M
+        xy = (c[dev] + 0.5) * f - 0.5
+        if s.boxes is not None:
+            b = s.boxes[dev]
+            diam = (b[:, 2] + b[:, 3]) / 2 * f
+            ig = s.ignore_boxes
+            ignore = np.column_stack(
+                [
+                    (ig[:, 0] + ig[:, 2] / 2 + 0.5) * f - 0.5,
+                    (ig[:, 1] + ig[:, 3] / 2 + 0.5) * f - 0.5,
+                    (ig[:, 2] + ig[:, 3]) / 4 * f,
+                ]
+            )
+        else:
+            diam = np.full(len(xy), np.nan)
+            ignore = np.zeros((0, 3))
+        items.append(Item(_resample(img, f), xy, diam, ignore, set_name))
+    return items
+
+
+def _read(s: Sample) -> np.ndarray:
+    if s.path.suffix.lower() in (".tif", ".tiff"):
+        import rasterio
+
+        with rasterio.open(s.path) as ds:
+            return np.ascontiguousarray(ds.read([1, 2, 3]).transpose(1, 2, 0)[..., ::-1])
+    img = cv2.imread(str(s.path), cv2.IMREAD_COLOR)
+    assert img is not None, s.path
+    return img
+
+
+def sim_items(folder: Path) -> list[Item]:
+    """Every SIM_FRAME_STEP-th frame of a simulated flight with its visible crowns."""
+    diam_m = {}
+    with (folder / "truth.csv").open() as fh:
+        for r in csv.DictReader(fh):
+            diam_m[r["id"]] = float(r["diameter_m"])
+    per_frame: dict[int, list[tuple[float, float, float, float]]] = {}
+    with (folder / "frames_truth.csv").open() as fh:
+        for r in csv.DictReader(fh):
+            k = int(r["frame"])
+            if k % SIM_FRAME_STEP:
+                continue
+            per_frame.setdefault(k, []).append(
+                (float(r["u"]), float(r["v"]), float(r["radius_px"]), diam_m[r["tree_id"]])
+            )
+    cap = cv2.VideoCapture(str(folder / "flight.mp4"))
+    items, k = [], 0
+    while True:
+        ok = cap.grab()
+        if not ok:
+            break
+        if k % SIM_FRAME_STEP == 0 and k in per_frame:
+            _, frame = cap.retrieve()
+            t = np.array(per_frame[k])
+            gsd = float(np.median(t[:, 3] / (2 * t[:, 2])))
+            f = gsd / NET_GSD_M
+            xy = (t[:, :2] + 0.5) * f - 0.5
+            items.append(
+                Item(_resample(frame, f), xy, t[:, 3] / NET_GSD_M, np.zeros((0, 3)), "sim")
+            )
+        k += 1
+    cap.release()
+    return items
+
+
+# ---------------------------------------------------------------- augmentation and targets
+
+
+def _photometric(img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    x = img.astype(np.float32) / 255.0
+    x *= rng.normal(1.0, 0.08, 3).astype(np.float32)  # white balance
+    grey = x.mean(axis=2, keepdims=True)
+    x = grey + (x - grey) * rng.uniform(0.5, 1.5)  # saturation
+    x = (x - 0.5) * rng.uniform(0.7, 1.3) + 0.5  # contrast
+    x *= rng.uniform(0.6, 1.4)  # exposure
+    x = np.clip(x, 0, 1) ** rng.uniform(0.7, 1.4)  # gamma
+    if rng.random() < 0.3:
+        x = cv2.GaussianBlur(x, (0, 0), rng.uniform(0.3, 1.2))
+    if rng.random() < 0.3:
+        x = x + rng.normal(0, rng.uniform(0.005, 0.03), x.shape).astype(np.float32)
+    out = np.clip(x * 255, 0, 255).astype(np.uint8)
+    if rng.random() < 0.3:
+        q = int(rng.integers(30, 90))
+        out = cv2.imdecode(cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, q])[1], 1)
+    return out
+
+
+def sample_crop(item: Item, rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+    """A CROP x CROP augmented crop: image (3, C, C) float, heatmap (C/s, C/s), size target,
+    size mask, loss weight."""
+    z = float(np.exp(rng.uniform(np.log(0.8), np.log(1.25))))
+    need = int(math.ceil(CROP / z)) + 1
+    H, W = item.img.shape[:2]
+    pad_y, pad_x = max(0, need - H), max(0, need - W)
+    img = item.img
+    if pad_y or pad_x:
+        img = cv2.copyMakeBorder(img, 0, pad_y, 0, pad_x, cv2.BORDER_REFLECT_101)
+        H, W = img.shape[:2]
+    if len(item.xy) and rng.random() < 0.7:  # mostly crops with crowns in them
+        cx, cy = item.xy[rng.integers(len(item.xy))]
+        x0 = int(np.clip(cx - rng.uniform(0.1, 0.9) * need, 0, W - need))
+        y0 = int(np.clip(cy - rng.uniform(0.1, 0.9) * need, 0, H - need))
+    else:
+        x0, y0 = int(rng.integers(0, W - need + 1)), int(rng.integers(0, H - need + 1))
+    crop = cv2.resize(img[y0 : y0 + need, x0 : x0 + need], None, fx=z, fy=z)[:CROP, :CROP]
+    xy = (item.xy - [x0, y0] + 0.5) * z - 0.5
+    diam = item.diam * z
+    ign = item.ignore.copy()
+    if len(ign):
+        ign[:, :2] = (ign[:, :2] - [x0, y0] + 0.5) * z - 0.5
+        ign[:, 2] *= z
+    crop = _photometric(crop, rng)
+    # flips and quarter turns, applied to the points too
+    k = int(rng.integers(4))
+    flip = rng.random() < 0.5
+    crop, xy, ign = _turn(crop, xy, ign, k, flip)
+    g = CROP // OUTPUT_STRIDE
+    heat = np.zeros((g, g), np.float32)
+    size = np.zeros((g, g), np.float32)
+    smask = np.zeros((g, g), np.float32)
+    weight = np.ones((g, g), np.float32)
+    yy, xx = np.mgrid[0:g, 0:g].astype(np.float32)
+    for (x, y), d in zip(xy, diam, strict=True):
+        gx, gy = (x + 0.5) / OUTPUT_STRIDE - 0.5, (y + 0.5) / OUTPUT_STRIDE - 0.5
+        if not (-2 <= gx < g + 2 and -2 <= gy < g + 2):
+            continue
+        d_net = d if np.isfinite(d) else TONGA_DIAMETER_M / NET_GSD_M
+        sig = max(0.8, 0.1 * d_net / OUTPUT_STRIDE)
+        heat = np.maximum(heat, np.exp(-((xx - gx) ** 2 + (yy - gy) ** 2) / (2 * sig * sig)))
+        ix, iy = int(round(gx)), int(round(gy))
+        if 0 <= ix < g and 0 <= iy < g:
+            heat[iy, ix] = 1.0
+            if np.isfinite(d):
+                size[iy, ix] = math.log(max(d, 1.0))
+                smask[iy, ix] = 1.0
+    for x, y, r in ign:
+        gx, gy, gr = x / OUTPUT_STRIDE, y / OUTPUT_STRIDE, r / OUTPUT_STRIDE
+        weight[(xx - gx) ** 2 + (yy - gy) ** 2 <= gr * gr] = 0.0
+    chw = crop[..., ::-1].transpose(2, 0, 1).astype(np.float32) / 255.0  # RGB, as blobFromImage
+    return chw, heat, size, smask, weight
+
+
+def _turn(img, xy, ign, k, flip):
+    n = img.shape[0]
+    pts = [xy.reshape(-1, 2).copy(), ign[:, :2].reshape(-1, 2).copy()]
+    if flip:
+        img = img[:, ::-1]
+        for p in pts:
+            p[:, 0] = n - 1 - p[:, 0]
+    for _ in range(k):  # 90 degrees counter-clockwise: (x, y) -> (y, n - 1 - x)
+        img = np.rot90(img)
+        for p in pts:
+            p[:, 0], p[:, 1] = p[:, 1].copy(), n - 1 - p[:, 0]
+    ign = ign.copy()
+    if len(ign):
+        ign[:, :2] = pts[1]
+    return np.ascontiguousarray(img), pts[0], ign
+
+
+# ---------------------------------------------------------------- network
+
+
+def cbr(i: int, o: int, s: int = 1, d: int = 1) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(i, o, 3, s, padding=d, dilation=d, bias=False), nn.BatchNorm2d(o), nn.ReLU()
+    )
+
+
+class CrownNet(nn.Module):
+    """A small U-Net: input (B, 3, H, W) RGB in [0, 1] at NET_GSD_M (H, W multiples of 16);
+    output (B, 2, H/2, W/2): centre logit, log diameter in net pixels."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.e1 = nn.Sequential(cbr(3, 16, 2), cbr(16, 16))  # 1/2
+        self.e2 = nn.Sequential(cbr(16, 32, 2), cbr(32, 32))  # 1/4
+        self.e3 = nn.Sequential(cbr(32, 64, 2), cbr(64, 64))  # 1/8
+        self.e4 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96, d=2), cbr(96, 96, d=4))  # 1/16
+        self.d3 = cbr(96 + 64, 64)
+        self.d2 = cbr(64 + 32, 32)
+        self.d1 = cbr(32 + 16, 24)
+        self.head = nn.Sequential(nn.Conv2d(24, 24, 3, padding=1), nn.ReLU(), nn.Conv2d(24, 2, 1))
+        nn.init.constant_(self.head[-1].bias, 0.0)
+        with torch.no_grad():
+            self.head[-1].bias[0] = -2.2  # a prior of ~0.1 on the heatmap: stable focal loss
+            self.head[-1].bias[1] = 3.0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        e1 = self.e1(x)
+        e2 = self.e2(e1)
+        e3 = self.e3(e2)
+        e4 = self.e4(e3)
+        up = nn.functional.interpolate
+        d3 = self.d3(torch.cat([up(e4, scale_factor=2.0, mode="nearest"), e3], 1))
+        d2 = self.d2(torch.cat([up(d3, scale_factor=2.0, mode="nearest"), e2], 1))
+        d1 = self.d1(torch.cat([up(d2, scale_factor=2.0, mode="nearest"), e1], 1))
+        return self.head(d1)
+
+
+def focal_loss(logit, heat, weight):
+    p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
+    pos = (heat >= 0.999).float()
+    neg_w = (1 - heat) ** 4
+    lp = -((1 - p) ** 2) * torch.log(p) * pos
+    ln = -(p**2) * torch.log(1 - p) * neg_w * (1 - pos)
+    n = pos.sum().clamp(min=1.0)
+    return ((lp + ln) * weight).sum() / n
+
+
+# ---------------------------------------------------------------- main
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--minutes", type=float, default=40.0)
+    ap.add_argument("--sim", type=Path, action="append", default=[])
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    ap.add_argument("--batch", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=0)
+    a = ap.parse_args()
+    torch.manual_seed(a.seed)
+    rng = np.random.default_rng(a.seed)
+    t0 = time.perf_counter()
+    pools: dict[str, list[Item]] = {n: real_items(n) for n in SETS}
+    pools["sim"] = [it for f in a.sim for it in sim_items(f)]
+    mix = {"tonga": 0.35, "neon": 0.2, "oil_palm": 0.2, "sim": 0.25}
+    mix = {k: v for k, v in mix.items() if pools[k]}
+    names = list(mix)
+    probs = np.array([mix[n] for n in names]) / sum(mix.values())
+    for n in names:
+        print(f"{n}: {len(pools[n])} images, {sum(len(i.xy) for i in pools[n])} crowns")
+    print(f"data ready in {time.perf_counter() - t0:.0f} s", flush=True)
+    model = CrownNet()
+    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4)
+    budget = a.minutes * 60.0
+    t_train = time.perf_counter()
+    step, avg = 0, None
+    while True:
+        el = time.perf_counter() - t_train
+        if el > budget:
+            break
+        lr = 2e-3 * 0.5 * (1 + math.cos(math.pi * min(el / budget, 1.0)))  # cosine on time
+        for gparam in opt.param_groups:
+            gparam["lr"] = max(lr, 2e-5)
+        batch = [sample_crop(_pick(pools, names, probs, rng), rng) for _ in range(a.batch)]
+        x, heat, size, smask, weight = (
+            torch.from_numpy(np.stack(c)) for c in zip(*batch, strict=True)
+        )
+        out = model(x)
+        lf = focal_loss(out[:, 0], heat, weight)
+        ls = (nn.functional.l1_loss(out[:, 1], size, reduction="none") * smask).sum() / smask.sum().clamp(
+            min=1.0
+        )
+        loss = lf + 0.2 * ls
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        step += 1
+        avg = loss.item() if avg is None else 0.98 * avg + 0.02 * loss.item()
+        if step % 50 == 0:
+            print(
+                f"step {step} {el / 60:.1f} min loss {avg:.3f} (focal {lf.item():.3f} "
+                f"size {ls.item():.3f}) lr {lr:.2e}",
+                flush=True,
+            )
+    export(model, a.out)
+    print(f"{step} steps in {(time.perf_counter() - t_train) / 60:.1f} min -> {a.out}")
+
+
+def _pick(pools, names, probs, rng) -> Item:
+    pool = pools[names[rng.choice(len(names), p=probs)]]
+    return pool[int(rng.integers(len(pool)))]
+
+
+def export(model: CrownNet, out: Path) -> None:
+    """ONNX (opset 13, dynamic height and width) and a check that OpenCV's DNN agrees."""
+    model.eval()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    x = torch.rand(1, 3, 160, 224)
+    torch.onnx.export(
+        model,
+        (x,),
+        str(out),
+        input_names=["image"],
+        output_names=["heat_size"],
+        opset_version=13,
+        dynamic_axes={"image": {2: "h", 3: "w"}, "heat_size": {2: "h2", 3: "w2"}},
+        dynamo=False,
+    )
+    net = cv2.dnn.readNetFromONNX(str(out))
+    for shape in ((1, 3, 160, 224), (1, 3, 320, 256)):
+        x = torch.rand(*shape)
+        with torch.no_grad():
+            ref = model(x).numpy()
+        net.setInput(x.numpy())
+        got = net.forward()
+        err = float(np.abs(got - ref).max())
+        print(f"ONNX through OpenCV DNN {shape}: max |diff| {err:.2e}")
+        assert err < 1e-3, err
+
+
+if __name__ == "__main__":
+    main()

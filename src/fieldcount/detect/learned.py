@@ -1,0 +1,196 @@
+"""The ``learned`` detection backend: a small fully convolutional network, run through
+OpenCV's DNN module from an ONNX file (no torch at run time).
+
+The network sees the image resampled to ``NET_GSD_M`` metres per pixel (the crowns' own scale:
+a 0.7 m young tree spans ~5 px, a 13 m palm ~90 px, whatever the camera, height or frame size)
+and predicts, on a grid of stride ``OUTPUT_STRIDE``, a crown-centre heatmap (CenterNet
+manner: a Gaussian peak at every crown centre) and the crown diameter at each centre
+(log of net pixels). Crowns are the heatmap's local maxima above ``learned_threshold``,
+closer ones than half the larger crown's radius suppressed. Large images run in overlapping
+tiles, each keeping the peaks of its core, so a crown on a seam is found once.
+
+Trained by ``bench/train_detector.py`` (``pip install fieldcount[train]``); the shipped model
+and its card are in ``detect/models/``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from functools import lru_cache
+from pathlib import Path
+
+import cv2
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..config import DetectionConfig
+from ..errors import ModelError
+from .canopy import Detections
+
+__all__ = [
+    "NET_GSD_M",
+    "OUTPUT_STRIDE",
+    "default_weights",
+    "detect_learned",
+    "load_model",
+    "run_heatmap",
+]
+
+NET_GSD_M = 0.15  # metres per network input pixel
+OUTPUT_STRIDE = 2  # heatmap cell = 2 input pixels (0.3 m)
+NET_MULTIPLE = 16  # the network downsamples 4 times: inputs padded to a multiple of this
+TILE_PX = 768  # network-input tile side for large images (bounded memory)
+TILE_OVERLAP_PX = 128  # > the largest crown (13 m = 87 px) plus context
+MAX_UPSAMPLE = 4.0  # a coarser image than 0.6 m/px has crowns too small to find
+PEAK_SPACING = 0.5  # peaks closer than this share of the larger crown's radius: one crown
+MEAN_BGR = np.array([0.0, 0.0, 0.0], np.float32)  # inputs are scaled to [0, 1] only
+
+
+def default_weights() -> Path:
+    """The model shipped with fieldcount."""
+    return Path(__file__).resolve().parent / "models" / "crowns.onnx"
+
+
+@lru_cache(maxsize=4)
+def _load(path: str, mtime_ns: int) -> cv2.dnn.Net:
+    try:
+        net = cv2.dnn.readNetFromONNX(path)
+    except cv2.error:
+        raise ModelError(f"{path}: not a readable ONNX model (damaged or another format)") from None
+    if net.empty():
+        raise ModelError(f"{path}: not a readable ONNX model (empty network)")
+    net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
+    net.setPreferableTarget(cv2.dnn.DNN_TARGET_CPU)
+    return net
+
+
+def load_model(weights: str | Path = "") -> cv2.dnn.Net:
+    """The crown network from ``weights`` (an ONNX file; empty: the shipped model)."""
+    p = Path(weights) if weights else default_weights()
+    if not p.is_file():
+        raise ModelError(f"{p}: no such model file (detection.weights; expected an ONNX file)")
+    return _load(str(p), p.stat().st_mtime_ns)
+
+
+def run_heatmap(net: cv2.dnn.Net, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Heatmap (h, w) in [0, 1] and log-diameter (h, w) in net pixels for a BGR uint8 image
+    already at ``NET_GSD_M``; h, w = ceil(H / OUTPUT_STRIDE), ceil(W / OUTPUT_STRIDE)."""
+    H, W = img.shape[:2]
+    Hp = -(-H // NET_MULTIPLE) * NET_MULTIPLE
+    Wp = -(-W // NET_MULTIPLE) * NET_MULTIPLE
+    if (Hp, Wp) != (H, W):  # reflect: a crown cut by the border keeps its shape
+        img = cv2.copyMakeBorder(img, 0, Hp - H, 0, Wp - W, cv2.BORDER_REFLECT_101)
+    blob = cv2.dnn.blobFromImage(img, 1.0 / 255.0, swapRB=True)
+    net.setInput(blob)
+    out = net.forward()[0]  # (2, Hp/s, Wp/s)
+    h, w = -(-H // OUTPUT_STRIDE), -(-W // OUTPUT_STRIDE)
+    heat = 1.0 / (1.0 + np.exp(-out[0, :h, :w]))
+    return heat.astype(np.float32), out[1, :h, :w].astype(np.float32)
+
+
+def _peaks(heat: np.ndarray, logd: np.ndarray, thr: float) -> tuple[np.ndarray, ...]:
+    """Local maxima above ``thr``: (x, y) in heat cells, score, diameter in net pixels."""
+    mx = cv2.dilate(heat, np.ones((3, 3), np.uint8))
+    ys, xs = np.nonzero((heat >= mx) & (heat >= thr))
+    score = heat[ys, xs]
+    diam = np.exp(np.clip(logd[ys, xs], 0.0, 7.0))
+    return xs.astype(float), ys.astype(float), score, diam
+
+
+def _suppress(xy: np.ndarray, score: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """Indices of the peaks kept, strongest first, dropping one within PEAK_SPACING of a
+    stronger peak's or its own radius (two maxima on one crown)."""
+    if len(xy) < 2:
+        return np.arange(len(xy))
+    order = np.argsort(-score, kind="stable")
+    tree = cKDTree(xy)
+    dead = np.zeros(len(xy), bool)
+    keep = []
+    for i in order:
+        if dead[i]:
+            continue
+        keep.append(i)
+        for j in tree.query_ball_point(xy[i], PEAK_SPACING * float(r[i])):
+            if j != i and PEAK_SPACING * max(r[i], r[j]) >= np.hypot(*(xy[i] - xy[j])):
+                dead[j] = True
+    return np.array(keep, int)
+
+
+def detect_learned(
+    frame: np.ndarray,
+    gsd_m: float,
+    cfg: DetectionConfig | None = None,
+    gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
+) -> Detections:
+    """Crowns in a BGR uint8 ``frame`` of ``gsd_m`` metres per pixel (see module doc), as the
+    same :class:`Detections` the classical backend returns (full-resolution pixels, metres)."""
+    cfg = cfg or DetectionConfig()
+    if not (gsd_m > 0 and math.isfinite(gsd_m)):
+        raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
+    if frame.ndim != 3 or frame.shape[2] != 3:
+        raise ValueError("expected a 3-channel BGR frame")
+    net = load_model(cfg.weights)
+    H, W = frame.shape[:2]
+    s = min(gsd_m / NET_GSD_M, MAX_UPSAMPLE)
+    Wn, Hn = max(1, round(W * s)), max(1, round(H * s))
+    interp = cv2.INTER_AREA if s < 1.0 else cv2.INTER_LINEAR
+    img = cv2.resize(frame, (Wn, Hn), interpolation=interp) if (Wn, Hn) != (W, H) else frame
+    xs_l, ys_l, sc_l, d_l = [], [], [], []
+    step = TILE_PX - TILE_OVERLAP_PX
+    half = TILE_OVERLAP_PX / 2
+    for y0 in range(0, max(Hn - TILE_OVERLAP_PX, 1), step):
+        for x0 in range(0, max(Wn - TILE_OVERLAP_PX, 1), step):
+            tile = img[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
+            th, tw = tile.shape[:2]
+            heat, logd = run_heatmap(net, tile)
+            x, y, sc, d = _peaks(heat, logd, cfg.learned_threshold)
+            u = (x + 0.5) * OUTPUT_STRIDE - 0.5 + x0  # net pixels, whole image
+            v = (y + 0.5) * OUTPUT_STRIDE - 0.5 + y0
+            core = (
+                (u >= (x0 + half if x0 > 0 else -np.inf))
+                & (u < (x0 + tw - half if x0 + tw < Wn else np.inf))
+                & (v >= (y0 + half if y0 > 0 else -np.inf))
+                & (v < (y0 + th - half if y0 + th < Hn else np.inf))
+            )
+            xs_l.append(u[core])
+            ys_l.append(v[core])
+            sc_l.append(sc[core])
+            d_l.append(d[core])
+    u = np.concatenate(xs_l)
+    v = np.concatenate(ys_l)
+    score = np.concatenate(sc_l)
+    d_net = np.concatenate(d_l)
+    keep = _suppress(np.column_stack([u, v]), score, d_net / 2.0)
+    u, v, score, d_net = u[keep], v[keep], score[keep], d_net[keep]
+    uv = np.column_stack([(u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5])
+    radius_px = d_net / 2.0 / s
+    gsd = gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float)
+    diam = 2.0 * radius_px * gsd
+    bbox = np.column_stack(
+        [uv[:, 0] - radius_px, uv[:, 1] - radius_px, 2 * radius_px, 2 * radius_px]
+    )
+    m = cfg.edge_margin_px
+    partial = (
+        (bbox[:, 0] < m)
+        | (bbox[:, 1] < m)
+        | (bbox[:, 0] + bbox[:, 2] > W - m)
+        | (bbox[:, 1] + bbox[:, 3] > H - m)
+    )
+    ok = (diam <= cfg.max_diameter_m) & np.where(
+        partial, diam >= 0.5 * cfg.min_diameter_m, diam >= cfg.min_diameter_m
+    )
+    ones = np.ones(len(uv))
+    det = Detections(
+        uv,
+        math.pi * radius_px**2,
+        radius_px,
+        diam,
+        bbox.round().astype(int),
+        partial,
+        score,
+        ones,
+        ones,
+        cfg.learned_threshold,
+    )
+    return det.where(ok)
