@@ -327,9 +327,8 @@ def main() -> None:
         )
         out = model(x)
         lf = focal_loss(out[:, 0], heat, weight)
-        ls = (nn.functional.l1_loss(out[:, 1], size, reduction="none") * smask).sum() / smask.sum().clamp(
-            min=1.0
-        )
+        l1 = nn.functional.l1_loss(out[:, 1], size, reduction="none")
+        ls = (l1 * smask).sum() / smask.sum().clamp(min=1.0)
         loss = lf + 0.2 * ls
         opt.zero_grad()
         loss.backward()

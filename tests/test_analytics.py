@@ -174,3 +174,30 @@ def test_report_renders_in_headless_chromium(results, tmp_path):
 
     img = cv2.imread(str(shot))
     assert img is not None and img.std() > 10  # not a blank page
+
+
+def test_report_reads_a_spreadsheet_saved_trees_csv(results):
+    """A UTF-8 BOM and ';' separators with decimal commas (a spreadsheet's save) still read."""
+    res, _ = results
+    rows = (res / "trees.csv").read_text().splitlines()
+    sheet = [r.replace(",", ";") for r in rows]
+    sheet = [sheet[0]] + [
+        ";".join(
+            f.replace(".", ",") if f.replace(".", "").lstrip("-").isdigit() else f
+            for f in r.split(";")
+        )
+        for r in sheet[1:]
+    ]
+    (res / "trees.csv").write_bytes(("\ufeff" + "\r\n".join(sheet) + "\r\n").encode("utf-8"))
+    section = build_report(res)
+    assert section["density"]["trees_in_cells"] == len(rows) - 1
+
+
+def test_report_on_a_short_row_is_one_line(results):
+    res, _ = results
+    rows = (res / "trees.csv").read_text().splitlines()
+    rows[3] = ",".join(rows[3].split(",")[:3])
+    (res / "trees.csv").write_text("\n".join(rows) + "\n")
+    r = CliRunner().invoke(cli, ["report", str(res)])
+    assert r.exit_code == 1 and "trees.csv: line 4: 3 fields, expected" in r.output
+    assert len(r.output.strip().splitlines()) == 1

@@ -189,6 +189,8 @@ def _read_json(path: Path, what: str) -> object:
         return json.loads(path.read_text())
     except FileNotFoundError:
         raise InputFileError(f"{path}: not found (is this a fieldcount results folder?)") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a folder, expected a {what} file") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputFileError(f"{path}: not valid {what} ({exc})") from None
 

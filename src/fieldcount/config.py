@@ -399,7 +399,11 @@ class DetectionConfig(Validated):
         1.8, lo=0.5, hi=6.0, doc="blob mode: crown centres at least this many blob radii apart"
     )
     min_texture: float = setting(
-        0.15, lo=0.0, hi=2.0, doc="brightness std / mean inside a crown; 0 = off"
+        0.0,
+        lo=0.0,
+        hi=2.0,
+        doc="brightness std / mean inside a crown; 0 = off (default: an evenly lit crown, an "
+        "overcast day or a low-bitrate video has no texture)",
     )
     edge_margin_px: int = setting(2, lo=0, hi=200)
 

@@ -31,14 +31,25 @@ def test_touching_crowns_are_separated():
     assert len(none) <= 1  # one green band without separation
 
 
-def test_weeds_rejected_by_size_and_flatness():
+def test_weeds_rejected_by_size_and_flatness_when_asked():
     weeds = [(200, 200, 8), (250, 500, 10), (900, 600, 16)]  # 0.4 m, 0.5 m, 0.8 m, flat
     det = detect_canopies(scene([(640, 360, 50)], weeds=weeds), GSD)
-    assert len(det) == 1
-    off = detect_canopies(
-        scene([(640, 360, 50)], weeds=weeds), GSD, DetectionConfig(min_texture=0.0)
+    assert len(det) == 2  # by default the 0.8 m flat patch passes on size alone
+    on = detect_canopies(
+        scene([(640, 360, 50)], weeds=weeds), GSD, DetectionConfig(min_texture=0.15)
     )
-    assert len(off) == 2  # the 0.8 m flat patch passes on size alone
+    assert len(on) == 1  # the opt-in texture rule drops it
+
+
+def test_evenly_lit_untextured_crowns_on_soil_are_found():
+    """No lit side, no leaf texture (overcast, 10 cm/px, a low bitrate): still crowns."""
+    frame = np.full((720, 1280, 3), (70, 105, 140), np.uint8)  # soil, BGR
+    centres = [(200, 200), (500, 360), (900, 300), (1100, 600)]
+    for u, v in centres:
+        cv2.circle(frame, (u, v), 45, (45, 120, 60), -1, cv2.LINE_AA)
+    det = detect_canopies(frame, GSD)
+    assert len(det) == len(centres)
+    assert np.allclose(np.sort(det.diameter_m), 90 * GSD, rtol=0.05)
 
 
 def test_crown_at_the_frame_edge_is_partial():

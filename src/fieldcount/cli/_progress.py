@@ -19,7 +19,7 @@ LINE_STEP = 0.1
 
 @contextmanager
 def frame_progress(
-    desc: str, quiet: bool, stream: TextIO | None = None
+    desc: str, quiet: bool, stream: TextIO | None = None, unit: str = "frame"
 ) -> Iterator[Callable[[int, int], None] | None]:
     """A ``progress(done, total)`` callback drawing frames per second and time left on
     ``stream`` (stderr by default)."""
@@ -28,16 +28,14 @@ def frame_progress(
         return
     out = sys.stderr if stream is None else stream
     if not _is_terminal(out):
-        yield _lines(desc, out)
+        yield _lines(desc, out, unit)
         return
     bar: tqdm | None = None
 
     def update(done: int, total: int) -> None:
         nonlocal bar
         if bar is None:
-            bar = tqdm(
-                total=total, desc=desc, unit="frame", dynamic_ncols=True, leave=True, file=out
-            )
+            bar = tqdm(total=total, desc=desc, unit=unit, dynamic_ncols=True, leave=True, file=out)
         bar.update(done - bar.n)
 
     try:
@@ -54,7 +52,7 @@ def _is_terminal(stream: TextIO) -> bool:
         return False
 
 
-def _lines(desc: str, out: TextIO) -> Callable[[int, int], None]:
+def _lines(desc: str, out: TextIO, unit: str) -> Callable[[int, int], None]:
     t0 = time.monotonic()
     next_share = LINE_STEP
 
@@ -69,7 +67,7 @@ def _lines(desc: str, out: TextIO) -> Callable[[int, int], None]:
             next_share += LINE_STEP
         dt = time.monotonic() - t0
         rate = done / dt if dt > 0 else 0.0
-        out.write(f"{desc}: {done}/{total} frames ({share:.0%}), {rate:.1f} frames/s\n")
+        out.write(f"{desc}: {done}/{total} {unit}s ({share:.0%}), {rate:.1f} {unit}s/s\n")
         out.flush()
 
     return update

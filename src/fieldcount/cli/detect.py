@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import click
 
+from ._progress import frame_progress
 from ._settings import detector_options, run_settings
 
 
@@ -27,12 +28,16 @@ from ._settings import detector_options, run_settings
     help="Tile size for large images, pixels.",
 )
 @click.option("--no-overlay", is_flag=True, help="Do not write overlay.png.")
-def detect_cmd(image, out_dir, gsd_m, preset, detector, tile_px, no_overlay):
+@click.option("--quiet", is_flag=True, help="No progress bar (the result line stays).")
+def detect_cmd(image, out_dir, gsd_m, preset, detector, tile_px, no_overlay, quiet):
     """Detect tree canopies in IMAGE (GeoTIFF orthomosaic, or any image with --gsd)."""
     from ..detect.ortho import detect_image, overview, write_outputs
 
     settings = run_settings(preset, detector)
-    res = detect_image(image, settings=settings, gsd_m=gsd_m, tile_px=tile_px)
+    with frame_progress("detect", quiet, unit="tile") as progress:
+        res = detect_image(
+            image, settings=settings, gsd_m=gsd_m, tile_px=tile_px, progress=progress
+        )
     files = write_outputs(res, out_dir, None if no_overlay else overview(image))
     where = "WGS84" if res.georeferenced else "pixel coordinates"
     click.echo(

@@ -121,7 +121,17 @@ def detect_canopies(
     """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
     per (full-resolution) pixel at its centre, with the backend ``cfg.backend`` names
     (``classical``: this module's chain; ``learned``: :mod:`fieldcount.detect.learned`).
-    ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a larger GSD); without it ``gsd_m`` holds for all."""
+    ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
+    larger GSD); without it ``gsd_m`` holds for all.
+
+    Example:
+        >>> import numpy as np
+        >>> frame = np.full((360, 640, 3), (60, 90, 120), np.uint8)  # bare soil, BGR
+        >>> _ = cv2.circle(frame, (320, 180), 40, (40, 140, 60), -1)  # one 2 m crown
+        >>> det = detect_canopies(frame, gsd_m=0.025)
+        >>> len(det), round(float(det.diameter_m[0]), 1)
+        (1, 2.0)
+    """
     cfg = cfg or DetectionConfig()
     if cfg.backend == "learned":
         from .learned import detect_learned  # the network's module needs this one's Detections

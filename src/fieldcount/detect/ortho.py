@@ -10,6 +10,7 @@ with metric sizes.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,6 +44,46 @@ class OrthoResult:
     @property
     def count(self) -> int:
         return len(self.uv)
+
+
+# a plain image (PNG, JPEG) is decoded whole: at most this many pixels (~1 GB as BGR)
+MAX_DECODED_PIXELS = 300e6
+
+
+def image_header_size(path: Path) -> tuple[int, int] | None:
+    """(width, height) from a PNG or JPEG header without decoding it; None for other kinds
+    (or a header too damaged to say)."""
+    import struct
+
+    with open(path, "rb") as fh:
+        head = fh.read(32)
+        if head[:8] == b"\x89PNG\r\n\x1a\n" and head[12:16] == b"IHDR":
+            w, h = struct.unpack(">II", head[16:24])
+            return int(w), int(h)
+        if head[:2] != b"\xff\xd8":
+            return None
+        fh.seek(2)
+        while True:  # JPEG markers up to the frame header (SOF0-SOF15 less DHT/JPG/DAC)
+            b = fh.read(1)
+            while b and b != b"\xff":
+                b = fh.read(1)
+            while b == b"\xff":
+                b = fh.read(1)
+            if not b:
+                return None
+            marker = b[0]
+            if 0xC0 <= marker <= 0xCF and marker not in (0xC4, 0xC8, 0xCC):
+                seg = fh.read(7)
+                if len(seg) < 7:
+                    return None
+                h, w = struct.unpack(">HH", seg[3:7])
+                return int(w), int(h)
+            if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:
+                continue
+            size = fh.read(2)
+            if len(size) < 2:
+                return None
+            fh.seek(struct.unpack(">H", size)[0] - 2, 1)
 
 
 def _to_bgr8(bands: np.ndarray, path: Path) -> np.ndarray:
@@ -93,8 +134,10 @@ def detect_image(
     settings: Settings | None = None,
     gsd_m: float | None = None,
     tile_px: int = 2048,
+    progress: Callable[[int, int], None] | None = None,
 ) -> OrthoResult:
-    """Detect the trees of one image or orthomosaic (see module doc)."""
+    """Detect the trees of one image or orthomosaic (see module doc); ``progress(done,
+    total)`` is called after every tile."""
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"{p}: no such file")
@@ -104,10 +147,20 @@ def detect_image(
     ds = _open_raster(p)
     if ds is not None:
         try:
-            return _detect_raster(ds, p, st, gsd_m, tile_px)
+            return _detect_raster(ds, p, st, gsd_m, tile_px, progress)
         finally:
             ds.close()
-    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    dims = image_header_size(p)
+    if dims is not None and dims[0] * dims[1] > MAX_DECODED_PIXELS:
+        raise VideoError(
+            f"{p}: header says {dims[0]} x {dims[1]} px ({dims[0] * dims[1] / 1e6:.0f} MP), more "
+            f"than the {MAX_DECODED_PIXELS / 1e6:.0f} MP decoded whole here: save it as a tiled "
+            "GeoTIFF (read in windows, any size)"
+        )
+    try:
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        img = None
     if img is None:
         raise VideoError(f"{p}: not an image OpenCV or GDAL can read")
     if img.ndim == 2 or img.shape[2] < 3:
@@ -119,12 +172,25 @@ def detect_image(
     if gsd_m is None:
         raise VideoError(f"{p}: not georeferenced: give --gsd METRES (ground size of a pixel)")
     det = _tiled(
-        lambda x, y, w, h: img[y : y + h, x : x + w], img.shape[1], img.shape[0], gsd_m, st, tile_px
+        lambda x, y, w, h: img[y : y + h, x : x + w],
+        img.shape[1],
+        img.shape[0],
+        gsd_m,
+        st,
+        tile_px,
+        progress,
     )
     return _result(p, img.shape[1], img.shape[0], gsd_m, det, st, None, None)
 
 
-def _detect_raster(ds, p: Path, st: Settings, gsd_m: float | None, tile_px: int) -> OrthoResult:
+def _detect_raster(
+    ds,
+    p: Path,
+    st: Settings,
+    gsd_m: float | None,
+    tile_px: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> OrthoResult:
     from rasterio.windows import Window
 
     if ds.count < 3:
@@ -141,7 +207,7 @@ def _detect_raster(ds, p: Path, st: Settings, gsd_m: float | None, tile_px: int)
     def read(x: int, y: int, w: int, h: int) -> np.ndarray:
         return _to_bgr8(ds.read([1, 2, 3], window=Window(x, y, w, h)), p)
 
-    uv, det_all = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px)
+    uv, det_all = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px, progress)
     lat = lon = None
     if georef and len(uv):
         from pyproj import Transformer
@@ -157,19 +223,32 @@ def _detect_raster(ds, p: Path, st: Settings, gsd_m: float | None, tile_px: int)
     )
 
 
-def _tiled(read, width: int, height: int, gsd_m: float, st: Settings, tile_px: int):
+def _tiled(
+    read,
+    width: int,
+    height: int,
+    gsd_m: float,
+    st: Settings,
+    tile_px: int,
+    progress: Callable[[int, int], None] | None = None,
+):
     """Detections over overlapping tiles, each kept by the tile whose core holds its centre."""
     cfg = st.detection
     overlap = int(math.ceil(1.2 * cfg.max_diameter_m / gsd_m)) + 2
     step = max(tile_px - overlap, 64)
     uv_all, keep_rows = [], []
+    ys = range(0, max(height - overlap, 1), step)
+    xs = range(0, max(width - overlap, 1), step)
     n_tiles = 0
-    for y0 in range(0, max(height - overlap, 1), step):
-        for x0 in range(0, max(width - overlap, 1), step):
+    for y0 in ys:
+        for x0 in xs:
             w, h = min(tile_px, width - x0), min(tile_px, height - y0)
             tile = read(x0, y0, w, h)
-            det = detect_canopies(tile, gsd_m, cfg)
             n_tiles += 1
+            # an empty (nodata) tile of a sparse mosaic has no tree: no detection run
+            det = detect_canopies(tile, gsd_m, cfg) if tile.any() else Detections.empty()
+            if progress is not None:
+                progress(n_tiles, len(ys) * len(xs))
             if not len(det):
                 continue
             u, v = det.uv[:, 0] + x0, det.uv[:, 1] + y0
