@@ -312,6 +312,7 @@ def _zone_layer(an: Analytics) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
     """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
     from .export.gis import geojson_layers, write_layers, write_shapefile
+    from .export.kml import write_kml
 
     notes: list[str] = []
     _write_trees(out, trees, an)
@@ -346,7 +347,7 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
         write_shapefile(out / "zones.shp", geoms, cols, "MultiPolygon", "EPSG:4326")
         write_layers(out / "zones.gpkg", [("zones", geoms, cols, "MultiPolygon")], "GPKG")
     if have_ogr:
-        names = ("trees", "missing", "density", "footprints", "flight_path")
+        names = ("trees", "missing", "density", "footprints", "flight_path", "coverage")
         paths = {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
         layers = geojson_layers(paths)
         if zone_layer is not None:
@@ -354,7 +355,9 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
         for fmt, driver in (("gpkg", "GPKG"), ("kml", "KML")):
             if fmt not in st.output.formats:
                 continue
-            if layers:
+            if layers and fmt == "kml":
+                write_kml(out / "results.kml", layers)
+            elif layers:
                 write_layers(out / f"results.{fmt}", layers, driver)
             else:
                 notes.append(f"results.{fmt} not written: no layer has a feature")

@@ -165,16 +165,22 @@ def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
     if path:
         P = np.array(path)
         lat, lon, alt = fr.to_geodetic(P)
+        # 2D: a GeoJSON height is read as ellipsoidal (EPSG:4979), and the log's is above
+        # mean sea level; the heights are a property instead, named for their datum
         line = {
             "type": "Feature",
             "geometry": {
                 "type": "LineString",
                 "coordinates": [
-                    [round(float(a), 9), round(float(b), 9), round(float(h), 2)]
-                    for a, b, h in zip(lon, lat, alt, strict=True)
+                    [round(float(a), 9), round(float(b), 9)] for a, b in zip(lon, lat, strict=True)
                 ],
             },
-            "properties": {"frames": len(P)},
+            "properties": {
+                "frames": len(P),
+                "alt_amsl_min_m": round(float(np.min(alt)), 2),
+                "alt_amsl_max_m": round(float(np.max(alt)), 2),
+                "alt_amsl_m": [round(float(h), 2) for h in alt],
+            },
         }
         write_json_atomic(out / "flight_path.geojson", _feature_collection([line]))
     return float(union.area)
@@ -552,12 +558,12 @@ def finish_flight(
         },
         "tracking": dict(tv.track_stats),
         "area_covered_ha": area_m2 / 1e4,
-        "inputs": {
-            "video": prep.video,
+        "inputs": {  # file names only: a results folder moves between machines
+            "video": Path(prep.video).name,
             "frames": info.frame_count,
             "fps": info.fps,
             "size": [info.width, info.height],
-            "telemetry": traj.source,
+            "telemetry": Path(traj.source).name if traj.source else traj.source,
             "log_kind": traj.kind,
             "sysid": traj.sysid,
             "home": list(traj.home),
@@ -607,6 +613,10 @@ def finish_flight(
     summary["analytics"] = build_report(out, st)
     summary = json.loads((out / "summary.json").read_text())
     summary["timings"]["analytics_s"] = time.perf_counter() - t
+    # one area figure: the surveyed area the analytics use (the simplified coverage)
+    surveyed = summary["analytics"].get("surveyed_area_ha")
+    if surveyed is not None:
+        summary["area_covered_ha"] = surveyed
     summary["health"] = assess_health(
         inv.count,
         tv.frames_processed,

@@ -18,7 +18,7 @@ import shapely
 from ..errors import InputFileError
 from ..outputs import atomic_output
 
-__all__ = ["geojson_layers", "write_layers", "write_shapefile"]
+__all__ = ["geojson_layers", "typed_column", "write_layers", "write_shapefile"]
 
 SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg")
 
@@ -42,14 +42,50 @@ def geojson_layers(
         cols = {}
         for k in keys:
             vals = [f.get("properties", {}).get(k) for f in feats]
-            if all(
-                isinstance(v, int | float) and not isinstance(v, bool) or v is None for v in vals
-            ):
-                cols[k] = np.array([np.nan if v is None else v for v in vals], float)
-            else:
-                cols[k] = np.array(["" if v is None else str(v) for v in vals], dtype=object)
+            if any(isinstance(v, list | dict) for v in vals):
+                continue  # per-vertex values (the flight's heights) stay in the GeoJSON only
+            cols[k] = typed_column(k, vals)
         layers.append((name, geoms, cols, feats[0]["geometry"]["type"]))
     return layers
+
+
+def _is_int(v: object) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+
+def typed_column(name: str, vals: list) -> np.ndarray:
+    """A property column as GIS readers mean it: integers as int64 (a masked array where some
+    are null), times (``*_utc`` ISO 8601 text) as datetime64[ms], other numbers as float64
+    (null: NaN), anything else as text."""
+    present = [v for v in vals if v is not None]
+    if present and all(_is_int(v) for v in present):
+        data = np.array([0 if v is None else int(v) for v in vals], np.int64)
+        mask = np.array([v is None for v in vals])
+        return np.ma.masked_array(data, mask) if mask.any() else data
+    if present and all(isinstance(v, int | float) and not isinstance(v, bool) for v in present):
+        return np.array([np.nan if v is None else v for v in vals], float)
+    if name.endswith("utc") and present and all(isinstance(v, str) for v in present):
+        try:
+            return np.array(
+                [np.datetime64("NaT") if v is None else np.datetime64(v.rstrip("Z")) for v in vals],
+                "datetime64[ms]",
+            )
+        except ValueError:
+            pass
+    return np.array(["" if v is None else str(v) for v in vals], dtype=object)
+
+
+def _fields(cols: dict[str, np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
+    """Field arrays and their null masks for pyogrio's raw writer."""
+    data, masks = [], []
+    for c in cols.values():
+        if isinstance(c, np.ma.MaskedArray):
+            data.append(c.filled(0))
+            masks.append(np.ma.getmaskarray(c))
+        else:
+            data.append(np.asarray(c))
+            masks.append(None)
+    return data, masks
 
 
 def _raw_write(path: Path, driver: str):
@@ -75,11 +111,13 @@ def write_shapefile(
     tmp_dir.mkdir()
     try:
         tmp = tmp_dir / path.name
+        data, masks = _fields(cols)
         write(
             str(tmp),
             shapely.to_wkb(geoms),
-            list(cols.values()),
+            data,
             [k[:10] for k in cols],
+            field_mask=masks if any(m is not None for m in masks) else None,
             crs=crs,
             driver="ESRI Shapefile",
             geometry_type=gtype,
@@ -101,16 +139,22 @@ def write_layers(path: Path, layers, driver: str) -> Path:
         for name, geoms, cols, gtype in layers:
             if shapely.has_z(geoms).any():
                 gtype = f"{gtype} Z"
+            data, masks = _fields(cols)
             # a GeoPackage takes each new layer as it is; KML layers are appended to the document
             write(
                 str(tmp),
                 shapely.to_wkb(geoms),
-                list(cols.values()),
+                data,
                 list(cols.keys()),
+                field_mask=masks if any(m is not None for m in masks) else None,
                 crs="EPSG:4326",
                 driver=driver,
                 layer=name,
                 geometry_type=gtype,
                 append=driver == "KML" and tmp.exists(),
+                # GeoPackage 1.2: read by every GDAL since 2.2 (1.4 makes GDAL 3.6 warn)
+                dataset_options={"VERSION": "1.2"}
+                if driver == "GPKG" and not tmp.exists()
+                else None,
             )
     return path

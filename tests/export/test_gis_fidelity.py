@@ -1,0 +1,74 @@
+"""The GIS files read back as meant: typed fields (pyogrio, and GDAL's ogrinfo where Debian's
+gdal-bin is installed), the coverage layer, named and styled KML placemarks, a 2D flight path
+with its AMSL heights as a property, one area figure, file names instead of paths."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+
+import pytest
+
+pyogrio = pytest.importorskip("pyogrio")
+
+KML = "{http://www.opengis.net/kml/2.2}"
+
+
+def test_geopackage_fields_are_typed(demo_results):
+    res = demo_results[0] / "results.gpkg"
+    layers = {name for name, _ in pyogrio.list_layers(res)}
+    assert {"trees", "missing", "density", "footprints", "flight_path", "coverage"} <= layers
+    trees = pyogrio.read_info(res, layer="trees")
+    types = dict(zip(trees["fields"], trees["dtypes"], strict=True))
+    assert types["id"] == "int64" and types["observations"] == "int64"
+    assert types["row"] == "int64" and types["diameter_m"] == "float64"
+    fp = pyogrio.read_info(res, layer="footprints")
+    assert dict(zip(fp["fields"], fp["dtypes"], strict=True))["time_utc"].startswith("datetime64")
+
+
+@pytest.mark.skipif(shutil.which("ogrinfo") is None, reason="needs Debian's gdal-bin")
+def test_ogrinfo_reads_the_types(demo_results):
+    res = demo_results[0]
+    out = subprocess.run(
+        ["ogrinfo", "-so", str(res / "results.gpkg"), "trees"], capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    assert "id: Integer" in out.stdout and "row: Integer" in out.stdout
+    assert "diameter_m: Real" in out.stdout
+    assert "1.4" not in out.stderr  # no version warning on older GDAL
+    fp = subprocess.run(
+        ["ogrinfo", "-so", str(res / "results.gpkg"), "footprints"], capture_output=True, text=True
+    )
+    assert "time_utc: DateTime" in fp.stdout
+    kml = subprocess.run(
+        ["ogrinfo", "-so", str(res / "results.kml"), "trees"], capture_output=True, text=True
+    )
+    assert kml.returncode == 0, kml.stderr
+    assert "tree_id: Integer" in kml.stdout and "observations: Integer" in kml.stdout
+
+
+def test_kml_placemarks_named_and_styled(demo_results):
+    root = ET.parse(demo_results[0] / "results.kml").getroot()
+    doc = root.find(f"{KML}Document")
+    styles = {s.get("id") for s in doc.findall(f"{KML}Style")}
+    assert {"tree_small", "tree_young", "tree_large", "missing"} <= styles
+    folders = {f.findtext(f"{KML}name"): f for f in doc.findall(f"{KML}Folder")}
+    trees = folders["trees"].findall(f"{KML}Placemark")
+    assert trees and all(p.findtext(f"{KML}name").startswith("tree ") for p in trees)
+    classes = {p.findtext(f"{KML}styleUrl") for p in trees}
+    assert classes <= {"#tree_small", "#tree_young", "#tree_large"}
+    foot = folders["footprints"].find(f"{KML}Placemark")
+    assert foot.find(f"{KML}TimeStamp/{KML}when").text.endswith("Z")
+
+
+def test_flight_path_heights_and_summary(demo_results):
+    res = demo_results[0]
+    line = json.loads((res / "flight_path.geojson").read_text())["features"][0]
+    coords = line["geometry"]["coordinates"]
+    assert all(len(c) == 2 for c in coords)  # no ellipsoidal-looking AMSL heights
+    assert len(line["properties"]["alt_amsl_m"]) == len(coords)
+    s = json.loads((res / "summary.json").read_text())
+    assert s["area_covered_ha"] == s["analytics"]["surveyed_area_ha"]
+    assert "/" not in s["inputs"]["video"] and "/" not in s["inputs"]["telemetry"]
