@@ -15,7 +15,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 from .orchard import Orchard, outline_polygon
-from .scenario import OrchardConfig, SunConfig
+from .scenario import Look, OrchardConfig, SunConfig
 
 __all__ = ["GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
 
@@ -96,6 +96,36 @@ def _cover_crop(
         img[i0:i1] = img[i0:i1] * (1.0 - g) + g * grass_bgr * blades[..., None]
 
 
+# the leaf texture amplitude the first renderer used (the default look)
+DEFAULT_CROWN_TEXTURE = 0.22
+# an overcast sky: shadows this much fainter, and soft (skylight from every side)
+OVERCAST_SHADOW = 0.3
+
+
+def _ground_cover(
+    img: np.ndarray, look: Look, res_m: float, rng: np.random.Generator, block: int = 512
+) -> None:
+    """Patchy green cover (grass, weeds, a cover crop) over ``look.ground_cover`` of the
+    ground, everywhere (under the trees too), in place and in row blocks."""
+    h, w = img.shape[:2]
+    px_per_m = 1.0 / res_m
+    patches = _noise(rng, (h, w), 2.5 * px_per_m) + 0.5 * _noise(rng, (h, w), 0.6 * px_per_m)
+    # the metre-scale tone over the whole image at once: drawn per block it shows seams
+    tone_all = 1.0 + 0.12 * _noise(rng, (h, w), 1.0 * px_per_m)
+    cut = float(
+        np.quantile(patches[:: max(1, h // 256), :: max(1, w // 256)], 1 - look.ground_cover)
+    )
+    base = np.array([60.0, 135.0, 105.0], np.float32) * rng.uniform(0.8, 1.15, 3).astype(np.float32)
+    for i0 in range(0, h, block):
+        i1 = min(h, i0 + block)
+        shape = (i1 - i0, w)
+        edge = np.clip((patches[i0:i1] - cut) / 0.15 + 0.5, 0.0, 1.0)
+        tone = tone_all[i0:i1]
+        blades = 1.0 + 0.2 * _noise(rng, shape, max(1.2, 0.03 * px_per_m))
+        g = (look.cover_greenness * edge)[..., None]
+        img[i0:i1] = img[i0:i1] * (1.0 - g) + g * base * (tone * blades)[..., None]
+
+
 def render_ground(
     orchard: Orchard,
     ocfg: OrchardConfig,
@@ -103,8 +133,10 @@ def render_ground(
     extent: tuple[float, float, float, float],
     res_m: float,
     rng: np.random.Generator,
+    look: Look | None = None,
 ) -> GroundTexture:
-    """Render the field over ``extent`` = (xmin, xmax, ymin, ymax) ENU metres at ``res_m``."""
+    """Render the field over ``extent`` = (xmin, xmax, ymin, ymax) ENU metres at ``res_m``,
+    with the flight's drawn ``look`` (None: the default look)."""
     xmin, xmax, ymin, ymax = extent
     w = int(math.ceil((xmax - xmin) / res_m)) + 1
     h = int(math.ceil((ymax - ymin) / res_m)) + 1
@@ -119,6 +151,8 @@ def render_ground(
 
     # soil: tone variation at several scales, and grain
     soil = np.asarray(ocfg.soil_rgb[::-1], np.float32)  # RGB setting, BGR image
+    if look is not None:
+        soil = np.clip(soil * np.asarray(look.soil_gain_rgb[::-1], np.float32), 0, 255)
     shade = (
         1.0
         + 0.05 * _noise(rng, (h, w), 8.0 * px_per_m)
@@ -135,6 +169,9 @@ def render_ground(
     if ocfg.cover_crop:
         _cover_crop(img, orchard, ocfg, xmin, ymax, res_m, rng)
     del shade, redness
+    if look is not None and look.ground_cover > 0:
+        _ground_cover(img, look, res_m, rng)
+    overcast = look is not None and look.overcast
 
     # shadows of the canopies (and trunks), away from the sun, soft-edged
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
@@ -152,8 +189,10 @@ def render_ground(
             255,
             max(1, int(0.15 * px_per_m)),
         )
-    mask = cv2.GaussianBlur(mask, (0, 0), max(0.5, 0.04 * px_per_m))
-    img *= 1.0 - sun.shadow_strength * (mask.astype(np.float32) / 255.0)[..., None]
+    blur_m = 0.5 if overcast else 0.04  # skylight from every side: a soft, faint shadow
+    mask = cv2.GaussianBlur(mask, (0, 0), max(0.5, blur_m * px_per_m))
+    strength = sun.shadow_strength * (OVERCAST_SHADOW if overcast else 1.0)
+    img *= 1.0 - strength * (mask.astype(np.float32) / 255.0)[..., None]
     del mask
     out = np.clip(img, 0, 255).astype(np.uint8)
     del img
@@ -182,6 +221,10 @@ def render_ground(
 
     # canopies: dome shading toward the sun, leafy texture, soft anti-aliased edge
     light = np.array([math.cos(el) * to_sun[0], math.cos(el) * to_sun[1], math.sin(el)])
+    if overcast:
+        light = np.array([0.0, 0.0, 1.0])  # no lit side: the dome is lit from above
+    leaf_amp = DEFAULT_CROWN_TEXTURE if look is None else look.crown_texture
+    leaf_k = leaf_amp / DEFAULT_CROWN_TEXTURE
     for k in range(orchard.n_trees):
         poly = tex.to_px(orchard.outlines[k])
         j0, i0 = np.floor(poly.min(axis=0)).astype(int) - 2
@@ -204,15 +247,20 @@ def render_ground(
         )
         leaf = (
             1.0
-            + 0.22 * _noise(rng, (bh, bw), max(1.5, 0.07 * px_per_m))
-            + 0.08 * rng.standard_normal((bh, bw), dtype=np.float32)
+            + leaf_amp * _noise(rng, (bh, bw), max(1.5, 0.07 * px_per_m))
+            + 0.08 * leaf_k * rng.standard_normal((bh, bw), dtype=np.float32)
         )
-        shading = (0.45 + 0.7 * lam) * leaf
+        shading = ((0.75 + 0.3 * lam) if overcast else (0.45 + 0.7 * lam)) * leaf
         colour = shading[..., None] * orchard.tone_bgr[k].astype(np.float32)
         a = (alpha.astype(np.float32) / 255.0)[..., None]
         patch = out[i0:i1, j0:j1].astype(np.float32)
         out[i0:i1, j0:j1] = np.clip(patch * (1.0 - a) + colour * a, 0, 255).astype(np.uint8)
 
+    if look is not None and (look.exposure != 1.0 or any(g != 1.0 for g in look.wb_gain_bgr)):
+        gain = look.exposure * np.asarray(look.wb_gain_bgr, np.float32)
+        for i0 in range(0, h, 512):  # in row blocks: no full-size float copy
+            blk = out[i0 : i0 + 512].astype(np.float32) * gain
+            out[i0 : i0 + 512] = np.clip(blk, 0, 255).astype(np.uint8)
     levels = [out]
     while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
         levels.append(cv2.pyrDown(levels[-1]))

@@ -7,6 +7,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from ..config import (
     Validated,
     from_mapping,
@@ -23,6 +25,9 @@ __all__ = [
     "SizeMix",
     "OrchardConfig",
     "SunConfig",
+    "AppearanceConfig",
+    "Look",
+    "draw_look",
     "FlightConfig",
     "GnssConfig",
     "TelemetrySimConfig",
@@ -93,6 +98,74 @@ class SunConfig(Validated):
     azimuth_deg: float = setting(135.0, lo=0.0, hi=360.0)
     elevation_deg: float = setting(50.0, lo=5.0, hi=90.0)
     shadow_strength: float = setting(0.45, lo=0.0, hi=0.95)
+
+
+@dataclass(frozen=True)
+class AppearanceConfig(Validated):
+    """How the field looks: each range is drawn from (uniformly, with the scenario's seed) once
+    per flight and recorded in ``scenario.json``, so a detector tuned to one look meets
+    another. The defaults are the look of the first scenarios (sunny, textured crowns on soil);
+    ``grass``, ``overcast`` and ``high`` draw from wide ranges."""
+
+    overcast_probability: float = setting(
+        0.0, lo=0.0, hi=1.0, doc="chance of an overcast sky: no lit side, soft faint shadows"
+    )
+    crown_texture: tuple[float, float] = setting(
+        (0.22, 0.22), lo=0.0, hi=0.6, doc="leaf texture amplitude (brightness std / mean)"
+    )
+    ground_cover: tuple[float, float] = setting(
+        (0.0, 0.0), lo=0.0, hi=1.0, doc="share of the ground under green grass or cover crop"
+    )
+    cover_greenness: tuple[float, float] = setting((0.55, 0.55), lo=0.0, hi=1.0)
+    soil_jitter: float = setting(0.0, lo=0.0, hi=0.5, doc="relative change of the soil colour")
+    white_balance: float = setting(0.0, lo=0.0, hi=0.3, doc="std of the per-channel gains")
+    exposure: tuple[float, float] = setting((1.0, 1.0), lo=0.3, hi=2.0, doc="overall gain")
+    bitrate_mbps: tuple[float, float] | None = setting(
+        None, lo=0.5, hi=200.0, doc="H.264 re-encode at a drawn bitrate (needs ffmpeg); None: off"
+    )
+
+    def _check(self) -> None:
+        for name in ("crown_texture", "ground_cover", "cover_greenness", "exposure"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise problem(name, "[min, max] with min <= max", [lo, hi])
+
+
+@dataclass(frozen=True)
+class Look:
+    """One flight's drawn appearance (see :class:`AppearanceConfig`)."""
+
+    overcast: bool
+    crown_texture: float
+    ground_cover: float
+    cover_greenness: float
+    soil_gain_rgb: tuple[float, float, float]
+    wb_gain_bgr: tuple[float, float, float]
+    exposure: float
+    bitrate_mbps: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def draw_look(cfg: AppearanceConfig, rng: Any) -> Look:
+    """Draw one flight's look from ``cfg`` with a numpy Generator."""
+
+    def u(r: tuple[float, float]) -> float:
+        return float(rng.uniform(r[0], r[1])) if r[1] > r[0] else float(r[0])
+
+    soil = tuple(float(g) for g in 1.0 + cfg.soil_jitter * rng.uniform(-1, 1, 3))
+    wb = tuple(float(g) for g in np.clip(rng.normal(1.0, cfg.white_balance, 3), 0.6, 1.4))
+    return Look(
+        overcast=bool(rng.random() < cfg.overcast_probability),
+        crown_texture=u(cfg.crown_texture),
+        ground_cover=u(cfg.ground_cover),
+        cover_greenness=u(cfg.cover_greenness),
+        soil_gain_rgb=soil,  # type: ignore[arg-type]
+        wb_gain_bgr=wb,  # type: ignore[arg-type]
+        exposure=u(cfg.exposure),
+        bitrate_mbps=None if cfg.bitrate_mbps is None else u(cfg.bitrate_mbps),
+    )
 
 
 @dataclass(frozen=True)
@@ -192,6 +265,7 @@ class Scenario(Validated):
     home_alt_amsl_m: float = setting(120.0, lo=-500.0, hi=9000.0)
     orchard: OrchardConfig = field(default_factory=OrchardConfig)
     sun: SunConfig = field(default_factory=SunConfig)
+    appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
     flight: FlightConfig = field(default_factory=FlightConfig)
     gnss: GnssConfig = field(default_factory=GnssConfig)
     telemetry: TelemetrySimConfig = field(default_factory=TelemetrySimConfig)

@@ -36,7 +36,7 @@ from .flight import ReportedStates, TrueStates, fly, plan_passes, report
 from .ground import GroundTexture, render_ground
 from .orchard import Orchard, make_orchard
 from .render import FrameRenderer, TreeProjector
-from .scenario import Scenario, load_scenario, scenario_path
+from .scenario import AppearanceConfig, Scenario, draw_look, load_scenario, scenario_path
 from .tlog import TlogStats, write_tlog
 
 __all__ = ["SimulatedFlight", "simulate", "prepare", "resolve_camera"]
@@ -176,8 +176,10 @@ def simulate(
     t_start = time.perf_counter()
     flight = prepare(scenario, base_dir)
     sc, cam = flight.scenario, flight.camera
-    seeds = np.random.SeedSequence(sc.seed).spawn(8)
+    # the ninth stream draws the look: the first eight, and so every earlier scenario, unchanged
+    seeds = np.random.SeedSequence(sc.seed).spawn(9)
     rngs = [np.random.default_rng(s) for s in seeds]
+    look = draw_look(sc.appearance, rngs[8])
     n_frames = len(flight.frame_t_boot_s)
     C, R = flight.frame_pose(np.arange(n_frames))
     timings["plan_s"] = time.perf_counter() - t_start
@@ -192,6 +194,7 @@ def simulate(
         extent,
         gsd_nominal / sc.video.texture_oversample,
         rngs[2],
+        look if sc.appearance != AppearanceConfig() else None,
     )
     timings["ground_s"] = time.perf_counter() - t
 
@@ -214,10 +217,40 @@ def simulate(
     frames_rows, pose_rows, tree_frames = _render_frames(
         flight, texture, C, R, out, rngs[6], progress, render_video
     )
+    codec = "mp4v"
+    if render_video and look.bitrate_mbps is not None:
+        codec = _reencode_h264(out / "flight.mp4", look.bitrate_mbps, sc.video.fps)
     timings["render_s"] = time.perf_counter() - t
 
     meta = _write_truth(flight, out, frames_rows, pose_rows, tree_frames, tstats, texture, timings)
+    meta["appearance"] = look.as_dict()
+    meta["video"]["codec"] = codec
+    write_text_atomic(out / "scenario.json", json.dumps(meta, indent=2))
     return meta
+
+
+def _reencode_h264(path: Path, bitrate_mbps: float, fps: float) -> str:
+    """Re-encode the video as H.264 at ``bitrate_mbps`` (a drone's own encoder and its
+    blocking), where ffmpeg is installed; the frames keep their count and timing. Returns the
+    codec the file has."""
+    import shutil
+    import subprocess
+
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        return "mp4v"
+    tmp = path.with_name(f".{path.stem}.h264.mp4")
+    rate = f"{bitrate_mbps:.2f}M"
+    cmd = [ffmpeg, "-v", "error", "-y", "-i", str(path), "-c:v", "libx264", "-preset", "veryfast"]
+    cmd += ["-b:v", rate, "-maxrate", rate, "-bufsize", rate, "-r", f"{fps:g}", "-an", str(tmp)]
+    p = subprocess.run(cmd, capture_output=True, text=True)
+    if p.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise VideoError(
+            f"{path}: ffmpeg could not re-encode it as H.264 ({p.stderr.strip()[:200]})"
+        )
+    tmp.replace(path)
+    return "h264"
 
 
 def _render_frames(
