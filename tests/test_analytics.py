@@ -174,6 +174,39 @@ def test_report_renders_in_headless_chromium(results, tmp_path):
 
     img = cv2.imread(str(shot))
     assert img is not None and img.std() > 10  # not a blank page
+    # a grower's first screen: date, place, thresholds; no tracker jargon, no raw dicts
+    body = dom.stdout.split("<body>")[1]
+    assert 'id="flight">Flight of 20' in body and "\u00b0 S" in body
+    assert "crown under 1.5 m" in body and "Tracks confirmed" not in body
+    assert "{" not in body.split("<style>")[-1] and ">None<" not in body
+
+
+@pytest.mark.skipif(_chromium() is None, reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_shows_the_health_problems_on_the_first_screen(results, tmp_path):
+    import cv2
+
+    res, _ = results
+    s = json.loads((res / "summary.json").read_text())
+    s["health"] = {"verdict": "needs_look", "problems": ["only 40% of the frames had a pose"]}
+    (res / "summary.json").write_text(json.dumps(s))
+    build_report(res)
+    shot = tmp_path / "top.png"
+    r = subprocess.run(
+        [
+            _chromium(),
+            *chromium_flags(tmp_path),
+            "--window-size=1000,700",
+            f"--screenshot={shot}",
+            (res / "report.html").as_uri(),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    top = cv2.imread(str(shot))
+    banner = np.all(np.abs(top.astype(int) - (229, 244, 255)) <= 3, axis=2)  # #fff4e5, BGR
+    assert banner.sum() > 5000  # the orange banner is drawn above the fold
 
 
 def test_report_reads_a_spreadsheet_saved_trees_csv(results):

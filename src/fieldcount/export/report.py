@@ -71,6 +71,39 @@ def _metre_axes(ax, an: Analytics) -> None:
     ax.set_ylabel(f"metres north of N {y0:.0f}")
 
 
+def _nice_length(span_m: float) -> float:
+    """A round scale-bar length near a fifth of the map's width (1, 2 or 5 x 10^k m)."""
+    target = max(span_m / 5.0, 1e-3)
+    k = 10 ** np.floor(np.log10(target))
+    return float(min((m * k for m in (1, 2, 5, 10)), key=lambda v: abs(v - target)))
+
+
+def _scale_and_north(ax) -> None:
+    """A scale bar (bottom left) and a north arrow (top right) on a map in metres; the axes are
+    UTM, whose grid north is within a degree or two of true north over a field."""
+    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
+
+    x0, x1 = ax.get_xlim()
+    length = _nice_length(x1 - x0)
+    label = f"{length:g} m" if length < 1000 else f"{length / 1000:g} km"
+    bar = AnchoredSizeBar(
+        ax.transData, length, label, "lower left", pad=0.5, frameon=True, size_vertical=0
+    )
+    bar.patch.set_alpha(0.8)
+    ax.add_artist(bar)
+    ax.annotate(
+        "N",
+        xy=(0.95, 0.96),
+        xytext=(0.95, 0.84),
+        xycoords="axes fraction",
+        ha="center",
+        va="center",
+        fontsize=11,
+        fontweight="bold",
+        arrowprops={"arrowstyle": "-|>", "color": "black", "lw": 1.5},
+    )
+
+
 def _map_figure(an: Analytics, results: Path, to_m: Transformer) -> str:
     import matplotlib.pyplot as plt
 
@@ -104,8 +137,9 @@ def _map_figure(an: Analytics, results: Path, to_m: Transformer) -> str:
             zorder=4,
         )
     _metre_axes(ax, an)
+    _scale_and_north(ax)
     if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="best", fontsize=8)
+        ax.legend(loc="upper left", fontsize=8)
     ax.set_title("Trees by size class over the frame footprints")
     uri = _png(fig)
     plt.close(fig)
@@ -131,10 +165,52 @@ def _density_figure(an: Analytics) -> str:
             f"{z.name}\n{z.rate:g} {z.unit}", (c.x, c.y), ha="center", fontsize=7, color="#3d405b"
         )
     _metre_axes(ax, an)
+    _scale_and_north(ax)
     ax.set_title("Density" + (" and management zones" if an.zones else ""))
     uri = _png(fig)
     plt.close(fig)
     return uri
+
+
+def _text(v: object) -> str:
+    """A value for a grower's table: nothing for None, never a Python repr of a dict."""
+    if v is None:
+        return ""
+    if isinstance(v, dict):
+        return ", ".join(f"{_words(k)} {_text(x)}" for k, x in v.items())
+    if isinstance(v, list | tuple):
+        return ", ".join(_text(x) for x in v)
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    return str(v)
+
+
+def _words(key: object) -> str:
+    """A settings key in words: ``small_max_m`` -> ``small max (m)``."""
+    k = "" if key is None else str(key)
+    for unit in ("_m", "_s", "_ha", "_deg"):
+        if k.endswith(unit):
+            return k[: -len(unit)].replace("_", " ") + f" ({unit[1:]})"
+    return k.replace("_", " ")
+
+
+def _flight_line(summary: dict) -> str:
+    """'Flight of 2026-05-01 at 10:00 UTC, 34.4521° S 150.8803° E, video flight.mp4'."""
+    start = str((summary.get("sync") or {}).get("video_start_utc") or "")
+    home = (summary.get("inputs") or {}).get("home") or []
+    parts = []
+    if len(start) >= 16:
+        parts.append(f"Flight of {start[:10]} at {start[11:16]} UTC")
+    if len(home) >= 2 and home[0] is not None and home[1] is not None:
+        lat, lon = float(home[0]), float(home[1])
+        parts.append(
+            f"{abs(lat):.4f}\u00b0 {'S' if lat < 0 else 'N'} "
+            f"{abs(lon):.4f}\u00b0 {'W' if lon < 0 else 'E'}"
+        )
+    video = (summary.get("inputs") or {}).get("video")
+    if video:
+        parts.append(f"video {video}")
+    return ", ".join(parts)
 
 
 def _table(head: list[str], rows: list[list[Any]]) -> str:
@@ -200,36 +276,74 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
     frames = summary.get("frames", {})
     sync = summary.get("sync", {})
     timings = summary.get("timings", {})
+    health = summary.get("health") or {}
     warnings = list(summary.get("telemetry", {}).get("warnings", [])) + list(
         summary.get("output_notes", []) or []
     )
+    skipped = frames.get("skipped") or {}
+    skipped_text = (
+        ", ".join(f"{_words(k)} {v}" for k, v in skipped.items() if v) or "none"
+        if isinstance(skipped, dict)
+        else _text(skipped)
+    )
+    overlap = summary.get("time_overlap") or {}
     inp_rows = [
-        ["video", inputs.get("video", "")],
-        ["frames", f"{frames.get('processed', '')} processed of {inputs.get('frames', '')}"],
-        ["frames skipped", json.dumps(frames.get("skipped", {}))],
-        ["telemetry", f"{inputs.get('telemetry', '')} ({inputs.get('log_kind', '')})"],
-        ["sync", f"{sync.get('method', '')}: {sync.get('video_start_utc', '')}"],
+        ["video", _text(inputs.get("video"))],
+        ["frames", f"{_text(frames.get('processed'))} processed of {_text(inputs.get('frames'))}"],
+        ["frames skipped", skipped_text],
+        ["telemetry", f"{_text(inputs.get('telemetry'))} ({_text(inputs.get('log_kind'))})"],
+        ["video start", f"{_text(sync.get('video_start_utc'))} ({_words(sync.get('method'))})"],
+    ]
+    if overlap:
+        inp_rows.append(["frames with a pose", f"{overlap.get('share', 0):.0%}"])
+    inp_rows += [
         ["area covered", f"{a['surveyed_area_ha']:.3f} ha"],
-        ["processing", f"{timings.get('fps', 0):.1f} frames/s, {timings.get('total_s', 0):.0f} s"],
-        ["fieldcount", summary.get("fieldcount_version", "")],
+        [
+            "processing",
+            f"{timings.get('fps') or 0:.1f} frames/s, {timings.get('total_s') or 0:.0f} s",
+        ],
+        ["fieldcount", _text(summary.get("fieldcount_version"))],
     ]
     survey = summary.get("settings_report", {}).get("survey", {})
     survey = survey if isinstance(survey, dict) else {}
-    set_rows = [[k, v] for k, v in survey.items()]
+    set_rows = [[_words(k), _text(v)] for k, v in survey.items()]
+    small_max, young_max = survey.get("small_max_m"), survey.get("young_max_m")
+    meaning = {
+        "small": f"crown under {small_max:g} m" if small_max else "",
+        "young": f"crown {small_max:g} to {young_max:g} m" if small_max and young_max else "",
+        "large": f"crown {young_max:g} m or more" if young_max else "",
+    }
+    cls_rows = [[c, meaning.get(c, ""), n] for c, n in cls_rows[:-1]] + [["total", "", total]]
+    look = health.get("problems") or []
     warn_html = "".join(f"<p class='warn'>{html.escape(str(w))}</p>" for w in warnings)
+    health_html = (
+        "<div class='warn' id='health'><b>This result needs a look:</b><ul>"
+        + "".join(f"<li>{html.escape(str(p))}</li>" for p in look)
+        + "</ul></div>"
+        if look
+        else ""
+    )
     dens = a["density"]
+    tracks = counts.get("tracks_confirmed")
+    detail_rows = []
+    if tracks is not None:
+        detail_rows.append(["crowns followed across frames (before passes were merged)", tracks])
+    surv = summary.get("survey") or {}
+    for k, v in surv.items():
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            detail_rows.append([_words(k), v])
     page = f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>fieldcount report</title>
 <meta name="viewport" content="width=device-width, initial-scale=1">
 <style>{CSS}</style></head><body>
 <h1>Tree inventory</h1>
-<p class="muted">{html.escape(str(inputs.get("video", "")))}</p>
+<p class="muted" id="flight">{html.escape(_flight_line(summary))}</p>
+{health_html}
 <p><span class="big" id="tree-count">{total}</span> trees,
 <span id="missing-count">{len(an.missing_xy_m)}</span> missing,
 {a["surveyed_area_ha"]:.2f} ha surveyed, {dens["mean_trees_per_ha"]:.0f} trees/ha.</p>
 {warn_html}
-<h2>Size classes</h2>{_table(["class", "trees"], cls_rows)}
-<p class="muted">Tracks confirmed: {counts.get("tracks_confirmed", "")}.</p>
+<h2>Size classes</h2>{_table(["class", "meaning", "trees"], cls_rows)}
 <h2>Map</h2><img alt="map of the trees" src="{_map_figure(an, results, to_m)}">
 <h2>Planting grid and missing trees</h2>{grid_html}
 <h2>Density</h2><img alt="density map" src="{_density_figure(an)}">
@@ -238,6 +352,7 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
 <h2>Management zones</h2>{zone_html}
 <h2>Inputs</h2>{_table(["", ""], inp_rows)}
 <h2>Settings</h2>{_table(["setting", "value"], set_rows)}
+<h2>Processing details</h2>{_table(["", ""], detail_rows)}
 </body></html>
 """
     write_text_atomic(path, page)
