@@ -1,6 +1,7 @@
 """Live mode on loopback: a simulated flight's telemetry replayed over UDP at its own pace and
 its video played at its frame rate; faults injected into the stream."""
 
+import copy
 import json
 import shutil
 import socket
@@ -236,6 +237,34 @@ def test_autopilot_reboot_is_followed(tiny_flight, post_flight, tmp_path):
     ev = evaluate(tmp_path / "live", out)
     assert ev.trees.f1 >= evaluate(post_flight, out).trees.f1 - 0.1
     assert ev.trees.rmse_m < 0.3
+
+
+def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, post_flight, tmp_path):
+    """Another vehicle's packets under our system id (its own boot clock, another airframe
+    type) are counted as foreign; ours keep their geotags."""
+    out, meta = tiny_flight
+
+    def edit(t, pkt):
+        m = _decode(pkt)
+        if m is None:
+            return [pkt]
+        if m.get_type() == "HEARTBEAT":
+            twin = copy.copy(m)
+            twin.type = 1 if m.type != 1 else 2  # a fixed wing beside our copter
+            return [pkt, _packet(twin, m.get_srcSystem(), m.get_srcComponent())]
+        if not hasattr(m, "time_boot_ms") or m.time_boot_ms < 40000:
+            return [pkt]
+        twin = copy.copy(m)
+        twin.time_boot_ms -= 30000  # booted 30 s after ours
+        return [pkt, _packet(twin, m.get_srcSystem(), m.get_srcComponent())]
+
+    port = free_port()
+    sess = live(tiny_flight, tmp_path, port)
+    s = run_with(sess, Replay(tiny_flight, port, edit))
+    link = s["live"]["link"]
+    assert link["reboots"] == 0 and link["foreign"] > 0
+    ev = evaluate(tmp_path / "live", out)
+    assert ev.trees.f1 >= evaluate(post_flight, out).trees.f1 - 0.1
 
 
 def test_status_page_in_headless_chromium(tiny_flight, tmp_path):

@@ -19,6 +19,7 @@ __all__ = [
     "GeometryError",
     "EvaluationError",
     "ModelError",
+    "ServiceError",
 ]
 
 
@@ -60,3 +61,7 @@ class EvaluationError(FieldcountError, ValueError):
 
 class ModelError(InputFileError):
     """A detector model file is missing, damaged or of another format."""
+
+
+class ServiceError(FieldcountError, OSError):
+    """A service cannot start: a port in use, an address that cannot be bound."""

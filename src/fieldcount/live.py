@@ -170,6 +170,7 @@ class LiveSession:
             self.server = StatusServer(self.status, self.out, opt.status_host, opt.status_port)
             self.server.start()
             self.say(f"status: {self.server.url}")
+
         self.frames.start()
         obs_f = open(self.out / "observations.csv", "a", newline="")  # noqa: SIM115
         frm_f = open(self.out / "frames.csv", "a", newline="")  # noqa: SIM115

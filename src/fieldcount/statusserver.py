@@ -15,6 +15,8 @@ from collections.abc import Callable
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
+from .errors import ServiceError
+
 __all__ = ["StatusServer", "PAGE"]
 
 PAGE = """<!DOCTYPE html>
@@ -91,8 +93,17 @@ poll(); setInterval(poll, 1000); window.addEventListener("resize", draw);
 """
 
 
+# Host headers always served: a page on another site that resolves its own name to 127.0.0.1
+# (DNS rebinding) sends its own name, and is refused
+LOOPBACK_NAMES = ("localhost", "127.0.0.1", "[::1]", "::1")
+
+
 class StatusServer:
-    """Serve ``status()`` (a dict) and ``out_dir/trees.geojson`` on ``host:port`` (0: any)."""
+    """Serve ``status()`` (a dict) and ``out_dir/trees.geojson`` on ``host:port`` (0: any).
+
+    Only GET is served (every other method: 405); a request whose Host header is neither a
+    loopback name nor ``host`` itself (nor one of ``extra_hosts``, for a server bound to every
+    address) gets 403. ``exposed`` is True when it listens beyond loopback."""
 
     def __init__(
         self,
@@ -100,6 +111,7 @@ class StatusServer:
         out_dir: str | Path,
         host: str = "127.0.0.1",
         port: int = 8765,
+        extra_hosts: tuple[str, ...] = (),
     ):
         out = Path(out_dir)
 
@@ -131,14 +143,46 @@ class StatusServer:
                     self._send(404, b"not found\n", "text/plain")
 
             def _refuse(self) -> None:
-                self._send(405, b"read-only\n", "text/plain")
+                self.send_response(405)
+                self.send_header("Allow", "GET")
+                self.send_header("Content-Type", "text/plain")
+                self.send_header("Content-Length", "10")
+                self.end_headers()
+                if self.command != "HEAD":
+                    self.wfile.write(b"read-only\n")
 
-            do_POST = do_PUT = do_DELETE = do_PATCH = _refuse
+            def __getattr__(self, name: str):
+                # every method but GET (HEAD, OPTIONS, POST, any other): 405, not 501
+                if name.startswith("do_"):
+                    return self._refuse
+                raise AttributeError(name)
+
+            def parse_request(self) -> bool:
+                if not super().parse_request():
+                    return False
+                host = (self.headers.get("Host") or "").strip().lower()
+                name = (
+                    host.rsplit(":", 1)[0] if not host.startswith("[") else host.split("]")[0] + "]"
+                )
+                if name not in allowed:  # a DNS-rebinding page names its own host
+                    self._send(403, b"host not allowed\n", "text/plain")
+                    return False
+                return True
 
             def log_message(self, *args) -> None:  # quiet: the service has its own output
                 pass
 
-        self.httpd = ThreadingHTTPServer((host, port), Handler)
+        allowed = set(LOOPBACK_NAMES) | {h.lower() for h in extra_hosts}
+        if host not in ("", "0.0.0.0", "::"):
+            allowed.add(host.lower() if ":" not in host else f"[{host.lower()}]")
+        self.exposed = host not in LOOPBACK_NAMES
+        try:
+            self.httpd = ThreadingHTTPServer((host, port), Handler)
+        except OSError as exc:
+            raise ServiceError(
+                f"--status-port {port}: cannot serve the status page on {host}:{port} "
+                f"({exc.strerror}); give another port, or 0 for any free one"
+            ) from None
         self.httpd.daemon_threads = True
         self.address = self.httpd.server_address[:2]
         self.thread = threading.Thread(

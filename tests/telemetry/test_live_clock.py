@@ -37,3 +37,40 @@ def test_timesync_wins_and_reboot_resets():
     assert c.vehicle_now(UTC0 + 18.0) == pytest.approx(UTC0 + 12.0 + 0.6)
     c.reset_boot()
     assert c.host_minus_vehicle_s is None and c.vehicle_utc(1000) is None
+
+
+def test_boot_tracker_reboot_after_silence_and_twin_vehicles():
+    from fieldcount.telemetry.live import BootTracker
+
+    b = BootTracker()
+    # our vehicle, booted 100 s before t = 1000
+    assert all(
+        b.classify(1000 + k * 0.1, int((100 + k * 0.1) * 1000)) == "current" for k in range(50)
+    )
+    # a second vehicle with our system id, booted 20 s ago, speaking at the same time: other
+    for k in range(20):
+        t = 1005 + k * 0.1
+        assert b.classify(t, int((20 + k * 0.1) * 1000)) == "other"
+        assert b.classify(t + 0.05, int((105 + k * 0.1 + 0.05) * 1000)) == "current"
+    # a real reboot: our clock goes silent, the new one speaks on
+    verdicts = [b.classify(1010 + k * 0.1, int((1 + k * 0.1) * 1000)) for k in range(30)]
+    assert "reboot" in verdicts and verdicts.count("reboot") == 1
+    assert verdicts[-1] == "current"
+
+
+def test_udp_port_in_use_is_said():
+    import socket
+
+    from fieldcount.telemetry.live import udp_port_in_use
+
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    try:
+        msg = udp_port_in_use(f"udpin:127.0.0.1:{port}")
+        assert msg is not None and f"UDP port {port} is in use" in msg
+    finally:
+        s.close()
+    assert udp_port_in_use(f"udpin:127.0.0.1:{port}") is None
+    assert udp_port_in_use("tcp:127.0.0.1:5760") is None

@@ -95,5 +95,13 @@ def live_cmd(
         max_wait_s=max_wait_s,
         duration_s=duration_s,
     )
+    from ..statusserver import LOOPBACK_NAMES
+
+    if not no_status and status_host not in LOOPBACK_NAMES:
+        click.echo(
+            f"fieldcount: warning: --status-host {status_host}: the status page listens beyond "
+            "this computer; anyone on that network can read the flight's status and trees",
+            err=True,
+        )
     s = run_live(opt, None if quiet else lambda m: click.echo(m, err=True))
     click.echo(f"{s.get('counts', {}).get('trees', 0)} trees -> {out_dir}")

@@ -32,7 +32,7 @@ from ..errors import TelemetryError
 from .tlog import scan_tlog_bytes, trajectory_from_scan
 from .trajectory import Trajectory
 
-__all__ = ["LiveClock", "LiveLink", "LinkStats"]
+__all__ = ["BootTracker", "LiveClock", "LiveLink", "LinkStats"]
 
 _GCS, _INVALID_AUTOPILOT = 6, 8
 _ONBOARD_COMPUTER = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
@@ -104,11 +104,76 @@ class LiveClock:
         return None
 
 
+# a packet's boot clock (host time - time_boot_ms) within this of the locked boot's: same boot
+# (wider than the link's latency bursts)
+BOOT_TOLERANCE_S = 3.0
+# a new boot clock is a reboot only once the old one has been silent this long (an autopilot
+# streams attitude at 4 Hz or more; a second vehicle with our system id keeps both speaking)
+REBOOT_SILENCE_S = 1.0
+# packets of an unconfirmed boot clock held back at most this long, then counted as foreign
+HOLD_S = 5.0
+
+
+def udp_port_in_use(url: str) -> str | None:
+    """For a ``udpin:HOST:PORT`` (or ``udp:``) link, a one-line reason when another process
+    holds that port; else None. pymavlink binds with SO_REUSEADDR, so a second listener would
+    share the port and take half the packets: a plain bind first tells."""
+    import socket
+
+    kind, _, rest = url.partition(":")
+    if kind not in ("udpin", "udp"):
+        return None
+    host, _, port = rest.rpartition(":")
+    try:
+        addr = (host or "0.0.0.0", int(port))
+    except ValueError:
+        return None  # pymavlink names the bad address itself
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind(addr)
+    except OSError as exc:
+        return f"{url}: UDP port {addr[1]} is in use by another process ({exc.strerror})"
+    finally:
+        probe.close()
+    return None
+
+
+class BootTracker:
+    """Which boot of the locked vehicle a packet belongs to, from its ``time_boot_ms``.
+
+    ``classify(t_host, time_boot_ms)`` says ``current`` (the locked boot), ``other`` (another
+    clock: a second vehicle with the same system id, or a reboot not yet confirmed) or
+    ``reboot`` (that other clock is now the vehicle's: the locked one has been silent for
+    ``REBOOT_SILENCE_S`` while it spoke). Pure: the caller holds and replays packets."""
+
+    def __init__(self) -> None:
+        self.offset_s: float | None = None  # host time - boot time of the locked boot
+        self.last_current: float | None = None
+        self.candidate_s: float | None = None
+
+    def classify(self, t_host: float, time_boot_ms: int) -> str:
+        obs = t_host - time_boot_ms / 1000.0
+        if self.offset_s is None:
+            self.offset_s, self.last_current = obs, t_host
+            return "current"
+        if abs(obs - self.offset_s) <= BOOT_TOLERANCE_S:
+            self.offset_s += 0.05 * (obs - self.offset_s)
+            self.last_current = t_host
+            return "current"
+        if self.candidate_s is None or abs(obs - self.candidate_s) > BOOT_TOLERANCE_S:
+            self.candidate_s = obs
+        silent = t_host - (self.last_current or t_host)
+        if silent >= REBOOT_SILENCE_S:
+            self.offset_s, self.last_current, self.candidate_s = obs, t_host, None
+            return "reboot"
+        return "other"
+
+
 @dataclass
 class LinkStats:
     packets: int = 0
     bad_data: int = 0
-    foreign: int = 0
+    foreign: int = 0  # other systems, or our system id from another vehicle (identity, clock)
     reboots: int = 0
     sent: int = 0
     last_rx_host: float | None = None
@@ -142,7 +207,9 @@ class LiveLink(threading.Thread):
         self._outbox: collections.deque = collections.deque(maxlen=100)
         self._halt = threading.Event()
         self._ready = threading.Event()
-        self._last_boot_ms: int | None = None
+        self._boot = BootTracker()
+        self._identity: tuple[int, int] | None = None  # the HEARTBEAT's (autopilot, type)
+        self._held: collections.deque[tuple[float, object]] = collections.deque(maxlen=2000)
         self._ts_pending: dict[int, float] = {}
         self._traj: Trajectory | None = None
         self._traj_at = 0.0
@@ -152,6 +219,11 @@ class LiveLink(threading.Thread):
     def run(self) -> None:
         from pymavlink import mavutil
 
+        busy = udp_port_in_use(self.url)
+        if busy:
+            self.error = busy
+            self._ready.set()
+            return
         try:
             conn = mavutil.mavlink_connection(
                 self.url,
@@ -212,8 +284,11 @@ class LiveLink(threading.Thread):
             self.stats.bad_data += 1
             return
         sid = msg.get_srcSystem()
+        vehicle_beat = (
+            mtype == "HEARTBEAT" and msg.autopilot != _INVALID_AUTOPILOT and msg.type != _GCS
+        )
         if self.sysid is None:
-            if mtype == "HEARTBEAT" and msg.autopilot != _INVALID_AUTOPILOT and msg.type != _GCS:
+            if vehicle_beat:
                 self.sysid = sid
                 conn.mav.srcSystem = sid  # speak as a component of the vehicle
             else:
@@ -221,12 +296,39 @@ class LiveLink(threading.Thread):
         if sid != self.sysid:
             self.stats.foreign += 1
             return
+        if vehicle_beat and msg.get_srcComponent() == 1:
+            ident = (int(msg.autopilot), int(msg.type))
+            if self._identity is None:
+                self._identity = ident
+            elif ident != self._identity:
+                self.stats.foreign += 1  # another vehicle with our system id
+                return
         tb = getattr(msg, "time_boot_ms", None)
         if tb is not None:
-            if self._last_boot_ms is not None and tb < self._last_boot_ms - 1000:
+            verdict = self._boot.classify(now, tb)
+            if verdict == "other":
+                self._held.append((now, msg))
+                while self._held and self._held[0][0] < now - HOLD_S:
+                    self._held.popleft()
+                    self.stats.foreign += 1
+                return
+            if verdict == "reboot":
                 self.stats.reboots += 1
                 self.clock.reset_boot()
-            self._last_boot_ms = tb
+                held, self._held = list(self._held), collections.deque(maxlen=2000)
+                for t_h, m in held:  # the new boot's first packets, in order
+                    if (
+                        abs((t_h - m.time_boot_ms / 1000.0) - self._boot.offset_s)
+                        <= BOOT_TOLERANCE_S
+                    ):
+                        self._keep(m, t_h, rec, tb=m.time_boot_ms)
+                    else:
+                        self.stats.foreign += 1
+        self._keep(msg, now, rec, tb=tb)
+
+    def _keep(self, msg, now: float, rec, tb: int | None) -> None:
+        """Record a packet of the vehicle and feed the clock and the home position."""
+        mtype = msg.get_type()
         if mtype == "SYSTEM_TIME":
             self.clock.add_system_time(msg.time_boot_ms, msg.time_unix_usec)
         elif mtype == "TIMESYNC" and msg.tc1 != 0 and msg.ts1 in self._ts_pending:
