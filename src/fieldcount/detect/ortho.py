@@ -100,12 +100,30 @@ def _to_bgr8(bands: np.ndarray, path: Path) -> np.ndarray:
     return np.ascontiguousarray(np.transpose(rgb[::-1], (1, 2, 0)))
 
 
-def _gsd_from_transform(transform, crs, height: int) -> float:
+def _gsd_from_transform(transform, crs, height: int, width: int = 0) -> float:
+    """Metres on the ground per pixel at the image centre. A projected CRS's unit is not a
+    ground metre away from its true scale: Web Mercator (the tiles of every web map) is
+    1 / cos(latitude) too large, 7 % at 21 degrees; the projection's own scale factor there
+    corrects it."""
     a, b, d, e = transform.a, transform.b, transform.d, transform.e
     px = math.sqrt(abs(a * e - b * d))
     if crs is not None and crs.is_geographic:
         lat = transform.f + e * height / 2.0
         return px * 111_320.0 * math.sqrt(abs(math.cos(math.radians(lat))))  # metres per degree
+    if crs is not None and crs.is_projected:
+        try:
+            from pyproj import CRS, Proj, Transformer
+
+            pcrs = CRS.from_user_input(crs.to_wkt())
+            xc, yc = transform * (width / 2.0, height / 2.0)
+            lon, lat = Transformer.from_crs(pcrs, "EPSG:4326", always_xy=True).transform(xc, yc)
+            f = Proj(pcrs).get_factors(lon, lat)
+            unit = pcrs.axis_info[0].unit_conversion_factor if pcrs.axis_info else 1.0
+            scale = math.sqrt(f.areal_scale)
+            if math.isfinite(scale) and scale > 0:
+                return px * unit / scale
+        except Exception:  # an exotic CRS pyproj cannot take apart: its unit as metres
+            return px
     return px
 
 
@@ -202,7 +220,7 @@ def _detect_raster(
                 f"{p}: the GeoTIFF has no CRS or geotransform: give --gsd METRES to detect in "
                 "pixel coordinates"
             )
-        gsd_m = _gsd_from_transform(ds.transform, ds.crs, ds.height)
+        gsd_m = _gsd_from_transform(ds.transform, ds.crs, ds.height, ds.width)
 
     def read(x: int, y: int, w: int, h: int) -> np.ndarray:
         return _to_bgr8(ds.read([1, 2, 3], window=Window(x, y, w, h)), p)

@@ -57,73 +57,116 @@ def _noise(rng: np.random.Generator, shape: tuple[int, int], scale_px: float) ->
     return big / max(float(big.std()), 1e-6)
 
 
+class _NoiseField:
+    """Smooth unit-variance noise over an (h, w) image with features of ``scale_px`` pixels,
+    drawn as a small grid and upsampled one block of rows at a time (bicubic), so a texture of
+    any size never holds a full-size float field (see :func:`_noise` for the whole-image form).
+    """
+
+    def __init__(self, rng: np.random.Generator, shape: tuple[int, int], scale_px: float):
+        h, w = shape
+        self.h, self.w = h, w
+        sh, sw = max(2, int(h / scale_px) + 2), max(2, int(w / scale_px) + 2)
+        self.small = rng.standard_normal((sh, sw), dtype=np.float32)
+        # resize's pixel-centre mapping: output (x + 0.5) * sw / w - 0.5 in the small grid
+        self.fx, self.fy = sw / w, sh / h
+        self.map_x = ((np.arange(w, dtype=np.float32) + 0.5) * self.fx - 0.5).astype(np.float32)
+        # the upsampled field's std, measured on a coarser upsampling (the same bicubic)
+        probe = cv2.resize(
+            self.small, (min(w, 8 * sw), min(h, 8 * sh)), interpolation=cv2.INTER_CUBIC
+        )
+        self.std = max(float(probe.std()), 1e-6)
+
+    def rows(self, i0: int, i1: int) -> np.ndarray:
+        """Rows i0..i1 of the field, (i1 - i0, w) float32."""
+        y = ((np.arange(i0, i1, dtype=np.float32) + 0.5) * self.fy - 0.5).astype(np.float32)
+        mx = np.broadcast_to(self.map_x, (i1 - i0, self.w))
+        my = np.broadcast_to(y[:, None], (i1 - i0, self.w))
+        out = cv2.remap(
+            self.small, mx, my, interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
+        )
+        out /= self.std
+        return out
+
+
 def _fill(img: np.ndarray, poly_px: np.ndarray, colour, aa: bool = True) -> None:
     pts = np.round(poly_px * (1 << _SHIFT)).astype(np.int32).reshape(1, -1, 2)
     cv2.fillPoly(img, pts, colour, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
 
 
-def _cover_crop(
+def _cover_crop_rows(
     img: np.ndarray,
+    i0: int,
     orchard: Orchard,
     ocfg: OrchardConfig,
     x0: float,
     y0: float,
     res_m: float,
     rng: np.random.Generator,
-    block: int = 512,
 ) -> None:
-    """Grass strips midway between rows, ragged at the edges; in place, in row blocks to keep
-    the temporaries small."""
-    h, w = img.shape[:2]
+    """Grass strips midway between rows, ragged at the edges, on the rows ``i0 ..`` of the
+    texture held in the float block ``img`` (in place)."""
+    bh, w = img.shape[:2]
     px_per_m = 1.0 / res_m
     s = ocfg.row_spacing_m
     grass_bgr = np.array([70.0, 142.0, 118.0], np.float32)
     jj = np.arange(w, dtype=np.float32)
-    for i0 in range(0, h, block):
-        i1 = min(h, i0 + block)
-        ii = np.arange(i0, i1, dtype=np.float32)[:, None]
-        x = x0 + jj[None, :] * res_m - orchard.centre[0]
-        y = y0 - ii * res_m - orchard.centre[1]
-        c = x * orchard.across[0] + y * orchard.across[1]
-        rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
-        shape = (i1 - i0, w)
-        edge = np.abs(rel) * s - ocfg.cover_crop_width_m / 2.0
-        edge += 0.15 * _noise(rng, shape, 0.4 * px_per_m)
-        grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
-        grass *= np.clip(0.75 + 0.35 * _noise(rng, shape, 0.3 * px_per_m), 0.0, 1.0)
-        blades = 1.0 + 0.18 * _noise(rng, shape, max(1.5, 0.04 * px_per_m))
-        g = (ocfg.cover_crop_greenness * grass)[..., None]
-        img[i0:i1] = img[i0:i1] * (1.0 - g) + g * grass_bgr * blades[..., None]
+    ii = np.arange(i0, i0 + bh, dtype=np.float32)[:, None]
+    x = x0 + jj[None, :] * res_m - orchard.centre[0]
+    y = y0 - ii * res_m - orchard.centre[1]
+    c = x * orchard.across[0] + y * orchard.across[1]
+    rel = (c / s + (ocfg.rows - 1) / 2.0) % 1.0 - 0.5  # 0 midway between rows
+    shape = (bh, w)
+    edge = np.abs(rel) * s - ocfg.cover_crop_width_m / 2.0
+    edge += 0.15 * _noise(rng, shape, 0.4 * px_per_m)
+    grass = np.clip(0.5 - edge / 0.08, 0.0, 1.0)
+    grass *= np.clip(0.75 + 0.35 * _noise(rng, shape, 0.3 * px_per_m), 0.0, 1.0)
+    blades = 1.0 + 0.18 * _noise(rng, shape, max(1.5, 0.04 * px_per_m))
+    g = (ocfg.cover_crop_greenness * grass)[..., None]
+    img[:] = img * (1.0 - g) + g * grass_bgr * blades[..., None]
 
 
+# rows of ground texture rendered at a time (a few tens of MB of float temporaries)
+GROUND_BLOCK_ROWS = 512
 # the leaf texture amplitude the first renderer used (the default look)
 DEFAULT_CROWN_TEXTURE = 0.22
 # an overcast sky: shadows this much fainter, and soft (skylight from every side)
 OVERCAST_SHADOW = 0.3
 
 
-def _ground_cover(
-    img: np.ndarray, look: Look, res_m: float, rng: np.random.Generator, block: int = 512
-) -> None:
+class _GroundCover:
     """Patchy green cover (grass, weeds, a cover crop) over ``look.ground_cover`` of the
-    ground, everywhere (under the trees too), in place and in row blocks."""
-    h, w = img.shape[:2]
-    px_per_m = 1.0 / res_m
-    patches = _noise(rng, (h, w), 2.5 * px_per_m) + 0.5 * _noise(rng, (h, w), 0.6 * px_per_m)
-    # the metre-scale tone over the whole image at once: drawn per block it shows seams
-    tone_all = 1.0 + 0.12 * _noise(rng, (h, w), 1.0 * px_per_m)
-    cut = float(
-        np.quantile(patches[:: max(1, h // 256), :: max(1, w // 256)], 1 - look.ground_cover)
-    )
-    base = np.array([60.0, 135.0, 105.0], np.float32) * rng.uniform(0.8, 1.15, 3).astype(np.float32)
-    for i0 in range(0, h, block):
-        i1 = min(h, i0 + block)
-        shape = (i1 - i0, w)
-        edge = np.clip((patches[i0:i1] - cut) / 0.15 + 0.5, 0.0, 1.0)
-        tone = tone_all[i0:i1]
-        blades = 1.0 + 0.2 * _noise(rng, shape, max(1.2, 0.03 * px_per_m))
-        g = (look.cover_greenness * edge)[..., None]
-        img[i0:i1] = img[i0:i1] * (1.0 - g) + g * base * (tone * blades)[..., None]
+    ground, everywhere (under the trees too), applied block by block."""
+
+    def __init__(self, look: Look, shape: tuple[int, int], res_m: float, rng: np.random.Generator):
+        px_per_m = 1.0 / res_m
+        self.look = look
+        self.px_per_m = px_per_m
+        self.big = _NoiseField(rng, shape, 2.5 * px_per_m)
+        self.fine = _NoiseField(rng, shape, 0.6 * px_per_m)
+        self.tone = _NoiseField(rng, shape, 1.0 * px_per_m)
+        # the threshold that leaves the asked share green, from a coarse sample of the field
+        h = shape[0]
+        step = max(1, h // 256)
+        sample = np.concatenate(
+            [
+                self.big.rows(i, i + 1)[:, ::step] + 0.5 * self.fine.rows(i, i + 1)[:, ::step]
+                for i in range(0, h, step)
+            ]
+        )
+        self.cut = float(np.quantile(sample, 1 - look.ground_cover))
+        self.base = np.array([60.0, 135.0, 105.0], np.float32) * rng.uniform(0.8, 1.15, 3).astype(
+            np.float32
+        )
+
+    def apply(self, img: np.ndarray, i0: int, rng: np.random.Generator) -> None:
+        i1 = i0 + img.shape[0]
+        patches = self.big.rows(i0, i1) + 0.5 * self.fine.rows(i0, i1)
+        edge = np.clip((patches - self.cut) / 0.15 + 0.5, 0.0, 1.0)
+        blades = 1.0 + 0.2 * _noise(rng, patches.shape, max(1.2, 0.03 * self.px_per_m))
+        tone = 1.0 + 0.12 * self.tone.rows(i0, i1)
+        g = (self.look.cover_greenness * edge)[..., None]
+        img[:] = img * (1.0 - g) + g * self.base * (tone * blades)[..., None]
 
 
 def render_ground(
@@ -149,29 +192,22 @@ def render_ground(
     tex = GroundTexture((), xmin, ymax, res_m)
     px_per_m = 1.0 / res_m
 
+    overcast = look is not None and look.overcast
     # soil: tone variation at several scales, and grain
     soil = np.asarray(ocfg.soil_rgb[::-1], np.float32)  # RGB setting, BGR image
     if look is not None:
         soil = np.clip(soil * np.asarray(look.soil_gain_rgb[::-1], np.float32), 0, 255)
-    shade = (
-        1.0
-        + 0.05 * _noise(rng, (h, w), 8.0 * px_per_m)
-        + 0.04 * _noise(rng, (h, w), 1.5 * px_per_m)
+    tones = [
+        (0.05, _NoiseField(rng, (h, w), 8.0 * px_per_m)),
+        (0.04, _NoiseField(rng, (h, w), 1.5 * px_per_m)),
+        (0.06, _NoiseField(rng, (h, w), max(2.0, 0.25 * px_per_m))),  # clods
+    ]
+    redness = _NoiseField(rng, (h, w), 10.0 * px_per_m)
+    cover = (
+        _GroundCover(look, (h, w), res_m, rng)
+        if look is not None and look.ground_cover > 0
+        else None
     )
-    shade += 0.06 * _noise(rng, (h, w), max(2.0, 0.25 * px_per_m))  # clods
-    shade += 0.07 * _noise(rng, (h, w), max(1.5, 0.06 * px_per_m))  # grain
-    img = shade[..., None] * soil
-    redness = 0.04 * _noise(rng, (h, w), 10.0 * px_per_m)
-    img[..., 2] *= 1.0 + redness
-    img[..., 0] *= 1.0 - redness
-    img += rng.normal(0.0, 4.0, (h, w, 1)).astype(np.float32)
-
-    if ocfg.cover_crop:
-        _cover_crop(img, orchard, ocfg, xmin, ymax, res_m, rng)
-    del shade, redness
-    if look is not None and look.ground_cover > 0:
-        _ground_cover(img, look, res_m, rng)
-    overcast = look is not None and look.overcast
 
     # shadows of the canopies (and trunks), away from the sun, soft-edged
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
@@ -192,10 +228,28 @@ def render_ground(
     blur_m = 0.5 if overcast else 0.04  # skylight from every side: a soft, faint shadow
     mask = cv2.GaussianBlur(mask, (0, 0), max(0.5, blur_m * px_per_m))
     strength = sun.shadow_strength * (OVERCAST_SHADOW if overcast else 1.0)
-    img *= 1.0 - strength * (mask.astype(np.float32) / 255.0)[..., None]
+
+    # the ground in blocks of rows: no full-size float image (a large field stays in memory)
+    out = np.empty((h, w, 3), np.uint8)
+    grain_scale = max(1.5, 0.06 * px_per_m)
+    for i0 in range(0, h, GROUND_BLOCK_ROWS):
+        i1 = min(h, i0 + GROUND_BLOCK_ROWS)
+        shade = np.ones((i1 - i0, w), np.float32)
+        for amp, field_ in tones:
+            shade += amp * field_.rows(i0, i1)
+        shade += 0.07 * _noise(rng, (i1 - i0, w), grain_scale)  # grain: fine, per block
+        img = shade[..., None] * soil
+        red = 0.04 * redness.rows(i0, i1)
+        img[..., 2] *= 1.0 + red
+        img[..., 0] *= 1.0 - red
+        img += rng.normal(0.0, 4.0, (i1 - i0, w, 1)).astype(np.float32)
+        if ocfg.cover_crop:
+            _cover_crop_rows(img, i0, orchard, ocfg, xmin, ymax, res_m, rng)
+        if cover is not None:
+            cover.apply(img, i0, rng)
+        img *= 1.0 - strength * (mask[i0:i1].astype(np.float32) / 255.0)[..., None]
+        out[i0:i1] = np.clip(img, 0, 255).astype(np.uint8)
     del mask
-    out = np.clip(img, 0, 255).astype(np.uint8)
-    del img
 
     # weeds: small irregular green patches, half of them in clumps
     area_ha = (xmax - xmin) * (ymax - ymin) / 1e4

@@ -1,0 +1,81 @@
+"""The learned backend: the shipped ONNX model through OpenCV's DNN, on a real crop of the
+tonga development half, seamless tiles, and one-line errors for a missing or damaged model."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from fieldcount.cli import cli
+from fieldcount.config import DetectionConfig
+from fieldcount.detect import detect_canopies, learned
+from fieldcount.errors import ModelError
+from fieldcount.evaluate import match_points
+
+DATA = Path(__file__).resolve().parents[1] / "data"
+TONGA_GSD_M = 0.2786  # ground metres per pixel of the crop (Web Mercator 0.30 x cos 21.1 deg)
+LEARNED = DetectionConfig(backend="learned", min_diameter_m=0.7, max_diameter_m=14.0)
+
+
+def _crop():
+    img = cv2.imread(str(DATA / "tonga_dev_crop.png"))
+    pts = np.loadtxt(DATA / "tonga_dev_crop_points.csv", delimiter=",", skiprows=1)
+    return img, pts
+
+
+def test_shipped_model_finds_the_palms_of_a_real_crop():
+    img, pts = _crop()
+    det = detect_canopies(img, TONGA_GSD_M, LEARNED)
+    ip, it = match_points(det.uv, pts, 2.5 / TONGA_GSD_M)
+    recall = len(it) / len(pts)
+    assert recall >= 0.8, recall
+    # full-resolution pixels and metres: palms of 4-12 m, centres inside the image
+    d = det.diameter_m[ip]
+    assert np.median(d) > 3.0 and d.max() < 14.0
+    assert (det.uv >= 0).all() and (det.uv[:, 0] < img.shape[1]).all()
+
+
+def test_tiles_are_seamless(monkeypatch):
+    img, _ = _crop()
+    big = cv2.resize(img, None, fx=2, fy=2, interpolation=cv2.INTER_LINEAR)
+    whole = detect_canopies(big, TONGA_GSD_M / 2, LEARNED)
+    monkeypatch.setattr(learned, "TILE_PX", 256)
+    tiled = detect_canopies(big, TONGA_GSD_M / 2, LEARNED)
+    ip, it = match_points(tiled.uv, whole.uv, 3.0)
+    assert len(ip) >= 0.95 * len(whole) and abs(len(tiled) - len(whole)) <= 0.05 * len(whole) + 1
+
+
+def test_missing_or_damaged_model_is_one_line(tmp_path):
+    img, _ = _crop()
+    with pytest.raises(ModelError) as e:
+        detect_canopies(
+            img, TONGA_GSD_M, DetectionConfig(backend="learned", weights=str(tmp_path / "no.onnx"))
+        )
+    assert "no.onnx: no such model file" in str(e.value)
+    bad = tmp_path / "bad.onnx"
+    bad.write_bytes(np.random.default_rng(0).integers(0, 256, 4000, np.uint8).tobytes())
+    with pytest.raises(ModelError) as e:
+        detect_canopies(img, TONGA_GSD_M, DetectionConfig(backend="learned", weights=str(bad)))
+    assert "bad.onnx: not a readable ONNX model" in str(e.value)
+    preset = tmp_path / "p.toml"
+    preset.write_text(f'[detection]\nweights = "{bad}"\n')
+    r = CliRunner().invoke(
+        cli,
+        [
+            "detect",
+            str(DATA / "tonga_dev_crop.png"),
+            "--gsd",
+            "0.28",
+            "--out",
+            str(tmp_path / "o"),
+            "--detector",
+            "learned",
+            "--preset",
+            str(preset),
+        ],
+    )
+    assert r.exit_code == 1 and r.output.count("\n") == 1 and "bad.onnx" in r.output
