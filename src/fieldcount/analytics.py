@@ -235,6 +235,23 @@ def _rounded(geom: shapely.Geometry) -> dict:
     return shapely.geometry.mapping(shapely.set_precision(geom, 1e-9))
 
 
+def _number(v: object) -> int | float | str | None:
+    """A CSV cell as the number it holds (int, float), None when empty, else the text."""
+    if v is None or v == "":
+        return None
+    if isinstance(v, int | float | np.integer | np.floating):
+        return v.item() if isinstance(v, np.generic) else v
+    text = str(v)
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            f = float(text)
+            return f if np.isfinite(f) else None
+        except ValueError:
+            return text
+
+
 def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None:
     n = len(trees["lat"])
     lat_row, lat_pos = an.lattice.row, an.lattice.position
@@ -270,6 +287,7 @@ def _write_trees(out: Path, trees: dict[str, np.ndarray], an: Analytics) -> None
                 "observations": int(trees["observations"][i]),
                 "row": r if r != "" else None,
                 "position": p if p != "" else None,
+                **{k: _number(trees[k][i]) for k in extra},  # tracks, ce90_m, flights...
             }
         )
     write_csv_atomic(out / "trees.csv", header, rows)

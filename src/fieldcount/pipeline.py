@@ -67,8 +67,32 @@ def _feature_collection(features: list[dict]) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
+def systematic_sigma_m(prep: PreparedFlight, tv: TrackedVideo, st: Settings) -> float:
+    """The per-axis geotag error no pass averages out, at nadir from the flight's median
+    height: the GNSS accuracy the log reports and the attitude and height errors of the
+    settings' error budget (geo/uncertainty.py)."""
+    from .geo.uncertainty import ErrorBudget, ground_sigma_m
+
+    if not tv.frame_poses:
+        return float("nan")
+    heights = np.array([C[2] - gz for _, _, C, _, gz in tv.frame_poses])
+    H = float(np.median(heights))
+    h_acc = prep.trajectory.h_acc_m
+    h = float(np.nanmedian(h_acc)) if len(h_acc) and np.isfinite(h_acc).any() else None
+    budget = ErrorBudget.from_config(st.geolocation)
+    return float(
+        ground_sigma_m(
+            np.array([[0.0, 0.0, 0.0]]), np.array([0.0, 0.0, H]), prep.camera, budget, h_acc_m=h
+        )[0]
+    )
+
+
 def write_trees(inv: Inventory, out: Path) -> None:
     """trees.csv and trees.geojson of an inventory (rewritten atomically)."""
+
+    def ce90(i: int) -> float | str:
+        c = None if inv.ce90_m is None else inv.ce90_m[i]
+        return round(float(c), 3) if c is not None and np.isfinite(c) else ""
 
     def diameter(i: int) -> float | None:
         d = inv.diameter_m[i]
@@ -83,12 +107,13 @@ def write_trees(inv: Inventory, out: Path) -> None:
             inv.size_class[i],
             int(inv.observations[i]),
             int(inv.tracks_per_tree[i]),
+            ce90(i),
         ]
         for i in range(inv.count)
     ]
     write_csv_atomic(
         out / "trees.csv",
-        ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks"],
+        ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks", "ce90_m"],
         rows,
     )
     props = [
@@ -97,6 +122,7 @@ def write_trees(inv: Inventory, out: Path) -> None:
             "diameter_m": diameter(i),
             "size_class": inv.size_class[i],
             "observations": int(inv.observations[i]),
+            "ce90_m": ce90(i) if ce90(i) != "" else None,
         }
         for i in range(inv.count)
     ]
@@ -537,7 +563,7 @@ def finish_flight(
     timings = dict(prep.timings)
     timings["frames_s"] = frames_s
     t = time.perf_counter()
-    inv = build_inventory(tv, st.survey)
+    inv = build_inventory(tv, st.survey, systematic_sigma_m=systematic_sigma_m(prep, tv, st))
     timings["survey_s"] = time.perf_counter() - t
     t = time.perf_counter()
     write_trees(inv, out)

@@ -5,10 +5,12 @@ with its AMSL heights as a property, one area figure, file names instead of path
 from __future__ import annotations
 
 import json
+import re
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
 
+import numpy as np
 import pytest
 
 pyogrio = pytest.importorskip("pyogrio")
@@ -24,6 +26,7 @@ def test_geopackage_fields_are_typed(demo_results):
     types = dict(zip(trees["fields"], trees["dtypes"], strict=True))
     assert types["id"] == "int64" and types["observations"] == "int64"
     assert types["row"] == "int64" and types["diameter_m"] == "float64"
+    assert types["ce90_m"] == "float64" and types["tracks"] == "int64"
     fp = pyogrio.read_info(res, layer="footprints")
     assert dict(zip(fp["fields"], fp["dtypes"], strict=True))["time_utc"].startswith("datetime64")
 
@@ -46,7 +49,9 @@ def test_ogrinfo_reads_the_types(demo_results):
         ["ogrinfo", "-so", str(res / "results.kml"), "trees"], capture_output=True, text=True
     )
     assert kml.returncode == 0, kml.stderr
-    assert "tree_id: Integer" in kml.stdout and "observations: Integer" in kml.stdout
+    # GDAL's LIBKML driver may show the schema's tree_id as its feature id field
+    assert re.search(r"\b(tree_)?id: Integer", kml.stdout) and "observations: Integer" in kml.stdout
+    assert "ce90_m: Real" in kml.stdout and "timestamp: DateTime" in kml.stdout
 
 
 def test_kml_placemarks_named_and_styled(demo_results):
@@ -72,3 +77,19 @@ def test_flight_path_heights_and_summary(demo_results):
     s = json.loads((res / "summary.json").read_text())
     assert s["area_covered_ha"] == s["analytics"]["surveyed_area_ha"]
     assert "/" not in s["inputs"]["video"] and "/" not in s["inputs"]["telemetry"]
+
+
+def test_every_tree_has_a_position_uncertainty(demo_results):
+    import csv
+
+    res, flight, _ = demo_results
+    rows = list(csv.DictReader((res / "trees.csv").open()))
+    ce90 = [float(r["ce90_m"]) for r in rows]
+    assert rows and all(0.0 < c < 2.0 for c in ce90)
+    feats = json.loads((res / "trees.geojson").read_text())["features"]
+    assert all(f["properties"]["ce90_m"] > 0 for f in feats)
+    # honest: the true errors of the demo flight mostly fall inside the stated CE90
+    from fieldcount.evaluate import evaluate
+
+    ev = evaluate(res, flight)
+    assert ev.trees.ce90_m <= 1.5 * float(np.median(ce90))

@@ -61,6 +61,7 @@ class Inventory:
     flat_rejected: int = 0
     lattice_joined: int = 0  # pairs joined at one planting-grid place (see _lattice_pass)
     fragments_dropped: int = 0
+    ce90_m: np.ndarray | None = None  # (T,) horizontal 90 % error radius, metres
 
     @property
     def count(self) -> int:
@@ -307,9 +308,40 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
     return new, joined, fragments
 
 
+# CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
+CE90_PER_SIGMA = 2.1460
+# consecutive frames' geotags share their attitude and GNSS errors: observations of one track
+# count as about one independent sample per this many frames
+FRAMES_PER_INDEPENDENT_SAMPLE = 10
+
+
+def position_ce90_m(
+    track_xy: np.ndarray, spread_m: np.ndarray, observations: np.ndarray, systematic_sigma_m: float
+) -> float:
+    """CE90 (m) of a tree's position from its tracks: the random part from how far the tracks
+    (passes) disagree, or within one track from its observations' spread over the independent
+    samples it holds; the systematic part (GNSS, attitude bias: the same for every pass) from
+    the error budget. Added in quadrature, per axis."""
+    n_tr = len(track_xy)
+    if n_tr >= 2:
+        c = track_xy.mean(axis=0)
+        per_axis = float(np.sqrt(((track_xy - c) ** 2).sum(axis=1).sum() / (2 * (n_tr - 1))))
+        rand = per_axis / np.sqrt(n_tr)
+    else:
+        n_ind = max(1.0, float(observations.sum()) / FRAMES_PER_INDEPENDENT_SAMPLE)
+        rand = float(np.median(spread_m)) / np.sqrt(n_ind)
+    return float(CE90_PER_SIGMA * np.hypot(rand, systematic_sigma_m))
+
+
 def build_inventory(
-    tv: TrackedVideo, cfg: SurveyConfig, min_observations: int | None = None
+    tv: TrackedVideo,
+    cfg: SurveyConfig,
+    min_observations: int | None = None,
+    systematic_sigma_m: float = 0.0,
 ) -> Inventory:
+    """The deduplicated trees of a tracked flight; ``systematic_sigma_m`` (per axis, m) is the
+    part of every geotag's error that no number of passes averages out (see
+    :func:`position_ce90_m`)."""
     everything = tracks_to_points(tv)
     flat = flat_patches(everything)
     tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
@@ -321,7 +353,7 @@ def build_inventory(
         tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
     radius = _auto_radius(tt.xy_enu, cfg)
     groups = np.unique(labels)
-    xy, diam, nobs, ntr = [], [], [], []
+    xy, diam, nobs, ntr, ce90 = [], [], [], [], []
     tree_of_track: dict[int, int] = {}
     min_obs = cfg.min_observations if min_observations is None else min_observations
     tree_id = 0
@@ -337,6 +369,9 @@ def build_inventory(
         diam.append(float(np.median(d)) if len(d) else float("nan"))
         nobs.append(int(tt.observations[m].sum()))
         ntr.append(int(m.sum()))
+        ce90.append(
+            position_ce90_m(tt.xy_enu[m], tt.spread_m[m], tt.observations[m], systematic_sigma_m)
+        )
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
@@ -355,4 +390,5 @@ def build_inventory(
         int(flat.sum()),
         lattice_merged,
         len(fragments),
+        np.array(ce90, float),
     )
