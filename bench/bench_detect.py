@@ -2,12 +2,14 @@
 time per frame (one core), median.
 
     python bench/bench_detect.py SIM_DIR [SIM_DIR ...] [--every N] [--config PRESET]
+        [--detector classical|learned]
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import time
 from pathlib import Path
 
@@ -97,9 +99,12 @@ def main() -> None:
     ap.add_argument("folders", nargs="+", type=Path)
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--config", default=None)
+    ap.add_argument("--detector", default=None, choices=["classical", "learned"])
     a = ap.parse_args()
-    cv2.setNumThreads(1)  # the detector's own time on one core
+    cv2.setNumThreads(1)  # the detector's own time on one core (OpenCV's DNN included)
     cfg = load_settings(a.config).detection
+    if a.detector is not None:
+        cfg = dataclasses.replace(cfg, backend=a.detector)
     print(
         f"{'flight':<10} {'size':>9} {'frames':>6} {'TP':>6} {'FP':>5} {'FN':>5} {'prec':>6} "
         f"{'recall':>6} {'diam MAE':>8} {'bias':>6} {'sharp':>6} {'ms/frame':>8}"

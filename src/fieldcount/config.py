@@ -378,7 +378,7 @@ class DetectionConfig(Validated):
         "", doc="learned backend: an ONNX file; empty = the model shipped with fieldcount"
     )
     learned_threshold: float = setting(
-        0.3, lo=0.01, hi=0.99, doc="learned backend: lowest centre-heatmap peak that is a crown"
+        0.25, lo=0.01, hi=0.99, doc="learned backend: lowest centre-heatmap peak that is a crown"
     )
     index: Literal["exg", "exgr", "cive", "vari"] = "exg"
     threshold: Literal["otsu", "fixed"] = "otsu"
