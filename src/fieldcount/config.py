@@ -373,7 +373,7 @@ class CameraConfig(Validated):
 class DetectionConfig(Validated):
     """Canopy detection: the backend, and the settings of each (see docs/detection.md)."""
 
-    backend: Literal["classical", "learned"] = "classical"
+    backend: Literal["classical", "learned"] = "learned"
     weights: str = setting(
         "", doc="learned backend: an ONNX file; empty = the model shipped with fieldcount"
     )

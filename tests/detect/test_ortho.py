@@ -53,8 +53,10 @@ def test_geotiff_gives_wgs84_trees_and_tiles_add_no_doubles(tmp_path):
     tiled = detect_image(p, tile_px=300)  # seams through many crowns
     assert whole.georeferenced and whole.count == len(crowns)
     assert tiled.count == len(crowns)
-    assert whole.gsd_m == pytest.approx(0.05)
-    np.testing.assert_allclose(np.sort(tiled.uv[:, 0]), np.sort(whole.uv[:, 0]), atol=1.0)
+    # a UTM metre on the central meridian is 0.9996 ground metres (the zone's scale factor)
+    assert whole.gsd_m == pytest.approx(0.05 / 0.9996, rel=1e-4)
+    # within 2 px (10 cm): the network's centres move a little with a tile's context
+    np.testing.assert_allclose(np.sort(tiled.uv[:, 0]), np.sort(whole.uv[:, 0]), atol=2.0)
     assert np.all((whole.lat > 45.0) & (whole.lat < 45.2)) and np.all(
         np.abs(whole.lon - 15.0) < 0.01
     )
@@ -119,3 +121,16 @@ def test_real_oil_palm_tiles():
         TP, FP, FN = TP + tp, FP + fp, FN + fn
     p, r = TP / (TP + FP), TP / (TP + FN)
     assert 2 * p * r / (p + r) >= 0.8
+
+
+def test_web_mercator_pixels_are_measured_on_the_ground(tmp_path):
+    """EPSG:3857 (web map tiles) pixels are 1/cos(lat) larger than the ground they cover."""
+    img, _ = orchard_image(2, 3)
+    p = tmp_path / "merc.tif"
+    from pyproj import Transformer
+
+    x, y = Transformer.from_crs("EPSG:4326", "EPSG:3857", always_xy=True).transform(15.0, 45.0)
+    write_geotiff(p, img, epsg=3857, origin=(x, y), gsd=0.05)
+    res = detect_image(p)
+    lat = 45.0 - img.shape[0] / 2 * 0.05 / 111_320 * np.cos(np.radians(45.0))
+    assert res.gsd_m == pytest.approx(0.05 * np.cos(np.radians(lat)), rel=2e-3)

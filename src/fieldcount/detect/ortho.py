@@ -284,7 +284,30 @@ def _tiled(
     if not keep_rows:
         return np.zeros((0, 2)), Detections.empty()
     d = keep_rows[0] if len(keep_rows) == 1 else _concat(keep_rows)
-    return np.concatenate(uv_all), d
+    uv = np.concatenate(uv_all)
+    keep = _one_per_crown(uv, d.radius_px, d.score)
+    return uv[keep], d.where(keep)
+
+
+# two detections of neighbouring tiles closer than this share of the larger radius are one
+# crown found on both sides of the core boundary (their centres differ by a fraction of a pixel)
+SEAM_DUPLICATE = 0.25
+
+
+def _one_per_crown(uv: np.ndarray, radius_px: np.ndarray, score: np.ndarray) -> np.ndarray:
+    """Mask (N,) keeping the better-scored of any two detections within ``SEAM_DUPLICATE`` of
+    the larger radius of each other."""
+    from scipy.spatial import cKDTree
+
+    keep = np.ones(len(uv), bool)
+    if len(uv) < 2:
+        return keep
+    r_max = float(np.max(radius_px)) if len(radius_px) else 0.0
+    for a, b in cKDTree(uv).query_pairs(SEAM_DUPLICATE * max(r_max, 1.0)):
+        if np.hypot(*(uv[a] - uv[b])) > SEAM_DUPLICATE * max(radius_px[a], radius_px[b]):
+            continue
+        keep[b if score[a] >= score[b] else a] = False
+    return keep
 
 
 def _touches_image_edge(
