@@ -79,3 +79,18 @@ def test_missing_or_damaged_model_is_one_line(tmp_path):
         ],
     )
     assert r.exit_code == 1 and r.output.count("\n") == 1 and "bad.onnx" in r.output
+
+
+def test_threads_each_get_their_own_network():
+    """A Dask worker runs segments on several threads: one OpenCV Net shared between them
+    fails on concurrent inputs of different sizes."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    img, _ = _crop()
+    sizes = [img, cv2.resize(img, (300, 250)), cv2.resize(img, (520, 410))]
+    ref = [len(detect_canopies(im, TONGA_GSD_M, LEARNED)) for im in sizes]
+    with ThreadPoolExecutor(4) as pool:
+        got = list(
+            pool.map(lambda i: len(detect_canopies(sizes[i % 3], TONGA_GSD_M, LEARNED)), range(24))
+        )
+    assert got == [ref[i % 3] for i in range(24)]

@@ -16,8 +16,8 @@ and its card are in ``detect/models/``.
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Callable
-from functools import lru_cache
 from pathlib import Path
 
 import cv2
@@ -52,8 +52,24 @@ def default_weights() -> Path:
     return Path(__file__).resolve().parent / "models" / "crowns.onnx"
 
 
-@lru_cache(maxsize=4)
+# one network per thread: an OpenCV Net keeps its layer buffers between calls and is not safe
+# to run from two threads at once (a Dask worker's threads, the live and batch frame loops)
+_PER_THREAD = threading.local()
+
+
 def _load(path: str, mtime_ns: int) -> cv2.dnn.Net:
+    nets = getattr(_PER_THREAD, "nets", None)
+    if nets is None:
+        nets = _PER_THREAD.nets = {}
+    key = (path, mtime_ns)
+    if key not in nets:
+        if len(nets) >= 4:
+            nets.clear()
+        nets[key] = _read(path)
+    return nets[key]
+
+
+def _read(path: str) -> cv2.dnn.Net:
     try:
         net = cv2.dnn.readNetFromONNX(path)
     except cv2.error:
@@ -83,7 +99,18 @@ def run_heatmap(net: cv2.dnn.Net, img: np.ndarray) -> tuple[np.ndarray, np.ndarr
         img = cv2.copyMakeBorder(img, 0, Hp - H, 0, Wp - W, cv2.BORDER_REFLECT_101)
     blob = cv2.dnn.blobFromImage(img, 1.0 / 255.0, swapRB=True)
     net.setInput(blob)
-    out = net.forward()[0]  # (2, Hp/s, Wp/s)
+    try:
+        out = net.forward()[0]  # (2, Hp/s, Wp/s)
+    except cv2.error:
+        raise ModelError(
+            f"the detection model cannot run on a {Wp}x{Hp} input: not a fieldcount crown "
+            "model (detection.weights)"
+        ) from None
+    if out.ndim != 3 or out.shape[0] != 2:
+        raise ModelError(
+            f"the detection model gives {out.shape[0]} output maps, expected 2 (a heatmap and a "
+            "diameter): not a fieldcount crown model (detection.weights)"
+        )
     h, w = -(-H // OUTPUT_STRIDE), -(-W // OUTPUT_STRIDE)
     heat = 1.0 / (1.0 + np.exp(-out[0, :h, :w]))
     return heat.astype(np.float32), out[1, :h, :w].astype(np.float32)
