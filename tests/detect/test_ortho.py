@@ -55,8 +55,10 @@ def test_geotiff_gives_wgs84_trees_and_tiles_add_no_doubles(tmp_path):
     assert tiled.count == len(crowns)
     # a UTM metre on the central meridian is 0.9996 ground metres (the zone's scale factor)
     assert whole.gsd_m == pytest.approx(0.05 / 0.9996, rel=1e-4)
-    # within 2 px (10 cm): the network's centres move a little with a tile's context
-    np.testing.assert_allclose(np.sort(tiled.uv[:, 0]), np.sort(whole.uv[:, 0]), atol=2.0)
+    # within a heatmap cell of the learned backend (0.3 m = 6 px here, plus resampling): a
+    # tile's cells fall
+    # on another grid than the whole image's
+    np.testing.assert_allclose(np.sort(tiled.uv[:, 0]), np.sort(whole.uv[:, 0]), atol=7.5)
     assert np.all((whole.lat > 45.0) & (whole.lat < 45.2)) and np.all(
         np.abs(whole.lon - 15.0) < 0.01
     )

@@ -42,4 +42,5 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     trees = np.array([[float(t["east_m"]), float(t["north_m"])] for t in truth])
     full = np.array([r["partial"] == "0" for r in rows])
     d = np.min(np.linalg.norm(obs[full, None, :2] - trees[None], axis=2), axis=1)
-    assert np.median(d) < 0.1 and np.percentile(d, 95) < 0.3
+    # the learned backend places centres on its 0.3 m heatmap cells: median within half a cell
+    assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.3

@@ -122,21 +122,9 @@ def _peaks(heat: np.ndarray, logd: np.ndarray, thr: float) -> tuple[np.ndarray, 
     ys, xs = np.nonzero((heat >= mx) & (heat >= thr))
     score = heat[ys, xs]
     diam = np.exp(np.clip(logd[ys, xs], 0.0, 7.0))
-    # sub-cell centre: the vertex of a parabola through the peak and its two neighbours, per
-    # axis (a cell is 0.3 m: 12 px of a 2.5 cm frame)
-    pad = np.pad(heat, 1, mode="edge")
-    yy, xx = ys + 1, xs + 1
-    c = pad[yy, xx]
-    dx = _vertex(pad[yy, xx - 1], c, pad[yy, xx + 1])
-    dy = _vertex(pad[yy - 1, xx], c, pad[yy + 1, xx])
-    return xs + dx, ys + dy, score, diam
-
-
-def _vertex(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
-    """Offset in (-0.5, 0.5) of the maximum of the parabola through (-1, a), (0, b), (1, c)."""
-    den = a - 2.0 * b + c
-    off = np.where(den < -1e-9, 0.5 * (a - c) / np.where(den < -1e-9, den, -1.0), 0.0)
-    return np.clip(off, -0.5, 0.5).astype(float)
+    # no sub-cell refinement: a parabola through the peak's neighbours was tried and lowered
+    # the development parts' F1 (oil palm 0.906 -> 0.891), for 3 mm less RMSE on calm
+    return xs.astype(float), ys.astype(float), score, diam
 
 
 def _suppress(xy: np.ndarray, score: np.ndarray, r: np.ndarray) -> np.ndarray:
