@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+from builders import process_args
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
@@ -13,21 +14,13 @@ from fieldcount.pipeline import assess_health, process_flight
 
 
 def _args(out, meta, res, *extra):
-    return [
-        "process",
-        "--video",
-        str(out / "flight.mp4"),
-        "--telemetry",
-        str(out / "flight.tlog"),
-        "--camera",
-        str(out / "camera.toml"),
-        "--video-start",
-        meta["video"]["start_utc"],
-        "--out",
-        str(res),
-        "--quiet",
-        *extra,
-    ]
+    return process_args(out, meta, res, "--quiet", *extra)
+
+
+def _sync_args(out, start: str) -> list[str]:
+    """`fieldcount sync` on a simulated flight with the given video start."""
+    args = process_args(out, {"video": {"start_utc": start}}, "unused")
+    return ["sync", *args[1 : args.index("--out")]]
 
 
 def test_existing_out_refused_then_replaced_whole(tiny_flight, tmp_path):
@@ -98,40 +91,16 @@ def test_strict_exit_status_on_an_empty_result(tiny_flight, tmp_path):
 
 def test_sync_reports_the_overlap_and_refuses_none(tiny_flight):
     out, meta = tiny_flight
-    base = [
-        "sync",
-        "--video",
-        str(out / "flight.mp4"),
-        "--telemetry",
-        str(out / "flight.tlog"),
-        "--camera",
-        str(out / "camera.toml"),
-        "--video-start",
-    ]
-    r = CliRunner().invoke(cli, [*base, meta["video"]["start_utc"]])
+    r = CliRunner().invoke(cli, _sync_args(out, meta["video"]["start_utc"]))
     n = meta["video"]["frames"]
     assert r.exit_code == 0 and f"overlap: {n} of {n} frames have a pose (100%)" in r.output
     from fieldcount.timeutil import format_utc
 
-    r = CliRunner().invoke(cli, [*base, format_utc(meta["video"]["start_unix_s"] - 3600)])
+    r = CliRunner().invoke(cli, _sync_args(out, format_utc(meta["video"]["start_unix_s"] - 3600)))
     assert r.exit_code == 1 and "no overlap at all" in r.output
 
 
 def test_video_start_without_time_zone_is_said(tiny_flight):
     out, meta = tiny_flight
-    naive = meta["video"]["start_utc"].rstrip("Z")
-    r = CliRunner().invoke(
-        cli,
-        [
-            "sync",
-            "--video",
-            str(out / "flight.mp4"),
-            "--telemetry",
-            str(out / "flight.tlog"),
-            "--camera",
-            str(out / "camera.toml"),
-            "--video-start",
-            naive,
-        ],
-    )
+    r = CliRunner().invoke(cli, _sync_args(out, meta["video"]["start_utc"].rstrip("Z")))
     assert r.exit_code == 0 and "no time zone" in r.output and "taken as UTC" in r.output
