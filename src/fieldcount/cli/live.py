@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from ._settings import detector_options, run_settings
+
 
 @click.command("live")
 @click.option(
@@ -20,7 +22,7 @@ import click
 )
 @click.option("--camera", "camera_path", required=True, help="Camera profile TOML or name.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
-@click.option("--preset", default=None, help="Pipeline preset TOML.")
+@detector_options
 @click.option("--realtime", is_flag=True, help="Play a file at its own frame rate.")
 @click.option(
     "--video-start",
@@ -61,6 +63,7 @@ def live_cmd(
     camera_path,
     out_dir,
     preset,
+    detector,
     realtime,
     video_start,
     video_latency_s,
@@ -76,7 +79,6 @@ def live_cmd(
     """Count trees while flying: telemetry and video in, trees.geojson and summary.json
     rewritten as they grow, the count sent back over MAVLink, a status page on loopback; the
     full post-flight outputs at the end (end of stream, Ctrl-C or SIGTERM)."""
-    from ..config import load_settings
     from ..live import LiveOptions, run_live
 
     opt = LiveOptions(
@@ -84,7 +86,7 @@ def live_cmd(
         video=video,
         camera=camera_path,
         out_dir=out_dir,
-        settings=load_settings(preset),
+        settings=run_settings(preset, detector),
         realtime=realtime,
         video_start=video_start,
         video_latency_s=video_latency_s,
