@@ -19,7 +19,7 @@ def detector_options(f: Callable[..., Any]) -> Callable[..., Any]:
         "--detector",
         type=click.Choice(["classical", "learned"]),
         default=None,
-        help="Detection backend (default: the preset's, else classical).",
+        help="Detection backend (default: the preset's, else learned).",
     )(f)
     return click.option(
         "--preset",
