@@ -296,8 +296,12 @@ def test_crowns_are_geotagged_on_their_own_plane(crown_h):
     from fieldcount.track.video import FrameProcessor
 
     st = Settings()
+    # the geometry under test, with the classical chain's exact centroid (the learned
+    # backend's centres sit on 0.3 m heatmap cells: a single frame's error is up to 0.2 m)
     st = dataclasses.replace(
-        st, geolocation=dataclasses.replace(st.geolocation, crown_height_m=crown_h)
+        st,
+        geolocation=dataclasses.replace(st.geolocation, crown_height_m=crown_h),
+        detection=dataclasses.replace(st.detection, backend="classical"),
     )
     C = np.array([0.0, 0.0, 30.0])
     R_body = body_to_enu(np.radians(-25.0), 0.0, 0.0)  # rolled left: looking east of nadir
