@@ -24,7 +24,7 @@ def detector_options(f: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
         "--preset",
         default=None,
-        help="Pipeline preset: a shipped name (bare_soil, cover_crop, palms, oil_palm) or a "
+        help="Pipeline preset: a shipped name (bare_soil, cover_crop, palms, forest, oil_palm) or a "
         "TOML file.",
     )(f)
 
