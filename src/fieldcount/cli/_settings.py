@@ -24,8 +24,8 @@ def detector_options(f: Callable[..., Any]) -> Callable[..., Any]:
     return click.option(
         "--preset",
         default=None,
-        help="Pipeline preset: a shipped name (bare_soil, cover_crop, palms, forest, oil_palm) or a "
-        "TOML file.",
+        help="Pipeline preset: a shipped name (bare_soil, cover_crop, palms, forest, oil_palm) "
+        "or a TOML file.",
     )(f)
 
 
