@@ -10,7 +10,6 @@ Prints one line per set, backend, preset and part: TP FP FN precision recall F1.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -22,21 +21,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from realdata import PARTS, SETS, Sample, Tally, score  # noqa: E402
 
-from fieldcount.config import Settings, load_settings, resource_path  # noqa: E402
+from fieldcount.config import Settings, load_preset  # noqa: E402
 from fieldcount.detect.ortho import detect_image  # noqa: E402
-
-
-def settings_for(preset: str, backend: str | None) -> Settings:
-    if preset == "default":
-        st = Settings()
-    else:
-        p = Path(preset)
-        if not p.suffix:
-            p = resource_path("configs", f"{preset}.toml")
-        st = load_settings(p)
-    if backend is not None:
-        st = dataclasses.replace(st, detection=dataclasses.replace(st.detection, backend=backend))
-    return st
 
 
 def overlay(sample: Sample, uv: np.ndarray, r_px: np.ndarray, out: Path) -> None:
@@ -79,7 +65,7 @@ def main() -> None:
     for set_name in a.sets.split(","):
         for backend in backends:
             for preset in presets:
-                st = settings_for(preset, backend)
+                st = load_preset(preset, backend)
                 tallies, dt = run(set_name, st, a.overlays)
                 for part in PARTS:
                     t = tallies[part]

@@ -12,22 +12,14 @@ from __future__ import annotations
 
 import argparse
 import csv
-import dataclasses
 import json
 from pathlib import Path
 
 import numpy as np
 
-from fieldcount.config import Settings, load_settings, shipped_or_path
+from fieldcount.config import load_preset
 from fieldcount.evaluate import evaluate
 from fieldcount.pipeline import process_flight
-
-
-def settings_for(preset: str | None, detector: str | None) -> Settings:
-    st = load_settings(None if preset is None else shipped_or_path(preset, ("configs",), "preset"))
-    if detector is not None:
-        st = dataclasses.replace(st, detection=dataclasses.replace(st.detection, backend=detector))
-    return st
 
 
 def main() -> None:
@@ -44,7 +36,7 @@ def main() -> None:
     for folder in a.flights:
         meta = json.loads((folder / "scenario.json").read_text())
         for det in a.detector or [None]:
-            st = settings_for(a.preset, det)
+            st = load_preset(a.preset, det)
             res = a.out / f"{folder.name}_{st.detection.backend}"
             r = process_flight(
                 folder / "flight.mp4",

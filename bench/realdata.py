@@ -99,6 +99,22 @@ def _inside(uv: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     )
 
 
+def match_boxes(uv: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """One-to-one matches (detection index, box index): a detection matches a box (x, y, w,
+    h) when its centre lies inside it, nearest box centre first (assignment)."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    boxes = np.asarray(boxes, float).reshape(-1, 4)
+    if len(uv) == 0 or len(boxes) == 0:
+        return np.zeros(0, int), np.zeros(0, int)
+    inside = _inside(uv, boxes)
+    cx, cy = boxes[:, 0] + boxes[:, 2] / 2, boxes[:, 1] + boxes[:, 3] / 2
+    d = np.hypot(uv[:, None, 0] - cx, uv[:, None, 1] - cy)
+    cost = np.where(inside, d, 1e6)
+    r, k = linear_sum_assignment(cost)
+    ok = cost[r, k] < 1e6
+    return r[ok], k[ok]
+
+
 def match(sample: Sample, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(matched detection index, matched truth index, ignored detections mask)."""
     uv = np.asarray(uv, float).reshape(-1, 2)
@@ -108,15 +124,7 @@ def match(sample: Sample, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.nd
         return ip, it, ignored
     boxes = sample.boxes
     assert boxes is not None
-    if len(uv) == 0 or len(boxes) == 0:
-        return np.zeros(0, int), np.zeros(0, int), ignored
-    inside = _inside(uv, boxes)
-    c = sample.truth_centres()
-    d = np.hypot(uv[:, None, 0] - c[:, 0], uv[:, None, 1] - c[:, 1])
-    cost = np.where(inside, d, 1e6)
-    r, k = linear_sum_assignment(cost)
-    ok = cost[r, k] < 1e6
-    ip, it = r[ok], k[ok]
+    ip, it = match_boxes(uv, boxes)
     if len(sample.ignore_boxes):
         ignored = _inside(uv, sample.ignore_boxes).any(axis=1)
         ignored[ip] = False

@@ -187,7 +187,8 @@ def test_report_shows_the_health_problems_on_the_first_screen(results, tmp_path)
 
     res, _ = results
     s = json.loads((res / "summary.json").read_text())
-    s["health"] = {"verdict": "needs_look", "problems": ["only 40% of the frames had a pose"]}
+    # a log that covered 40 % of the video: the verdict made with the report says so
+    s["time_overlap"] = {"share": 0.4, "likely_cause": "a cut log"}
     (res / "summary.json").write_text(json.dumps(s))
     build_report(res)
     shot = tmp_path / "top.png"
@@ -234,3 +235,20 @@ def test_report_on_a_short_row_is_one_line(results):
     r = CliRunner().invoke(cli, ["report", str(res)])
     assert r.exit_code == 1 and "trees.csv: line 4: 3 fields, expected" in r.output
     assert len(r.output.strip().splitlines()) == 1
+
+
+def test_health_follows_the_planting_grid_into_the_report(results, monkeypatch):
+    """The verdict is made with the analytics (the planting grid), so the report built with
+    them shows it: with the implausibility share lowered, the demo's 2 missing of 30 places
+    are reported."""
+    import fieldcount.health as health
+
+    res, _ = results
+    monkeypatch.setattr(health, "MAX_MISSING_SHARE", 0.05)
+    section = build_report(res)
+    s = json.loads((res / "summary.json").read_text())
+    assert section["planting_grid"]["found"] and section["missing_trees"] >= 2
+    assert s["health"]["verdict"] == "needs_look"
+    assert any("planting grid" in p for p in s["health"]["problems"])
+    assert "far fewer trees than the planting grid implies" in (res / "report.html").read_text()
+    assert s["area_covered_ha"] == section["surveyed_area_ha"]

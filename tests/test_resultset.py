@@ -10,7 +10,8 @@ from click.testing import CliRunner
 
 from fieldcount.cli import cli
 from fieldcount.errors import InputFileError
-from fieldcount.pipeline import assess_health, process_flight
+from fieldcount.health import assess_health
+from fieldcount.pipeline import process_flight
 
 
 def _args(out, meta, res, *extra):
@@ -66,10 +67,10 @@ def test_unwritable_out_found_before_the_first_frame(tiny_flight, tmp_path):
 
 
 def test_health_verdicts():
-    assert assess_health(10, 100, 500, None)["verdict"] == "ok"
-    h = assess_health(0, 100, 0, None)
+    assert assess_health(10, 100, 500)["verdict"] == "ok"
+    h = assess_health(0, 100, 0)
     assert h["verdict"] == "needs_look" and "the detector found nothing" in h["problems"][0]
-    h = assess_health(10, 100, 500, None, missing_trees=40)
+    h = assess_health(10, 100, 500, missing_trees=40)
     assert "planting grid" in h["problems"][0]
 
 

@@ -28,6 +28,7 @@ from .detect.canopy import size_classes
 from .errors import InputFileError
 from .evaluate import read_table
 from .geo.frames import utm_crs_for
+from .health import assess_health
 from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from .survey.density import SIZE_CLASSES, DensityGrid, density_grid
 from .survey.grid import Lattice, fit_lattice, lattice_places
@@ -382,6 +383,21 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
     return notes
 
 
+def _health(summary: dict, trees: int, section: dict) -> dict[str, object]:
+    """The run's health verdict from its summary and these analytics (see health.py)."""
+    frames = summary.get("frames")
+    frames = frames if isinstance(frames, dict) and "processed" in frames else None
+    overlap = summary.get("time_overlap") or {}
+    return assess_health(
+        trees,
+        None if frames is None else int(frames["processed"] or 0),
+        0 if frames is None else int(frames.get("detections", 0) or 0),
+        overlap.get("share"),
+        str(overlap.get("likely_cause", "")),
+        section.get("missing_trees") if section.get("planting_grid", {}).get("found") else None,
+    )
+
+
 def build_report(
     results: str | Path,
     settings: Settings | None = None,
@@ -408,6 +424,9 @@ def build_report(
     summary.setdefault("counts", {})["size_classes"] = classes
     summary["analytics"] = section
     summary["output_notes"] = notes
+    # one area figure: the surveyed area these analytics use (the simplified coverage)
+    summary["area_covered_ha"] = section["surveyed_area_ha"]
+    summary["health"] = _health(summary, len(trees["lat"]), section)
     summary["settings_report"] = {
         "survey": dataclasses.asdict(st.survey),
         "zones": dataclasses.asdict(st.zones),

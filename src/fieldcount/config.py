@@ -39,6 +39,7 @@ __all__ = [
     "ZoneConfig",
     "Settings",
     "load_settings",
+    "load_preset",
     "load_camera",
     "looks_like_path",
     "shipped_or_path",
@@ -588,6 +589,15 @@ def load_settings(path: str | Path | None = None) -> Settings:
     if path is None:
         return Settings()
     return from_mapping(Settings, read_toml(path), source=str(path))
+
+
+def load_preset(preset: str | Path | None, backend: str | None = None) -> Settings:
+    """The settings of a run: a preset by shipped name (``bare_soil``, ``palms``...) or file
+    (None: the defaults), with ``backend`` ('classical' | 'learned') applied when given."""
+    st = load_settings(None if preset is None else shipped_or_path(preset, ("configs",), "preset"))
+    if backend is not None:
+        st = dataclasses.replace(st, detection=dataclasses.replace(st.detection, backend=backend))
+    return st
 
 
 def load_zones(path: str | Path) -> ZoneConfig:

@@ -28,7 +28,6 @@ from .outputs import points_feature_collection, write_csv_atomic, write_json_ato
 from .survey.trees import Inventory, build_inventory
 from .telemetry import Trajectory, read_log
 from .telemetry.sync import (
-    FULL_POSE_SHARE,
     MIN_POSE_SHARE,
     PoseOverlap,
     SyncResult,
@@ -48,9 +47,6 @@ __all__ = [
     "finish_flight",
     "check_overlap",
     "ResultSet",
-    "assess_health",
-    "HEALTH_OK",
-    "HEALTH_LOOK",
 ]
 
 
@@ -390,47 +386,6 @@ class ResultSet:
             self.staging = None
 
 
-HEALTH_OK = "ok"
-HEALTH_LOOK = "needs_look"  # the run finished, but its result needs a look (exit 3 with --strict)
-# more missing planting places than this share of the grid: the count is implausible
-MAX_MISSING_SHARE = 0.5
-
-
-def assess_health(
-    trees: int,
-    frames_processed: int,
-    detections: int,
-    overlap: PoseOverlap | None,
-    missing_trees: int | None = None,
-) -> dict[str, object]:
-    """The verdict on a finished run: ``ok``, or ``needs_look`` with what went wrong and the
-    likely fix (each problem one sentence)."""
-    problems: list[str] = []
-    if overlap is not None and overlap.share < FULL_POSE_SHARE:
-        problems.append(
-            f"only {overlap.share:.0%} of the frames had a pose ({overlap.likely_cause()}): "
-            "trees outside the log's time range are not counted"
-        )
-    if frames_processed == 0:
-        problems.append("no frame was processed: check --frames and the video")
-    elif trees == 0:
-        what = (
-            "the detector found nothing"
-            if detections == 0
-            else f"{detections} detections, none became a tree"
-        )
-        problems.append(
-            f"no tree in {frames_processed} frames ({what}): try --detector learned, or a "
-            "preset for the field (cover_crop, palms), see docs/detection.md"
-        )
-    if missing_trees and trees and missing_trees > MAX_MISSING_SHARE * (trees + missing_trees):
-        problems.append(
-            f"{missing_trees} missing trees beside {trees} found: far fewer trees than the "
-            "planting grid implies; the detector may miss most crowns (see docs/detection.md)"
-        )
-    return {"verdict": HEALTH_LOOK if problems else HEALTH_OK, "problems": problems}
-
-
 def check_overlap(
     prep: PreparedFlight,
     settings: Settings,
@@ -603,6 +558,7 @@ def finish_flight(
         },
         "frames": {
             "processed": tv.frames_processed,
+            "detections": len(tv.frame),
             "skipped": tv.skipped,
             "range": [start, stop],
             "stride": stride,
@@ -632,23 +588,12 @@ def finish_flight(
     }
     if overlap is not None:
         summary["time_overlap"] = overlap.as_dict()
-    summary["health"] = assess_health(inv.count, tv.frames_processed, len(tv.frame), overlap)
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
-    # the analytics read back what was just written: `fieldcount report` gives the same files
+    # the analytics read back what was just written (and add the health verdict, which needs
+    # the planting grid): `fieldcount report` gives the same files
     t = time.perf_counter()
     summary["analytics"] = build_report(out, st)
     summary = json.loads((out / "summary.json").read_text())
     summary["timings"]["analytics_s"] = time.perf_counter() - t
-    # one area figure: the surveyed area the analytics use (the simplified coverage)
-    surveyed = summary["analytics"].get("surveyed_area_ha")
-    if surveyed is not None:
-        summary["area_covered_ha"] = surveyed
-    summary["health"] = assess_health(
-        inv.count,
-        tv.frames_processed,
-        len(tv.frame),
-        overlap,
-        summary["analytics"].get("missing_trees"),
-    )
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

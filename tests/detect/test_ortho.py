@@ -111,7 +111,7 @@ def test_real_oil_palm_tiles():
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-    from bench_palm import match_boxes
+    from realdata import match_boxes
 
     coco = json.loads((DATA / "_annotations.coco.json").read_text())
     st = load_settings(resource_path("configs", "oil_palm.toml"))
@@ -119,8 +119,8 @@ def test_real_oil_palm_tiles():
     for im in coco["images"]:
         res = detect_image(DATA / im["file_name"], settings=st, gsd_m=0.2)
         boxes = np.array([a["bbox"] for a in coco["annotations"] if a["image_id"] == im["id"]])
-        tp, fp, fn = match_boxes(res.uv, boxes)
-        TP, FP, FN = TP + tp, FP + fp, FN + fn
+        tp = len(match_boxes(res.uv, boxes)[0])
+        TP, FP, FN = TP + tp, FP + len(res.uv) - tp, FN + len(boxes) - tp
     p, r = TP / (TP + FP), TP / (TP + FN)
     assert 2 * p * r / (p + r) >= 0.8
 

@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import click
 
-from ..config import Settings, load_settings, shipped_or_path
+from ..config import Settings, load_preset
 
 __all__ = ["detector_options", "run_settings"]
 
@@ -31,7 +30,4 @@ def detector_options(f: Callable[..., Any]) -> Callable[..., Any]:
 
 def run_settings(preset: str | None, detector: str | None) -> Settings:
     """The settings of a run: the preset (or the defaults) with ``--detector`` applied."""
-    st = load_settings(None if preset is None else shipped_or_path(preset, ("configs",), "preset"))
-    if detector is not None:
-        st = dataclasses.replace(st, detection=dataclasses.replace(st.detection, backend=detector))
-    return st
+    return load_preset(preset, detector)

@@ -44,12 +44,14 @@ TILE_PX = 768  # network-input tile side for large images (bounded memory)
 TILE_OVERLAP_PX = 128  # > the largest crown (13 m = 87 px) plus context
 MAX_UPSAMPLE = 4.0  # a coarser image than 0.6 m/px has crowns too small to find
 PEAK_SPACING = 0.5  # peaks closer than this share of the larger crown's radius: one crown
-MEAN_BGR = np.array([0.0, 0.0, 0.0], np.float32)  # inputs are scaled to [0, 1] only
+
+
+_SHIPPED = Path(__file__).resolve().parent / "models" / "crowns.onnx"
 
 
 def default_weights() -> Path:
     """The model shipped with fieldcount."""
-    return Path(__file__).resolve().parent / "models" / "crowns.onnx"
+    return _SHIPPED
 
 
 # one network per thread: an OpenCV Net keeps its layer buffers between calls and is not safe

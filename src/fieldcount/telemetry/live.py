@@ -151,12 +151,17 @@ class BootTracker:
         self.last_current: float | None = None
         self.candidate_s: float | None = None
 
+    def is_current(self, t_host: float, time_boot_ms: int) -> bool:
+        """Whether a packet's clock is the locked boot's (no state change)."""
+        obs = t_host - time_boot_ms / 1000.0
+        return self.offset_s is not None and abs(obs - self.offset_s) <= BOOT_TOLERANCE_S
+
     def classify(self, t_host: float, time_boot_ms: int) -> str:
         obs = t_host - time_boot_ms / 1000.0
         if self.offset_s is None:
             self.offset_s, self.last_current = obs, t_host
             return "current"
-        if abs(obs - self.offset_s) <= BOOT_TOLERANCE_S:
+        if self.is_current(t_host, time_boot_ms):
             self.offset_s += 0.05 * (obs - self.offset_s)
             self.last_current = t_host
             return "current"
@@ -307,6 +312,8 @@ class LiveLink(threading.Thread):
         if tb is not None:
             verdict = self._boot.classify(now, tb)
             if verdict == "other":
+                if len(self._held) == self._held.maxlen:
+                    self.stats.foreign += 1  # the oldest held packet falls out
                 self._held.append((now, msg))
                 while self._held and self._held[0][0] < now - HOLD_S:
                     self._held.popleft()
@@ -315,12 +322,10 @@ class LiveLink(threading.Thread):
             if verdict == "reboot":
                 self.stats.reboots += 1
                 self.clock.reset_boot()
-                held, self._held = list(self._held), collections.deque(maxlen=2000)
+                held = list(self._held)
+                self._held.clear()
                 for t_h, m in held:  # the new boot's first packets, in order
-                    if (
-                        abs((t_h - m.time_boot_ms / 1000.0) - self._boot.offset_s)
-                        <= BOOT_TOLERANCE_S
-                    ):
+                    if self._boot.is_current(t_h, m.time_boot_ms):
                         self._keep(m, t_h, rec, tb=m.time_boot_ms)
                     else:
                         self.stats.foreign += 1

@@ -36,13 +36,10 @@ __all__ = [
     "PoseOverlap",
     "pose_overlap",
     "MIN_POSE_SHARE",
-    "FULL_POSE_SHARE",
 ]
 
 # below this share of frames with a pose the run is refused (a wrong start, another log)
 MIN_POSE_SHARE = 0.5
-# below this share a run goes on with a warning (the log covers part of the video)
-FULL_POSE_SHARE = 0.99
 
 
 @dataclass(frozen=True)
@@ -97,6 +94,7 @@ class PoseOverlap:
             "frames": self.frames,
             "frames_with_pose": self.frames_with_pose,
             "share": round(self.share, 4),
+            "likely_cause": self.likely_cause(),
             "video_utc": [format_utc(t) for t in self.video_utc],
             "log_utc": [format_utc(t) for t in self.log_utc],
         }

@@ -1,0 +1,55 @@
+"""The verdict on a finished run, from its ``summary.json`` figures: ``ok``, or ``needs_look``
+with one sentence per problem and its likely fix (shown in the report, on stderr, and, with
+``--strict``, as exit status 3). Pure: plain numbers in, a dict out; used by the analytics,
+which see the planting grid, so ``fieldcount report`` refreshes it too."""
+
+from __future__ import annotations
+
+__all__ = ["HEALTH_OK", "HEALTH_LOOK", "FULL_POSE_SHARE", "MAX_MISSING_SHARE", "assess_health"]
+
+HEALTH_OK = "ok"
+HEALTH_LOOK = "needs_look"  # the run finished, but its result needs a look (exit 3 with --strict)
+# below this share of frames with a pose a run goes on with a warning (a cut log)
+FULL_POSE_SHARE = 0.99
+# more missing planting places than this share of the grid: the count is implausible
+MAX_MISSING_SHARE = 0.5
+
+
+def assess_health(
+    trees: int,
+    frames_processed: int | None,
+    detections: int,
+    pose_share: float | None = None,
+    pose_cause: str = "",
+    missing_trees: int | None = None,
+) -> dict[str, object]:
+    """The verdict: ``pose_share`` of the frames had a pose (None: not checked), for the
+    likely cause ``pose_cause``; ``missing_trees`` on the planting grid (None: no grid);
+    ``frames_processed`` None for a result not made from one video (a merged field)."""
+    problems: list[str] = []
+    if pose_share is not None and pose_share < FULL_POSE_SHARE:
+        cause = f" ({pose_cause})" if pose_cause else ""
+        problems.append(
+            f"only {pose_share:.0%} of the frames had a pose{cause}: trees outside the log's "
+            "time range are not counted"
+        )
+    if frames_processed is None:
+        pass
+    elif frames_processed == 0:
+        problems.append("no frame was processed: check --frames and the video")
+    elif trees == 0:
+        what = (
+            "the detector found nothing"
+            if detections == 0
+            else f"{detections} detections, none became a tree"
+        )
+        problems.append(
+            f"no tree in {frames_processed} frames ({what}): try another detector or a preset "
+            "for the field (bare_soil, cover_crop, palms, forest), see docs/detection.md"
+        )
+    if missing_trees and trees and missing_trees > MAX_MISSING_SHARE * (trees + missing_trees):
+        problems.append(
+            f"{missing_trees} missing trees beside {trees} found: far fewer trees than the "
+            "planting grid implies; the detector may miss most crowns (see docs/detection.md)"
+        )
+    return {"verdict": HEALTH_LOOK if problems else HEALTH_OK, "problems": problems}
