@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial import cKDTree
 
-from fieldcount.evaluate import read_table
 from fieldcount.geo.frames import LocalFrame
+from fieldcount.inputs import read_table
 from fieldcount.pipeline import process_flight
 from fieldcount.scale.batch import run_batch
 from fieldcount.scale.manifest import FlightSpec

@@ -14,8 +14,8 @@ from pathlib import Path
 
 from fieldcount.config import load_camera
 from fieldcount.geo import Camera
+from fieldcount.sync import measure_image_motion, sync_auto
 from fieldcount.telemetry import read_log
-from fieldcount.telemetry.sync import measure_image_motion, sync_auto
 
 
 def main(folders: list[str]) -> None:

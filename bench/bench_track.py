@@ -29,9 +29,9 @@ import numpy as np
 
 from fieldcount.config import Settings, load_camera
 from fieldcount.evaluate import score_tracks
+from fieldcount.frames.processor import track_video
 from fieldcount.geo import Camera
 from fieldcount.telemetry import read_log
-from fieldcount.track.video import track_video
 
 
 def rows(path: Path) -> list[dict]:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from fieldcount.evaluate import match_points
+from fieldcount.geo.matching import match_points
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 PARTS = ("dev", "score")

@@ -6,7 +6,8 @@ import pytest
 from builders import read_csv
 
 from fieldcount.errors import EvaluationError, InputFileError
-from fieldcount.evaluate import evaluate, match_points, score_tracks, score_trees
+from fieldcount.evaluate import evaluate, score_tracks, score_trees
+from fieldcount.geo.matching import match_points
 
 rng = np.random.default_rng(0)
 TRUTH = np.array([[x * 4.0, y * 6.0] for y in range(5) for x in range(20)])

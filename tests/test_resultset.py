@@ -8,9 +8,9 @@ import pytest
 from builders import process_args
 from click.testing import CliRunner
 
+from fieldcount.analysis.health import assess_health
 from fieldcount.cli import cli
 from fieldcount.errors import InputFileError
-from fieldcount.health import assess_health
 from fieldcount.pipeline import process_flight
 
 

@@ -32,8 +32,8 @@ from .evaluate import Evaluation, TrackScores, TreeScores, evaluate, score_track
 from .geo import Camera, LocalFrame
 from .pipeline import FlightResult, process_flight
 from .sim import Scenario, load_scenario, simulate
+from .sync import SyncResult, resolve_sync
 from .telemetry import Poses, Trajectory, read_log
-from .telemetry.sync import SyncResult, resolve_sync
 
 __all__ = [
     "__version__",

@@ -49,6 +49,9 @@ __all__ = [
 
 T = TypeVar("T")
 
+# the detection backends (detect/): the seed paper's chain, and the shipped network
+DetectorBackend = Literal["classical", "learned"]
+
 
 def setting(
     default: Any = dataclasses.MISSING,
@@ -151,7 +154,7 @@ def _check_value(key: str, tp: Any, value: Any, meta: dict[str, Any]) -> Any:
         if optional:
             return None
         raise _FieldError(key, _type_name(tp), value)
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, tp):
             raise _FieldError(key, f"a {tp.__name__}", value)
         return value
@@ -221,7 +224,7 @@ def from_mapping(cls: type[T], data: Any, *, source: str = "<settings>", prefix:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         tp, _ = _strip_optional(hints[name])
-        if dataclasses.is_dataclass(tp) and not isinstance(value, tp):
+        if isinstance(tp, type) and dataclasses.is_dataclass(tp) and not isinstance(value, tp):
             kwargs[name] = from_mapping(tp, value, source=source, prefix=f"{prefix}{name}.")
         else:
             kwargs[name] = value
@@ -374,7 +377,7 @@ class CameraConfig(Validated):
 class DetectionConfig(Validated):
     """Canopy detection: the backend, and the settings of each (see docs/detection.md)."""
 
-    backend: Literal["classical", "learned"] = "learned"
+    backend: DetectorBackend = "learned"
     weights: str = setting(
         "", doc="learned backend: an ONNX file; empty = the model shipped with fieldcount"
     )
@@ -596,7 +599,13 @@ def load_preset(preset: str | Path | None, backend: str | None = None) -> Settin
     (None: the defaults), with ``backend`` ('classical' | 'learned') applied when given."""
     st = load_settings(None if preset is None else shipped_or_path(preset, ("configs",), "preset"))
     if backend is not None:
-        st = dataclasses.replace(st, detection=dataclasses.replace(st.detection, backend=backend))
+        if backend not in typing.get_args(DetectorBackend):
+            raise ConfigError(
+                f"detector backend {backend!r}: expected one of "
+                f"{', '.join(typing.get_args(DetectorBackend))}"
+            )
+        det = dataclasses.replace(st.detection, backend=typing.cast(DetectorBackend, backend))
+        st = dataclasses.replace(st, detection=det)
     return st
 
 

@@ -15,20 +15,20 @@ centroids).
 
 from __future__ import annotations
 
-import csv
 import json
 import math
-import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from .errors import EvaluationError, InputFileError
 from .geo.frames import LocalFrame
+from .geo.matching import match_points
+from .inputs import read_table
+from .sizes import SIZE_CLASSES
 
 __all__ = [
     "TreeScores",
@@ -36,60 +36,10 @@ __all__ = [
     "GridScores",
     "Evaluation",
     "score_gaps",
-    "match_points",
     "score_trees",
     "score_tracks",
     "evaluate",
-    "read_table",
 ]
-
-SIZE_CLASSES = ("small", "young", "large")
-
-
-_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
-CSV_DELIMITERS = ",;\t"  # what a spreadsheet saves a CSV with (";" where "," is the decimal)
-
-
-def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
-    """Read a CSV file into columns (as strings); names the file and a missing column.
-
-    A UTF-8 byte-order mark is dropped and the delimiter (comma, semicolon, tab) is sniffed
-    from the header, so a ``trees.csv`` saved again by a spreadsheet still reads; a row with
-    fewer or more fields than the header is an error naming its line."""
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            head = fh.readline()
-            delim = max(CSV_DELIMITERS, key=head.count) if head else ","
-            fh.seek(0)
-            reader = csv.reader(fh, delimiter=delim)
-            header = [h.strip() for h in next(reader, [])]
-            missing = [c for c in required if c not in header]
-            if missing:
-                raise EvaluationError(
-                    f"{path}: line 1: missing column '{missing[0]}' "
-                    f"(expected {', '.join(required)})"
-                )
-            cols: dict[str, list[str]] = {c: [] for c in header}
-            for row in reader:
-                if not row:  # a blank line
-                    continue
-                if len(row) != len(header):
-                    raise EvaluationError(
-                        f"{path}: line {reader.line_num}: {len(row)} fields, expected "
-                        f"{len(header)} ({delim!r}-separated like the header)"
-                    )
-                for c, v in zip(header, row, strict=True):
-                    v = v.strip()
-                    if delim == ";" and _DECIMAL_COMMA.fullmatch(v):
-                        v = v.replace(",", ".")  # a spreadsheet's decimal comma
-                    cols[c].append(v)
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{path}: is a folder, expected a CSV file") from None
-    except (UnicodeDecodeError, csv.Error):
-        raise EvaluationError(f"{path}: not a text CSV file") from None
-    return {c: np.asarray(v, dtype=object) for c, v in cols.items()}
 
 
 def _floats(
@@ -107,39 +57,6 @@ def _floats(
                 f"{path}: line {i + 2}: column '{col}': expected a number, got {text!r}"
             ) from None
     return out
-
-
-def match_points(
-    pred_xy: np.ndarray, truth_xy: np.ndarray, radius_m: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one matching minimising total distance, pairs only within ``radius_m``.
-
-    Returns index arrays (i_pred, i_truth) of the matched pairs. Sparse: only pairs within
-    the radius enter the assignment, so it scales to large orchards.
-    """
-    pred_xy, truth_xy = (
-        np.asarray(pred_xy, float).reshape(-1, 2),
-        np.asarray(truth_xy, float).reshape(-1, 2),
-    )
-    if len(pred_xy) == 0 or len(truth_xy) == 0:
-        return np.zeros(0, int), np.zeros(0, int)
-    pairs = cKDTree(pred_xy).query_ball_tree(cKDTree(truth_xy), radius_m)
-    rows, cols = [], []
-    for i, js in enumerate(pairs):
-        rows.extend([i] * len(js))
-        cols.extend(js)
-    if not rows:
-        return np.zeros(0, int), np.zeros(0, int)
-    rows_a, cols_a = np.asarray(rows), np.asarray(cols)
-    # solve on the connected sub-problem only (pred and truth involved in some pair)
-    up, ri = np.unique(rows_a, return_inverse=True)
-    ut, ci = np.unique(cols_a, return_inverse=True)
-    big = 1e6 * (1.0 + radius_m)
-    cost = np.full((len(up), len(ut)), big)
-    cost[ri, ci] = np.linalg.norm(pred_xy[rows_a] - truth_xy[cols_a], axis=1)
-    r, c = linear_sum_assignment(cost)
-    ok = cost[r, c] < big
-    return up[r[ok]], ut[c[ok]]
 
 
 @dataclass(frozen=True)

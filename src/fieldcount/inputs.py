@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import csv
+import re
 from pathlib import Path
 
-from .errors import InputFileError
+import numpy as np
 
-__all__ = ["read_input_bytes"]
+from .errors import EvaluationError, InputFileError
+
+__all__ = ["read_input_bytes", "read_table"]
 
 
 def read_input_bytes(path: str | Path, expected: str, limit: int | None = None) -> bytes:
@@ -22,3 +26,49 @@ def read_input_bytes(path: str | Path, expected: str, limit: int | None = None) 
         raise InputFileError(f"{p}: is a directory, expected {expected}") from None
     except OSError as exc:
         raise InputFileError(f"{p}: cannot read ({exc.strerror})") from None
+
+
+_DECIMAL_COMMA = re.compile(r"[-+]?\d+,\d+")
+CSV_DELIMITERS = ",;\t"  # what a spreadsheet saves a CSV with (";" where "," is the decimal)
+
+
+def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Read a CSV file into columns (as strings); names the file and a missing column.
+
+    A UTF-8 byte-order mark is dropped and the delimiter (comma, semicolon, tab) is sniffed
+    from the header, so a ``trees.csv`` saved again by a spreadsheet still reads; a row with
+    fewer or more fields than the header is an error naming its line."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as fh:
+            head = fh.readline()
+            delim = max(CSV_DELIMITERS, key=head.count) if head else ","
+            fh.seek(0)
+            reader = csv.reader(fh, delimiter=delim)
+            header = [h.strip() for h in next(reader, [])]
+            missing = [c for c in required if c not in header]
+            if missing:
+                raise EvaluationError(
+                    f"{path}: line 1: missing column '{missing[0]}' "
+                    f"(expected {', '.join(required)})"
+                )
+            cols: dict[str, list[str]] = {c: [] for c in header}
+            for row in reader:
+                if not row:  # a blank line
+                    continue
+                if len(row) != len(header):
+                    raise EvaluationError(
+                        f"{path}: line {reader.line_num}: {len(row)} fields, expected "
+                        f"{len(header)} ({delim!r}-separated like the header)"
+                    )
+                for c, v in zip(header, row, strict=True):
+                    v = v.strip()
+                    if delim == ";" and _DECIMAL_COMMA.fullmatch(v):
+                        v = v.replace(",", ".")  # a spreadsheet's decimal comma
+                    cols[c].append(v)
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a folder, expected a CSV file") from None
+    except (UnicodeDecodeError, csv.Error):
+        raise EvaluationError(f"{path}: not a text CSV file") from None
+    return {c: np.asarray(v, dtype=object) for c, v in cols.items()}

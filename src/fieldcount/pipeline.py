@@ -20,22 +20,25 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .analytics import build_report
 from .config import CameraConfig, Settings, load_camera
 from .errors import GeometryError, InputFileError, SyncError
+from .export.coverage import write_coverage
+from .export.results import surveyed_area, trees_columns, write_results
+from .export.tables import TREE_COLUMNS, tree_rows, write_track_summary_csv, write_tracks_csv
+from .frames.processor import TrackedVideo, track_video
 from .geo.camera import Camera, footprint_polygon
-from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
+from .outputs import write_json_atomic
+from .sizes import SIZE_CLASSES
 from .survey.trees import Inventory, build_inventory
-from .telemetry import Trajectory, read_log
-from .telemetry.sync import (
+from .sync import (
     MIN_POSE_SHARE,
     PoseOverlap,
     SyncResult,
     pose_overlap,
     resolve_sync,
 )
+from .telemetry import Trajectory, read_log
 from .timeutil import format_utc
-from .track.video import TrackedVideo, track_video, write_track_summary_csv, write_tracks_csv
 from .video.source import VideoInfo, probe_video
 
 __all__ = [
@@ -81,131 +84,6 @@ def systematic_sigma_m(prep: PreparedFlight, tv: TrackedVideo, st: Settings) -> 
             np.array([[0.0, 0.0, 0.0]]), np.array([0.0, 0.0, H]), prep.camera, budget, h_acc_m=h
         )[0]
     )
-
-
-def write_trees(inv: Inventory, out: Path) -> None:
-    """trees.csv and trees.geojson of an inventory (rewritten atomically)."""
-
-    def ce90(i: int) -> float | str:
-        c = None if inv.ce90_m is None else inv.ce90_m[i]
-        return round(float(c), 3) if c is not None and np.isfinite(c) else ""
-
-    def diameter(i: int) -> float | None:
-        d = inv.diameter_m[i]
-        return round(float(d), 3) if np.isfinite(d) else None
-
-    rows = [
-        [
-            i + 1,
-            f"{inv.lat[i]:.9f}",
-            f"{inv.lon[i]:.9f}",
-            diameter(i) if diameter(i) is not None else "",
-            inv.size_class[i],
-            int(inv.observations[i]),
-            int(inv.tracks_per_tree[i]),
-            ce90(i),
-        ]
-        for i in range(inv.count)
-    ]
-    write_csv_atomic(
-        out / "trees.csv",
-        ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks", "ce90_m"],
-        rows,
-    )
-    props = [
-        {
-            "id": i + 1,
-            "diameter_m": diameter(i),
-            "size_class": inv.size_class[i],
-            "observations": int(inv.observations[i]),
-            "ce90_m": ce90(i) if ce90(i) != "" else None,
-        }
-        for i in range(inv.count)
-    ]
-    write_json_atomic(out / "trees.geojson", points_feature_collection(inv.lat, inv.lon, props))
-
-
-def _write_footprints(tv: TrackedVideo, out: Path, every: int) -> float:
-    """Footprints of every ``every``-th processed frame and the flight path; returns the area
-    covered (m^2, the union of all processed frames' footprints)."""
-    import shapely
-
-    fr = tv.frame_of_reference
-    polys, feats, path = [], [], []
-    for i, (k, t, C, R, gz) in enumerate(tv.frame_poses):
-        path.append(C)
-        try:
-            poly = footprint_polygon(C, R, tv.camera, gz, per_side=4)
-        except GeometryError:
-            continue
-        polys.append(poly)
-        if i % every == 0:
-            ring = np.asarray(poly.exterior.coords)
-            lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
-            feats.append(
-                {
-                    "type": "Feature",
-                    "geometry": {
-                        "type": "Polygon",
-                        "coordinates": [
-                            [
-                                [round(float(a), 9), round(float(b), 9)]
-                                for a, b in zip(lon, lat, strict=True)
-                            ]
-                        ],
-                    },
-                    "properties": {"frame": int(k), "time_utc": format_utc(t)},
-                }
-            )
-    write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
-    union = shapely.union_all(polys) if polys else shapely.Polygon()
-    # the surveyed area for the analytics (density cells, missing trees, zones)
-
-    def to_lonlat(x, y):
-        lat, lon, _ = fr.to_geodetic(np.column_stack([x, y, np.zeros(len(x))]))
-        return lon, lat
-
-    cov = (
-        shapely.transform(shapely.simplify(union, 0.05), to_lonlat, interleaved=False)
-        if polys
-        else union
-    )
-    write_json_atomic(
-        out / "coverage.geojson",
-        _feature_collection(
-            [
-                {
-                    "type": "Feature",
-                    "geometry": shapely.geometry.mapping(shapely.set_precision(cov, 1e-9)),
-                    "properties": {"frames": len(polys), "area_m2": round(float(union.area), 2)},
-                }
-            ]
-            if polys
-            else []
-        ),
-    )
-    if path:
-        P = np.array(path)
-        lat, lon, alt = fr.to_geodetic(P)
-        # 2D: a GeoJSON height is read as ellipsoidal (EPSG:4979), and the log's is above
-        # mean sea level; the heights are a property instead, named for their datum
-        line = {
-            "type": "Feature",
-            "geometry": {
-                "type": "LineString",
-                "coordinates": [
-                    [round(float(a), 9), round(float(b), 9)] for a, b in zip(lon, lat, strict=True)
-                ],
-            },
-            "properties": {
-                "frames": len(P),
-                "alt_amsl_min_m": round(float(np.min(alt)), 2),
-                "alt_amsl_max_m": round(float(np.max(alt)), 2),
-                "alt_amsl_m": [round(float(h), 2) for h in alt],
-            },
-        }
-        write_json_atomic(out / "flight_path.geojson", _feature_collection([line]))
-    return float(union.area)
 
 
 @dataclass(frozen=True)
@@ -521,14 +399,13 @@ def finish_flight(
     inv = build_inventory(tv, st.survey, systematic_sigma_m=systematic_sigma_m(prep, tv, st))
     timings["survey_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    write_trees(inv, out)
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
-    area_m2 = _write_footprints(tv, out, st.output.footprint_every)
+    area_m2, coverage = write_coverage(tv, out, st.output.footprint_every)
     export_notes: list[str] = []
     timings["export_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
-    classes = {c: int((inv.size_class == c).sum()) for c in ("small", "young", "large")}
+    classes = {c: int((inv.size_class == c).sum()) for c in SIZE_CLASSES}
     summary = {
         "fieldcount_version": __version__,
         "counts": {
@@ -588,12 +465,13 @@ def finish_flight(
     }
     if overlap is not None:
         summary["time_overlap"] = overlap.as_dict()
-    write_json_atomic(out / "summary.json", summary, indent=2, default=str)
-    # the analytics read back what was just written (and add the health verdict, which needs
-    # the planting grid): `fieldcount report` gives the same files
+    # the analytics (and the health verdict, which needs the planting grid) on the trees and
+    # the coverage exactly as written, and the summary in its JSON form: `fieldcount report`
+    # on this folder gives the same files
     t = time.perf_counter()
-    summary["analytics"] = build_report(out, st)
-    summary = json.loads((out / "summary.json").read_text())
+    summary = json.loads(json.dumps(summary, default=str))
+    trees = trees_columns(TREE_COLUMNS, tree_rows(inv))
+    write_results(out, summary, trees, surveyed_area(coverage, out / "coverage.geojson"), st)
     summary["timings"]["analytics_s"] = time.perf_counter() - t
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

@@ -6,8 +6,9 @@ import pytest
 from builders import read_csv, scene
 
 from fieldcount.config import DetectionConfig
-from fieldcount.detect import detect_canopies, size_classes
+from fieldcount.detect import detect_canopies
 from fieldcount.detect.score import score_frame
+from fieldcount.sizes import size_classes
 
 GSD = 0.025
 # the classical chain's own tests; properties every backend must have are parametrised

@@ -14,7 +14,7 @@ from fieldcount.cli import cli
 from fieldcount.config import DetectionConfig
 from fieldcount.detect import detect_canopies, learned
 from fieldcount.errors import ModelError
-from fieldcount.evaluate import match_points
+from fieldcount.geo.matching import match_points
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 TONGA_GSD_M = 0.2786  # ground metres per pixel of the crop (Web Mercator 0.30 x cos 21.1 deg)

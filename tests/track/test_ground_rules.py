@@ -11,11 +11,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fieldcount.config import CameraConfig, TrackingConfig
+from fieldcount.frames.processor import TrackedVideo, counted_tracks
 from fieldcount.geo import Camera, body_to_enu, pixel_to_ground, world_to_pixel
 from fieldcount.track import Tracker
-from fieldcount.track.motion import telemetry_warp
 from fieldcount.track.tracker import PIECE
-from fieldcount.track.video import TrackedVideo, counted_tracks
+from fieldcount.video.motion import telemetry_warp
 
 FPS = 25.0
 CAM = Camera.from_config(CameraConfig(width=1280, height=720, hfov_deg=70.0))
@@ -291,9 +291,9 @@ def test_crowns_are_geotagged_on_their_own_plane(crown_h):
     from builders import scene
 
     from fieldcount.config import Settings
+    from fieldcount.frames.processor import FrameProcessor
     from fieldcount.geo.frames import LocalFrame
     from fieldcount.telemetry.trajectory import Poses
-    from fieldcount.track.video import FrameProcessor
 
     st = Settings()
     # the geometry under test, with the classical chain's exact centroid (the learned

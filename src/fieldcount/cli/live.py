@@ -97,7 +97,7 @@ def live_cmd(
         max_wait_s=max_wait_s,
         duration_s=duration_s,
     )
-    from ..statusserver import LOOPBACK_NAMES
+    from ..live.status import LOOPBACK_NAMES
 
     if not no_status and status_host not in LOOPBACK_NAMES:
         click.echo(

@@ -109,7 +109,7 @@ def process_cmd(
 def report_health(summary: dict, strict: bool) -> None:
     """Each problem of the run's health verdict as a warning line on stderr; exit status 3
     with ``strict`` when there is one."""
-    from ..health import HEALTH_LOOK
+    from ..analysis.health import HEALTH_LOOK
 
     health = summary.get("health") or {}
     for problem in health.get("problems", []):

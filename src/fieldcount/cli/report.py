@@ -23,8 +23,8 @@ import click
 def report_cmd(results, preset, zones_path, cell_m, small_max_m, young_max_m, no_html):
     """Rebuild the planting grid, missing trees, density grids, zones and report.html of RESULTS
     (a `fieldcount process` output folder) without reprocessing the video."""
-    from ..analytics import build_report
     from ..config import SurveyConfig, load_settings, load_zones
+    from ..export.results import build_report
 
     st = load_settings(preset)
     changes = {

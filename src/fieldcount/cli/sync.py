@@ -39,8 +39,8 @@ def sync_options(f):
 def sync_cmd(video, telemetry, camera_path, sysid, video_start, time_offset_s, sync_method):
     """Put a video on the telemetry's clock and print the UTC of its first frame and how
     much of the video the log covers (under half: an error naming both time ranges)."""
+    from ..analysis.health import FULL_POSE_SHARE
     from ..config import Settings
-    from ..health import FULL_POSE_SHARE
     from ..pipeline import check_overlap, prepare_flight
 
     prep = prepare_flight(

@@ -1,6 +1,6 @@
 """Detection: vegetation indices, segmentation, canopy separation, orthomosaic tiling."""
 
-from .canopy import Detections, detect_canopies, size_classes
+from .canopy import Detections, detect_canopies
 from .indices import INDICES, vegetation_index
 from .segment import otsu, vegetation_threshold
 
@@ -9,7 +9,6 @@ __all__ = [
     "Detections",
     "detect_canopies",
     "otsu",
-    "size_classes",
     "vegetation_index",
     "vegetation_threshold",
 ]

@@ -17,71 +17,19 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from ..config import DetectionConfig
+from .detections import Detections
 from .indices import vegetation_index
 from .segment import vegetation_threshold
 
-__all__ = ["Detections", "detect_canopies", "size_classes", "INDEX_FLOOR"]
+__all__ = ["Detections", "detect_canopies", "INDEX_FLOOR"]
 
 # below this an index value is not vegetation, whatever Otsu says (index units)
 INDEX_FLOOR = {"exg": 0.06, "exgr": -0.15, "cive": -0.02, "vari": 0.02}
-
-
-@dataclass(frozen=True)
-class Detections:
-    """One frame's canopies as parallel arrays (N,): pixel centroid ``uv`` (N, 2), area and
-    equivalent radius in pixels, diameter in metres, bounding box (x, y, w, h), partial (cut
-    by the frame edge: diameter not trusted), score in [0, 1], circularity, solidity."""
-
-    uv: np.ndarray
-    area_px: np.ndarray
-    radius_px: np.ndarray
-    diameter_m: np.ndarray
-    bbox: np.ndarray
-    partial: np.ndarray
-    score: np.ndarray
-    circularity: np.ndarray
-    solidity: np.ndarray
-    threshold: float = math.nan
-    shading: np.ndarray | None = None  # (N, 2): brightness-centroid offset / radius (image axes)
-
-    def __len__(self) -> int:
-        return len(self.uv)
-
-    @classmethod
-    def empty(cls, threshold: float = math.nan) -> Detections:
-        z = np.zeros(0)
-        return cls(
-            np.zeros((0, 2)), z, z, z, np.zeros((0, 4), int), z.astype(bool), z, z, z, threshold
-        )
-
-    def where(self, keep: np.ndarray) -> Detections:
-        return Detections(
-            self.uv[keep],
-            self.area_px[keep],
-            self.radius_px[keep],
-            self.diameter_m[keep],
-            self.bbox[keep],
-            self.partial[keep],
-            self.score[keep],
-            self.circularity[keep],
-            self.solidity[keep],
-            self.threshold,
-            None if self.shading is None else self.shading[keep],
-        )
-
-
-def size_classes(diameter_m: np.ndarray, small_max_m: float, young_max_m: float) -> np.ndarray:
-    """'small' below small_max_m, 'young' below young_max_m, else 'large' (object array)."""
-    d = np.asarray(diameter_m, float)
-    return np.where(d < small_max_m, "small", np.where(d < young_max_m, "young", "large")).astype(
-        object
-    )
 
 
 def work_scale(gsd_m: float, cfg: DetectionConfig) -> float:
@@ -143,7 +91,7 @@ def detect_canopies(
     idx, grey, s = _prepare(frame, cfg, work_scale(gsd_m, cfg))
     floor = INDEX_FLOOR[cfg.index]
     thr = cfg.threshold_value if cfg.threshold == "fixed" else vegetation_threshold(idx, floor)
-    mask = (idx > thr).astype(np.uint8)
+    mask: np.ndarray = (idx > thr).astype(np.uint8)
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
@@ -314,7 +262,7 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
         thr,
         np.column_stack([shx, shy]),
     )
-    return d.where(ok)
+    return d.take(ok)
 
 
 _GRIDS: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
@@ -422,4 +370,4 @@ def _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, size, gsd_at=None) -> De
     d = Detections(
         uv, area, radius_px, diam, bbox.round().astype(int), partial, score, ones, ones, thr
     )
-    return d.where((diam >= cfg.min_diameter_m) & (diam <= cfg.max_diameter_m))
+    return d.take((diam >= cfg.min_diameter_m) & (diam <= cfg.max_diameter_m))

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..config import DetectionConfig
 from ..errors import ModelError
-from .canopy import Detections
+from .detections import Detections
 
 __all__ = [
     "NET_GSD_M",
@@ -224,4 +224,4 @@ def detect_learned(
         ones,
         cfg.learned_threshold,
     )
-    return det.where(ok)
+    return det.take(ok)

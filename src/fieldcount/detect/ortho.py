@@ -20,7 +20,9 @@ import numpy as np
 from ..config import Settings
 from ..errors import InputFileError, VideoError
 from ..outputs import atomic_output, points_feature_collection, write_csv_atomic, write_json_atomic
-from .canopy import Detections, detect_canopies, size_classes
+from ..sizes import size_classes
+from .canopy import detect_canopies
+from .detections import Detections
 
 __all__ = ["OrthoResult", "detect_image", "overview", "write_outputs"]
 
@@ -92,10 +94,10 @@ def _to_bgr8(bands: np.ndarray, path: Path) -> np.ndarray:
         raise VideoError(
             f"{path}: {bands.shape[0]}-band image: expected an RGB image (3 or 4 bands)"
         )
-    rgb = bands[:3].astype(np.float32)
+    rgb: np.ndarray = bands[:3].astype(np.float32)
     if bands.dtype != np.uint8:
         lo, hi = np.percentile(rgb, 0.5), np.percentile(rgb, 99.5)
-        rgb = (rgb - lo) / max(hi - lo, 1e-6) * 255.0
+        rgb = (rgb - lo) / np.float64(max(float(hi - lo), 1e-6)) * 255.0
     rgb = np.clip(rgb, 0, 255).astype(np.uint8)
     return np.ascontiguousarray(np.transpose(rgb[::-1], (1, 2, 0)))
 
@@ -280,13 +282,13 @@ def _tiled(
             inner_cut = det.partial & ~_touches_image_edge(det, x0, y0, width, height, cfg)
             sel = core & ~inner_cut
             uv_all.append(np.column_stack([u[sel], v[sel]]))
-            keep_rows.append(det.where(sel))
+            keep_rows.append(det.take(sel))
     if not keep_rows:
         return np.zeros((0, 2)), Detections.empty()
-    d = keep_rows[0] if len(keep_rows) == 1 else _concat(keep_rows)
+    d = keep_rows[0] if len(keep_rows) == 1 else Detections.concat(keep_rows)
     uv = np.concatenate(uv_all)
     keep = _one_per_crown(uv, d.radius_px, d.score)
-    return uv[keep], d.where(keep)
+    return uv[keep], d.take(keep)
 
 
 # two detections of neighbouring tiles closer than this share of the larger radius are one
@@ -323,25 +325,6 @@ def _touches_image_edge(
     )
 
 
-def _concat(ds: list[Detections]) -> Detections:
-    return Detections(
-        *(
-            np.concatenate([getattr(d, f) for d in ds])
-            for f in (
-                "uv",
-                "area_px",
-                "radius_px",
-                "diameter_m",
-                "bbox",
-                "partial",
-                "score",
-                "circularity",
-                "solidity",
-            )
-        )
-    )
-
-
 def _result(p, width, height, gsd_m, det, st, lat, lon, crs=None) -> OrthoResult:
     uv, d = det
     cls = size_classes(d.diameter_m, st.survey.small_max_m, st.survey.young_max_m)
@@ -373,6 +356,8 @@ def overview(path: str | Path, max_px: int = 2048) -> tuple[np.ndarray, float]:
             shape = (3, max(1, int(ds.height * scale)), max(1, int(ds.width * scale)))
             return _to_bgr8(ds.read([1, 2, 3], out_shape=shape), p), scale
     img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputFileError(f"{p}: cannot decode the image (expected a PNG, JPEG or GeoTIFF)")
     scale = min(1.0, max_px / max(img.shape[:2]))
     if scale < 1.0:
         img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)

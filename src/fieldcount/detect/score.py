@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..evaluate import match_points
+from ..geo.matching import match_points
 from .canopy import Detections
 
 __all__ = ["FrameScore", "score_frame"]

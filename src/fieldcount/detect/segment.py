@@ -79,8 +79,8 @@ def vegetation_threshold(
     cdf = np.cumsum(h) / max(h.sum(), 1.0)
     edges = np.linspace(-2.0, 2.0, 1025)
     lo = float(edges[np.searchsorted(cdf, 0.005)])
-    hi = float(edges[min(np.searchsorted(cdf, 0.999) + 1, 1024)])
-    above_floor = 1.0 - float(cdf[min(max(np.searchsorted(edges, floor) - 1, 0), 1023)])
+    hi = float(edges[min(int(np.searchsorted(cdf, 0.999)) + 1, 1024)])
+    above_floor = 1.0 - float(cdf[min(max(int(np.searchsorted(edges, floor)) - 1, 0), 1023)])
     if hi - lo < 0.01 or above_floor < min_fraction:  # < 2.5 bins: a flat frame
         return max(floor, float(v.max()) + 1e-6)  # above everything: nothing stands out
     ta, tb, frac, means = otsu3(v, lo, hi)

@@ -49,7 +49,7 @@ class AnnotatedVideo:
         self.min_hits = min_hits
         self.hits: Counter[int] = Counter()
         self.where: dict[int, np.ndarray] = {}  # track -> latest ground point (ENU, m)
-        self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+        self.writer = cv2.VideoWriter(str(self.tmp), cv2.VideoWriter.fourcc(*"mp4v"), fps, (w, h))
         if not self.writer.isOpened():
             raise InputFileError(f"{self.path}: cannot write an MP4 video here")
         self.frames = 0

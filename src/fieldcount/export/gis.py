@@ -77,7 +77,8 @@ def typed_column(name: str, vals: list) -> np.ndarray:
 
 def _fields(cols: dict[str, np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray | None]]:
     """Field arrays and their null masks for pyogrio's raw writer."""
-    data, masks = [], []
+    data: list[np.ndarray] = []
+    masks: list[np.ndarray | None] = []
     for c in cols.values():
         if isinstance(c, np.ma.MaskedArray):
             data.append(c.filled(0))

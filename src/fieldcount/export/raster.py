@@ -11,9 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..analysis.density import DensityGrid
 from ..errors import InputFileError
 from ..outputs import atomic_output
-from ..survey.density import SIZE_CLASSES, DensityGrid
+from ..sizes import SIZE_CLASSES
 
 __all__ = ["write_density_tif", "DENSITY_BANDS", "NODATA"]
 

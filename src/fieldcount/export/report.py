@@ -20,10 +20,10 @@ import shapely
 from pyproj import Transformer
 
 from ..outputs import write_text_atomic
-from ..survey.density import SIZE_CLASSES
+from ..sizes import SIZE_CLASSES
 
 if TYPE_CHECKING:
-    from ..analytics import Analytics
+    from ..analysis.analyse import Analytics
 
 __all__ = ["write_report"]
 
@@ -37,7 +37,7 @@ def _png(fig) -> str:
 
 
 def _geoms_m(path: Path, to_m: Transformer) -> list:
-    from ..analytics import reproject
+    from ..analysis.analyse import reproject
 
     if not path.exists():
         return []
@@ -246,7 +246,7 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
     cls_rows.append(["total", total])
     lat = an.lattice
     if lat.found:
-        miss = {}
+        miss: dict[int, int] = {}
         for r in an.missing_row:
             miss[int(r)] = miss.get(int(r), 0) + 1
         row_rows = [
@@ -276,7 +276,8 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
     frames = summary.get("frames", {})
     sync = summary.get("sync", {})
     timings = summary.get("timings", {})
-    health = summary.get("health") or {}
+    given = summary.get("health")
+    health: dict = given if isinstance(given, dict) else {}
     warnings = list(summary.get("telemetry", {}).get("warnings", [])) + list(
         summary.get("output_notes", []) or []
     )
@@ -313,7 +314,7 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
         "young": f"crown {small_max:g} to {young_max:g} m" if small_max and young_max else "",
         "large": f"crown {young_max:g} m or more" if young_max else "",
     }
-    cls_rows = [[c, meaning.get(c, ""), n] for c, n in cls_rows[:-1]] + [["total", "", total]]
+    cls_rows = [[c, meaning.get(str(c), ""), n] for c, n in cls_rows[:-1]] + [["total", "", total]]
     look = health.get("problems") or []
     warn_html = "".join(f"<p class='warn'>{html.escape(str(w))}</p>" for w in warnings)
     health_html = (

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.ndimage import map_coordinates
@@ -37,9 +38,9 @@ class DemGround:
 
     path: str
     frame: LocalFrame
-    _z: np.ndarray = field(repr=False, default=None)  # type: ignore[assignment]
-    _inv: object = field(repr=False, default=None)
-    _to_crs: object = field(repr=False, default=None)
+    _z: np.ndarray = field(repr=False, default_factory=lambda: np.zeros((0, 0)))
+    _inv: Any = field(repr=False, default=None)  # rasterio's inverse Affine
+    _to_crs: Any = field(repr=False, default=None)  # pyproj Transformer to the DEM's CRS
 
     @classmethod
     def open(cls, path: str | Path, frame: LocalFrame) -> DemGround:

@@ -28,9 +28,9 @@ import shapely
 
 from ..config import Settings, load_settings
 from ..errors import FieldcountError, InputFileError
+from ..frames.processor import TrackedVideo
 from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from ..pipeline import PreparedFlight, finish_flight, prepare_flight, track_flight
-from ..track.video import TrackedVideo
 from .manifest import FlightSpec, read_manifest
 from .segments import Segment, plan_segments, stitch
 
@@ -297,7 +297,7 @@ def run_batch(
 def merge_field(flight_dirs: list[Path], out: Path, settings: Settings | None = None) -> dict:
     """One inventory from the results of several flights of one field and survey, with its
     analytics; returns the analytics section."""
-    from ..analytics import build_report, read_surveyed_area, read_trees_table
+    from ..export.results import build_report, read_surveyed_area, read_trees_table
     from ..geo.frames import utm_crs_for
     from ..survey.fields import merge_flights
 
@@ -307,7 +307,9 @@ def merge_field(flight_dirs: list[Path], out: Path, settings: Settings | None = 
     lat = np.concatenate([t["lat"] for t in tables]) if tables else np.zeros(0)
     lon = np.concatenate([t["lon"] for t in tables]) if tables else np.zeros(0)
     diam = np.concatenate([t["diameter_m"] for t in tables]) if tables else np.zeros(0)
-    obs = np.concatenate([t["observations"].astype(float) for t in tables]) if tables else []
+    obs = (
+        np.concatenate([t["observations"].astype(float) for t in tables]) if tables else np.zeros(0)
+    )
     which = (
         np.concatenate([np.full(len(t["lat"]), i) for i, t in enumerate(tables)])
         if tables
@@ -387,7 +389,7 @@ def merge_field(flight_dirs: list[Path], out: Path, settings: Settings | None = 
 def _change_layer(field_dir: Path, a: str, b: str, settings: Settings) -> dict:
     from pyproj import Transformer
 
-    from ..analytics import read_surveyed_area, read_trees_table
+    from ..export.results import read_surveyed_area, read_trees_table
     from ..geo.frames import utm_crs_for
     from ..survey.fields import survey_change
 
@@ -396,7 +398,7 @@ def _change_layer(field_dir: Path, a: str, b: str, settings: Settings) -> dict:
     lon_all = np.concatenate([ta["lon"], tb["lon"]])
     crs = utm_crs_for(float(np.median(lat_all)), float(np.median(lon_all)))
     fwd = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-    from ..analytics import reproject
+    from ..analysis.analyse import reproject
 
     both = reproject(read_surveyed_area(field_dir / a), fwd).intersection(
         reproject(read_surveyed_area(field_dir / b), fwd)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..config import TrackingConfig
+from ..frames.processor import OBS_COLUMNS, TrackedVideo, counted_tracks
 from ..track.tracker import confirmed_tracks, summarise
-from ..track.video import OBS_COLUMNS, TrackedVideo, counted_tracks
 
 __all__ = ["Segment", "plan_segments", "stitch"]
 
@@ -110,7 +110,7 @@ def stitch(
     )
     next_id = 1
     prev: tuple[TrackedVideo, np.ndarray] | None = None
-    weights: Counter[str] = Counter()
+    weights: dict[str, float] = {}
     frames = 0
     for seg, tv in zip(segments, tracked, strict=True):
         tid = tv.track_id
@@ -138,7 +138,7 @@ def stitch(
         n = len(in_core)
         frames += n
         for k, v in tv.timings_ms.items():
-            weights[k] += v * n
+            weights[k] = weights.get(k, 0.0) + v * n
         prev = (tv, gid)
     out.frames_processed = len(out.frame_poses)
     reasons = Counter(r for _, r in out.skipped_frames)

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.ndimage import gaussian_filter1d
 
 from .orchard import Orchard
@@ -44,20 +45,9 @@ class TrueStates:
     survey_end_s: float
     vibration_rad: np.ndarray | None = None  # (N, 2) roll, pitch: the part no 25 Hz log sees
 
-    def at(self, t_boot_s) -> dict[str, np.ndarray]:
+    def at(self, t_boot_s: ArrayLike) -> dict[str, np.ndarray]:
         """Linear interpolation of every state at times ``t_boot_s`` (M,)."""
-        t = np.atleast_1d(np.asarray(t_boot_s, float))
-        out = {
-            "pos_enu": np.stack(
-                [np.interp(t, self.t_boot_s, self.pos_enu[:, i]) for i in range(3)], 1
-            ),
-            "vel_enu": np.stack(
-                [np.interp(t, self.t_boot_s, self.vel_enu[:, i]) for i in range(3)], 1
-            ),
-        }
-        for name in ("roll_rad", "pitch_rad", "yaw_rad"):
-            out[name] = np.interp(t, self.t_boot_s, getattr(self, name))
-        return out
+        return _states_at(self, t_boot_s)
 
 
 @dataclass(frozen=True)
@@ -73,7 +63,21 @@ class ReportedStates:
     gnss_error_enu: np.ndarray
     attitude_bias_rad: np.ndarray
 
-    at = TrueStates.at
+    def at(self, t_boot_s: ArrayLike) -> dict[str, np.ndarray]:
+        """Linear interpolation of every believed state at times ``t_boot_s`` (M,)."""
+        return _states_at(self, t_boot_s)
+
+
+def _states_at(s: TrueStates | ReportedStates, t_boot_s: ArrayLike) -> dict[str, np.ndarray]:
+    """Position, velocity (M, 3) and the attitude angles (M,) interpolated at ``t_boot_s``."""
+    t = np.atleast_1d(np.asarray(t_boot_s, float))
+    out = {
+        "pos_enu": np.stack([np.interp(t, s.t_boot_s, s.pos_enu[:, i]) for i in range(3)], 1),
+        "vel_enu": np.stack([np.interp(t, s.t_boot_s, s.vel_enu[:, i]) for i in range(3)], 1),
+    }
+    for name in ("roll_rad", "pitch_rad", "yaw_rad"):
+        out[name] = np.interp(t, s.t_boot_s, getattr(s, name))
+    return out
 
 
 def plan_passes(orchard: Orchard, cfg: FlightConfig, footprint_across_m: float) -> np.ndarray:
@@ -138,7 +142,9 @@ def _path(
     segs.append((_polyline([last, top], step), cfg.speed_mps, False, True))
     segs.append((_polyline([top, home], step), cfg.climb_rate_mps, False, True))
 
-    pts, speed, survey = [], [], []
+    pts: list[np.ndarray] = []
+    speed: list[np.ndarray] = []
+    survey: list[np.ndarray] = []
     for k, (p, v, s, stop) in enumerate(segs):
         if k > 0 and np.allclose(p[0], pts[-1][-1]):
             p = p[1:]

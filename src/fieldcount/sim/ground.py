@@ -85,13 +85,13 @@ class _NoiseField:
         out = cv2.remap(
             self.small, mx, my, interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE
         )
-        out /= self.std
+        np.divide(out, self.std, out=out)
         return out
 
 
 def _fill(img: np.ndarray, poly_px: np.ndarray, colour, aa: bool = True) -> None:
     pts = np.round(poly_px * (1 << _SHIFT)).astype(np.int32).reshape(1, -1, 2)
-    cv2.fillPoly(img, pts, colour, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
+    cv2.fillPoly(img, [pts[0]], colour, cv2.LINE_AA if aa else cv2.LINE_8, _SHIFT)
 
 
 def _cover_crop_rows(
@@ -212,7 +212,7 @@ def render_ground(
     # shadows of the canopies (and trunks), away from the sun, soft-edged
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
     to_sun = np.array([math.sin(az), math.cos(az)])
-    mask = np.zeros((h, w), np.uint8)
+    mask: np.ndarray = np.zeros((h, w), np.uint8)
     for k in range(orchard.n_trees):
         off = -to_sun * orchard.height_m[k] / math.tan(el)
         for f in (0.35, 0.6, 0.8, 1.0):
@@ -315,7 +315,7 @@ def render_ground(
         for i0 in range(0, h, 512):  # in row blocks: no full-size float copy
             blk = out[i0 : i0 + 512].astype(np.float32) * gain
             out[i0 : i0 + 512] = np.clip(blk, 0, 255).astype(np.uint8)
-    levels = [out]
+    levels: list[np.ndarray] = [out]
     while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
         levels.append(cv2.pyrDown(levels[-1]))
     return GroundTexture(tuple(levels), xmin, ymax, res_m)

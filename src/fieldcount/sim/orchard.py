@@ -13,9 +13,10 @@ import numpy as np
 
 from .scenario import OrchardConfig
 
-__all__ = ["Orchard", "make_orchard", "outline_polygon", "polygon_area_centroid", "SIZE_CLASSES"]
+__all__ = ["Orchard", "make_orchard", "outline_polygon", "polygon_area_centroid"]
 
-SIZE_CLASSES = ("small", "young", "large")
+from ..sizes import SIZE_CLASSES
+
 OUTLINE_VERTICES = 72
 
 
@@ -113,8 +114,8 @@ def make_orchard(cfg: OrchardConfig, rng: np.random.Generator) -> Orchard:
     across = np.array([np.cos(az), -np.sin(az)])
     centre = np.asarray(cfg.field_offset_m, float)
     R, K = cfg.rows, cfg.trees_per_row
-    rows, poss = np.meshgrid(np.arange(R), np.arange(K), indexing="ij")
-    rows, poss = rows.ravel(), poss.ravel()
+    rows_rk, poss_rk = np.meshgrid(np.arange(R), np.arange(K), indexing="ij")
+    rows, poss = rows_rk.ravel(), poss_rk.ravel()
     a = (poss - (K - 1) / 2.0) * cfg.tree_spacing_m
     c = (rows - (R - 1) / 2.0) * cfg.row_spacing_m
     lattice = centre + a[:, None] * along + c[:, None] * across

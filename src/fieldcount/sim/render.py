@@ -175,4 +175,4 @@ class TreeProjector:
             & (ring_uv[..., 1] <= cam.height - 1).all(1)
         )
         area_px, _ = polygon_area_centroid(np.nan_to_num(ring_uv))
-        return FrameTruth(idx, uv, np.sqrt(area_px / np.pi), full)
+        return FrameTruth(idx, uv, np.sqrt(area_px / np.pi), np.asarray(full))

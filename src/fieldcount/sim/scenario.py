@@ -279,7 +279,7 @@ class Scenario(Validated):
                 self.gnss.lock_after_s,
             )
 
-    def replace(self, **sections: dict[str, Any]) -> Scenario:
+    def replace(self, **sections: Any) -> Scenario:
         """A copy with some fields of some sections changed, e.g.
         ``replace(orchard={"rows": 2}, seed=3)``; validated like a file."""
         data = dataclasses.asdict(self)

@@ -79,7 +79,11 @@ def resolve_camera(sc: Scenario, base_dir: Path | None) -> CameraConfig:
             ref = base_dir / ref
     cfg = load_camera(ref)
     v = sc.video
-    if v.width is not None and (v.width, v.height) != (cfg.width, cfg.height):
+    if (
+        v.width is not None
+        and v.height is not None
+        and (v.width, v.height) != (cfg.width, cfg.height)
+    ):
         cam = Camera.from_config(cfg).scaled(v.width, v.height)
         cfg = dataclasses.replace(
             cfg,
@@ -294,7 +298,7 @@ def _render_frames(
         thread = None
         if render_video:
             vw = cv2.VideoWriter(
-                str(tmp_video), cv2.VideoWriter_fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height)
+                str(tmp_video), cv2.VideoWriter.fourcc(*"mp4v"), vcfg.fps, (cam.width, cam.height)
             )
             if not vw.isOpened():
                 raise VideoError(

@@ -198,9 +198,9 @@ def write_tlog(
             )
         elif name == "VFR_HUD":
             v = s["vel_enu"][i]
-            air = float(np.linalg.norm((v - wind)[:2])) if truth_air[name][i] else 0.0
+            airspeed = float(np.linalg.norm((v - wind)[:2])) if truth_air[name][i] else 0.0
             msg = mav.vfr_hud_encode(
-                air,
+                airspeed,
                 float(np.hypot(v[0], v[1])),
                 int(round(math.degrees(s["yaw_rad"][i]))) % 360,
                 45 if truth_air[name][i] else 0,

@@ -16,7 +16,7 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-from ..evaluate import match_points
+from ..geo.matching import match_points
 from .trees import merge_closest_first
 
 __all__ = ["merge_flights", "Change", "survey_change", "planting_distance"]

@@ -20,7 +20,7 @@ lattice explains most trees the planting is reported irregular and no gap is inv
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import shapely
@@ -40,7 +40,7 @@ class Lattice:
     ``position`` (all -1) and ``reason`` mean anything. ``row``/``position`` (N,) are 1-based
     lattice indices per tree (-1: off the grid); positions count the lattice places from the
     field's outline, so a gap keeps its number. ``row_azimuth_deg`` is the row direction
-    clockwise from the frame's y axis (grid north), in [0, 180); ``fieldcount.analytics``
+    clockwise from the frame's y axis (grid north), in [0, 180); ``fieldcount.analysis.analyse``
     turns it into a bearing from true north.
     """
 
@@ -50,12 +50,14 @@ class Lattice:
     row_spacing_m: float = float("nan")
     tree_spacing_m: float = float("nan")
     rows: int = 0
-    origin_xy: np.ndarray | None = None  # (2,) the place of row 0, position 0
-    along: np.ndarray | None = None  # (2,) unit vector along the rows
-    across: np.ndarray | None = None  # (2,) unit vector across, to increasing row numbers
-    row_shift_m: np.ndarray | None = None  # (rows,) each row's shift along itself
-    row: np.ndarray | None = None
-    position: np.ndarray | None = None
+    # (2,) the place of row 0, position 0 (NaN when no grid was found)
+    origin_xy: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    along: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))  # (2,) along the rows
+    # (2,) unit vector across the rows, to increasing row numbers
+    across: np.ndarray = field(default_factory=lambda: np.full(2, np.nan))
+    row_shift_m: np.ndarray = field(default_factory=lambda: np.zeros(0))  # (rows,) along itself
+    row: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (N,) 1-based, -1 off
+    position: np.ndarray = field(default_factory=lambda: np.zeros(0, int))  # (N,) 1-based, -1
     on_grid_fraction: float = 0.0
 
     def place_xy(self, row: np.ndarray, position: np.ndarray) -> np.ndarray:

@@ -17,8 +17,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
-from ..detect.canopy import size_classes
-from ..track.video import TrackedVideo
+from ..frames.processor import TrackedVideo
+from ..sizes import size_classes
 
 __all__ = [
     "TrackTrees",
@@ -375,7 +375,7 @@ def build_inventory(
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
-    lat, lon, _ = tv.frame_of_reference.to_geodetic(np.column_stack([xy_a, np.zeros(len(xy_a))]))
+    lat, lon, _ = tv.local_frame.to_geodetic(np.column_stack([xy_a, np.zeros(len(xy_a))]))
     diam_a = np.array(diam)
     return Inventory(
         xy_a,

@@ -77,8 +77,8 @@ def read_dataflash(path: str | Path) -> Trajectory:
     t = lambda rs: np.array([r["TimeUS"] for r in rs], float) / 1e6 + offset  # noqa: E731
 
     if rows["ORGN"]:
-        o = rows["ORGN"][0]
-        home = (float(o["Lat"]), float(o["Lng"]), float(o["Alt"]))
+        orgn = rows["ORGN"][0]
+        home = (float(orgn["Lat"]), float(orgn["Lng"]), float(orgn["Alt"]))
     else:
         home = (float(gps[0]["Lat"]), float(gps[0]["Lng"]), float(gps[0]["Alt"]))
     frame = LocalFrame(*home)

@@ -25,24 +25,29 @@ import time
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, BinaryIO
 
 import numpy as np
 
 from ..errors import TelemetryError
+from ..timeutil import SYSTEM_CLOCK, Clock
 from .tlog import scan_tlog_bytes, trajectory_from_scan
 from .trajectory import Trajectory
 
-__all__ = ["BootTracker", "LiveClock", "LiveLink", "LinkStats"]
+__all__ = ["BootTracker", "FedLink", "LiveClock", "LiveLink", "LinkStats"]
 
 _GCS, _INVALID_AUTOPILOT = 6, 8
 _ONBOARD_COMPUTER = 191  # MAV_COMP_ID_ONBOARD_COMPUTER
+TIMESYNC_EVERY_S = 2.0  # a TIMESYNC request this often: the offset follows the clocks' drift
+RECORD_FLUSH_S = 0.5  # telemetry.tlog flushed this often: a crash loses at most this much
 
 
 class LiveClock:
     """Host clock minus vehicle UTC (s), estimated continuously (see module doc)."""
 
-    def __init__(self, window_s: float = 30.0):
+    def __init__(self, window_s: float = 30.0, host_clock: Clock = SYSTEM_CLOCK):
         self.window_s = window_s
+        self.host_clock = host_clock
         self._lags: collections.deque[tuple[float, float]] = collections.deque()
         self._sync: collections.deque[float] = collections.deque(maxlen=9)
         self.boot_to_utc: float | None = None
@@ -86,7 +91,8 @@ class LiveClock:
         through a telemetry silence)."""
         if self.latest_vehicle_utc is None or self.latest_host is None:
             return None
-        return self.latest_vehicle_utc + ((t_host or time.time()) - self.latest_host)
+        now = self.host_clock.now() if t_host is None else t_host
+        return self.latest_vehicle_utc + (now - self.latest_host)
 
     @property
     def method(self) -> str:
@@ -196,6 +202,7 @@ class LiveLink(threading.Thread):
         sysid: int | None = None,
         window_s: float = 120.0,
         timesync: bool = True,
+        host_clock: Clock = SYSTEM_CLOCK,
     ):
         super().__init__(name="fieldcount-mavlink", daemon=True)
         self.url = url
@@ -203,7 +210,8 @@ class LiveLink(threading.Thread):
         self.sysid = sysid
         self.window_s = window_s
         self.timesync = timesync
-        self.clock = LiveClock()
+        self.host_clock = host_clock
+        self.clock = LiveClock(host_clock=host_clock)
         self.stats = LinkStats()
         self.home: tuple[float, float, float] | None = None
         self.error: str | None = None
@@ -214,11 +222,13 @@ class LiveLink(threading.Thread):
         self._ready = threading.Event()
         self._boot = BootTracker()
         self._identity: tuple[int, int] | None = None  # the HEARTBEAT's (autopilot, type)
-        self._held: collections.deque[tuple[float, object]] = collections.deque(maxlen=2000)
+        self._held: collections.deque[tuple[float, Any]] = collections.deque(maxlen=2000)
         self._ts_pending: dict[int, float] = {}
         self._traj: Trajectory | None = None
         self._traj_at = 0.0
         self._traj_packets = -1
+        self._rec: BinaryIO | None = None
+        self._parser: Any = None  # for ``feed``
 
     # -- the thread ----------------------------------------------------------------------
     def run(self) -> None:
@@ -242,30 +252,67 @@ class LiveLink(threading.Thread):
             self._ready.set()
             return
         self._ready.set()
-        self.record_path.parent.mkdir(parents=True, exist_ok=True)
-        last_flush = last_ts = time.time()
-        with open(self.record_path, "ab") as rec:
+        rec = self._record()
+        last_flush = last_ts = self.host_clock.now()
+        try:
             while not self._halt.is_set():
                 try:
                     msg = conn.recv_match(blocking=True, timeout=0.1)
                 except (OSError, ValueError, struct.error):
                     msg = None  # a damaged datagram; robust parsing goes on
                     self.stats.bad_data += 1
-                now = time.time()
+                now = self.host_clock.now()
                 self._send_queued(conn, now)
-                if self.timesync and self.sysid is not None and now - last_ts > 2.0:
+                if self.timesync and self.sysid is not None and now - last_ts > TIMESYNC_EVERY_S:
                     ns = time.time_ns()
                     self._ts_pending[ns] = now
                     self._outbox.append(("timesync", 0, ns))
                     last_ts = now
                 if msg is not None:
                     self._handle(msg, now, rec, conn)
-                if now - last_flush > 0.5:
+                if now - last_flush > RECORD_FLUSH_S:
                     rec.flush()
                     last_flush = now
-            rec.flush()
-            os.fsync(rec.fileno())
-        conn.close()
+        finally:
+            self.close()
+            conn.close()
+
+    def _record(self) -> BinaryIO:
+        """The append-only telemetry.tlog, opened on first use."""
+        if self._rec is None:
+            self.record_path.parent.mkdir(parents=True, exist_ok=True)
+            self._rec = open(self.record_path, "ab")  # noqa: SIM115 (closed by close())
+        return self._rec
+
+    def close(self) -> None:
+        """Flush the recorded telemetry to the disk and close it."""
+        if self._rec is not None:
+            self._rec.flush()
+            os.fsync(self._rec.fileno())
+            self._rec.close()
+            self._rec = None
+
+    def feed(self, datagram: bytes, t_host: float) -> None:
+        """Receive a datagram at host time ``t_host`` without a connection (a replay, a test):
+        the same checks, record and clock as packets from the thread; nothing is sent."""
+        if self._parser is None:
+            from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+            self._parser = mavlink.MAVLink(None)
+            self._parser.robust_parsing = True
+        try:
+            msgs = self._parser.parse_buffer(datagram) or []
+        except (ValueError, struct.error):
+            self.stats.bad_data += 1
+            return
+        for msg in msgs:
+            self._handle(msg, t_host, self._record(), None)
+
+    def outbox(self) -> list[tuple]:
+        """Take the messages queued for the ground station (``feed`` mode sends nothing)."""
+        out = list(self._outbox)
+        self._outbox.clear()
+        return out
 
     def _send_queued(self, conn, now: float) -> None:
         while self._outbox:
@@ -295,7 +342,8 @@ class LiveLink(threading.Thread):
         if self.sysid is None:
             if vehicle_beat:
                 self.sysid = sid
-                conn.mav.srcSystem = sid  # speak as a component of the vehicle
+                if conn is not None:
+                    conn.mav.srcSystem = sid  # speak as a component of the vehicle
             else:
                 return  # nothing is kept before the vehicle has said who it is
         if sid != self.sysid:
@@ -373,12 +421,12 @@ class LiveLink(threading.Thread):
 
     def age_s(self, now: float | None = None) -> float | None:
         t = self.stats.last_rx_host
-        return None if t is None else (now or time.time()) - t
+        return None if t is None else (self.host_clock.now() if now is None else now) - t
 
     def trajectory(self, max_age_s: float = 0.25) -> Trajectory | None:
         """The poses of the recent window (rebuilt when older than ``max_age_s`` and a packet
         has come since); None while there is not yet a position and an attitude."""
-        now = time.time()
+        now = self.host_clock.now()
         if self._traj is not None and (
             now - self._traj_at < max_age_s or self._traj_packets == self.stats.packets
         ):
@@ -398,3 +446,20 @@ class LiveLink(threading.Thread):
             return None
         self._traj, self._traj_at, self._traj_packets = traj, now, packets
         return traj
+
+
+class FedLink(LiveLink):
+    """A link without a connection: datagrams arrive through ``feed`` (a recorded stream
+    replayed on a manual clock, a test); everything else is ``LiveLink``'s: the vehicle's
+    identity, the record, the clock, the trajectory. What it would send collects in
+    ``outbox()``."""
+
+    def start(self) -> None:
+        self._ready.set()
+
+    def join(self, timeout: float | None = None) -> None:
+        pass
+
+    def stop(self) -> None:
+        self._halt.set()
+        self.close()

@@ -56,7 +56,7 @@ def _dtype(cls) -> np.dtype:
     tokens = re.findall(r"(\d*)([a-zA-Z])", cls.unpacker.format[1:])
     if len(tokens) != len(cls.ordered_fieldnames):
         raise AssertionError(f"unexpected wire format for {cls.msgname}")
-    fields = []
+    fields: list[tuple] = []
     for name, (count, ch) in zip(cls.ordered_fieldnames, tokens, strict=True):
         n = int(count) if count else 1
         if ch == "s":
@@ -242,7 +242,7 @@ def scan_tlog_bytes(data: bytes, name: str) -> TlogScan:
             np.array(sys_, np.uint8),
             np.array(comp, np.uint8),
             np.array(idx, np.int64),
-            {name: arr[name] for name in dt.names},
+            {name: arr[name] for name in dt.names or ()},
         )
     _repair_receive_times(scan)
     return scan
@@ -369,12 +369,12 @@ def trajectory_from_scan(
     offsets, methods, residuals, lat_med, lat_p99 = [], [], [], [], []
     st = get("SYSTEM_TIME")
     st_seg = seg_of(st)
-    for k in range(len(seg_starts)):
-        in_k = st_seg == k
+    for seg in range(len(seg_starts)):
+        in_k = st_seg == seg
         est = None
         if len(st):
             est = robust_offset(st["time_boot_ms"][in_k] / 1000.0, st["time_unix_usec"][in_k] / 1e6)
-        sel = seg_all == k
+        sel = seg_all == seg
         if est is not None:
             off, spread, _ = est
             methods.append("system_time")
@@ -388,7 +388,7 @@ def trajectory_from_scan(
             lat_med.append(med)
             lat_p99.append(p99)
             warn.append(
-                f"{src}: boot segment {k + 1} has no SYSTEM_TIME with UTC: times come from the "
+                f"{src}: boot segment {seg + 1} has no SYSTEM_TIME with UTC: times come from the "
                 f"ground station's receive times (minimum-latency method; latency above the "
                 f"minimum: median {med:.2f} s, 99 % {p99:.2f} s)"
             )

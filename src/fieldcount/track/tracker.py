@@ -31,10 +31,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 
 from ..config import TrackingConfig
+from ..geo.matching import pairs_within, solve_pairs
 from .kalman import KalmanBank
 
 __all__ = ["Tracker", "TrackSummary", "FrameAssignment", "summarise", "confirmed_tracks"]
@@ -42,7 +42,6 @@ __all__ = ["Tracker", "TrackSummary", "FrameAssignment", "summarise", "confirmed
 PIECE = -1  # track_id of a detection that is a piece of a crown tracked in the same frame
 VIEW_MARGIN = 0.025  # of the image width: nearer the border a crown is cut and may be lost
 _EMA = 0.3  # weight of a new observation in a track's ground and diameter estimates
-_BIG = 1e9
 
 
 @dataclass(frozen=True)
@@ -555,43 +554,6 @@ class Tracker:
     def confirmed(self) -> list[TrackSummary]:
         """Tracks that count: enough hits and at least one full-canopy observation."""
         return confirmed_tracks(self.summaries, self.cfg.min_hits)
-
-
-def solve_pairs(r: np.ndarray, c: np.ndarray, cost: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """One-to-one assignment over candidate pairs (row r, column c, cost) (P,): pairs whose row
-    and column have no other candidate cannot conflict and are taken as they are; the Hungarian
-    method (``linear_sum_assignment``) only sees the rest (sparse, and far smaller). Returns
-    the chosen (rows, columns)."""
-    if not len(r):
-        return np.zeros(0, int), np.zeros(0, int)
-    nr = np.bincount(r)
-    nc = np.bincount(c)
-    lone = (nr[r] == 1) & (nc[c] == 1)
-    rows, cols = [r[lone]], [c[lone]]
-    r, c, cost = r[~lone], c[~lone], cost[~lone]
-    if len(r):
-        ur, ri = np.unique(r, return_inverse=True)
-        uc, ci = np.unique(c, return_inverse=True)
-        m = np.full((len(ur), len(uc)), _BIG)
-        m[ri, ci] = cost
-        a, b = linear_sum_assignment(m)
-        good = m[a, b] < _BIG
-        rows.append(ur[a[good]])
-        cols.append(uc[b[good]])
-    return np.concatenate(rows), np.concatenate(cols)
-
-
-def pairs_within(
-    a_xy: np.ndarray, b_xy: np.ndarray, radius: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Index pairs (i, j) of points a (N, 2) and b (M, 2) at most ``radius`` apart (finite
-    points only), with their distances: a KD-tree, not an N x M matrix."""
-    none = np.zeros(0, int), np.zeros(0, int), np.zeros(0)
-    fa, fb = np.flatnonzero(np.isfinite(a_xy[:, 0])), np.flatnonzero(np.isfinite(b_xy[:, 0]))
-    if not len(fa) or not len(fb) or not np.isfinite(radius):
-        return none
-    m = cKDTree(a_xy[fa]).sparse_distance_matrix(cKDTree(b_xy[fb]), radius, output_type="ndarray")
-    return fa[m["i"]], fb[m["j"]], m["v"]
 
 
 def summarise(

@@ -19,7 +19,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-__all__ = ["LiveFrame", "LiveFrames"]
+__all__ = ["LiveFrame", "LiveFrames", "ReplayFrames"]
 
 
 @dataclass(frozen=True)
@@ -31,6 +31,12 @@ class LiveFrame:
     t_host: float
     image: np.ndarray
     t_vehicle: float | None = None
+
+
+def due_utc(video_start_utc: float, k: int, fps: float, lead_s: float) -> float:
+    """The vehicle time (UTC) at which a recorded video's frame ``k`` is released: its own
+    time plus ``lead_s``, so the telemetry after it has arrived."""
+    return video_start_utc + k / fps + lead_s
 
 
 class LiveFrames(threading.Thread):
@@ -131,11 +137,12 @@ class LiveFrames(threading.Thread):
                 self._halt.wait(self.reconnect_s)
                 continue
             self.state = "streaming"
+            fps = self.fps or 25.0  # set by _open
             t0, k_file = time.time(), 0
             while not self._halt.is_set():
                 if self.is_file and self.realtime:
                     if self.video_start_utc is not None and self.vehicle_now is not None:
-                        due = self.video_start_utc + k_file / self.fps + self.lead_s
+                        due = due_utc(self.video_start_utc, k_file, fps, self.lead_s)
                         while not self._halt.is_set():  # in step with the telemetry
                             v = self.vehicle_now()
                             if v is not None and v >= due:
@@ -143,7 +150,7 @@ class LiveFrames(threading.Thread):
                             self._halt.wait(0.01)
                         if self._halt.is_set():
                             break
-                    elif not self._wait_until(t0 + k_file / self.fps):
+                    elif not self._wait_until(t0 + k_file / fps):
                         break
                 ok, img = cap.read()
                 if not ok or img is None:
@@ -152,7 +159,7 @@ class LiveFrames(threading.Thread):
                 self.size = (img.shape[1], img.shape[0])
                 t_v = None
                 if self.is_file and self.video_start_utc is not None:
-                    t_v = self.video_start_utc + k_file / self.fps
+                    t_v = self.video_start_utc + k_file / fps
                 self._push(LiveFrame(k, now, img, t_v))
                 self.received += 1
                 k += 1
@@ -166,3 +173,72 @@ class LiveFrames(threading.Thread):
         if self.state != "failed":
             self.state = "ended"
         self.ended.set()
+
+
+class ReplayFrames:
+    """A video file released in step with the telemetry on any clock, without a thread: each
+    time the clock moves (``ManualClock.on_advance``), the frames whose ``due_utc`` the vehicle
+    clock has passed go into ``q`` (the oldest dropped when full), stamped with the host time.
+    The frame source of a live run replayed on a manual clock (the tests)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        video_start_utc: float,
+        vehicle_now: Callable[[], float | None],
+        *,
+        queue_size: int = 4,
+        lead_s: float = 0.15,
+    ) -> None:
+        self.path = str(path)
+        self.video_start_utc = video_start_utc
+        self.vehicle_now = vehicle_now
+        self.lead_s = lead_s
+        self.q: queue.Queue[LiveFrame] = queue.Queue(maxsize=queue_size)
+        self.ended = threading.Event()
+        self.state = "connecting"
+        self.received = self.dropped = self.losses = 0
+        self.fps: float | None = None
+        self._cap: cv2.VideoCapture | None = None
+
+    def start(self) -> None:
+        cap = cv2.VideoCapture(self.path)
+        if not cap.isOpened():
+            self.state = "failed"
+            self.ended.set()
+            return
+        fps = cap.get(cv2.CAP_PROP_FPS)
+        self.fps = fps if fps and 1.0 <= fps <= 240.0 else 25.0
+        self._cap = cap
+        self.state = "streaming"
+
+    def tick(self, t_host: float) -> None:
+        """Release the frames that are due (call whenever the clock moves)."""
+        if self._cap is None or self.fps is None:
+            return
+        v = self.vehicle_now()
+        while v is not None and v >= due_utc(
+            self.video_start_utc, self.received, self.fps, self.lead_s
+        ):
+            ok, img = self._cap.read()
+            if not ok or img is None:
+                self.stop()
+                return
+            t_v = self.video_start_utc + self.received / self.fps
+            frame = LiveFrame(self.received, t_host, img, t_v)
+            if self.q.full():
+                self.q.get_nowait()  # the consumer is behind: the oldest frame goes
+                self.dropped += 1
+            self.q.put_nowait(frame)
+            self.received += 1
+
+    def stop(self) -> None:
+        if self._cap is not None:
+            self._cap.release()
+            self._cap = None
+        if self.state != "failed":
+            self.state = "ended"
+        self.ended.set()
+
+    def join(self, timeout: float | None = None) -> None:
+        pass

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -136,7 +136,7 @@ class VideoFile:
 
     def _decode(
         self, start: int, stop: int | None, stride: int, max_bad_run: int
-    ) -> Iterator[tuple[int, float, np.ndarray]]:
+    ) -> Generator[tuple[int, float, np.ndarray], None, None]:
         n = self.info.frame_count
         end = stop if stop is not None else (n if n > 0 else None)
         cap = _open(self.path)

@@ -15,13 +15,13 @@ import numpy as np
 
 from ..config import Settings
 from ..detect import detect_canopies
+from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
-from ..outputs import write_csv_atomic
 from ..telemetry.trajectory import Trajectory
+from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
+from ..video.motion import PointTracker, image_warp, telemetry_warp
 from ..video.source import VideoFile
-from .motion import PointTracker, image_warp, telemetry_warp
-from .tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 
 __all__ = [
     "TrackedVideo",
@@ -29,8 +29,6 @@ __all__ = [
     "seen_in_view",
     "counted_tracks",
     "track_video",
-    "write_tracks_csv",
-    "write_track_summary_csv",
 ]
 
 
@@ -79,11 +77,25 @@ class TrackedVideo:
     )
     _joined: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
+    @property
+    def local_frame(self) -> LocalFrame:
+        """The flight's local ENU frame of the geotags (set by the processor)."""
+        if self.frame_of_reference is None:
+            raise GeometryError("observations without a frame of reference")
+        return self.frame_of_reference
+
+    @property
+    def frame_camera(self) -> Camera:
+        """The camera of the frames (set by the processor)."""
+        if self.camera is None:
+            raise GeometryError("observations without a camera")
+        return self.camera
+
     def add(self, **cols: np.ndarray) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
         n = len(cols["track_id"])
         for k, (shape, dtype) in OBS_COLUMNS.items():
-            a = np.asarray(cols[k], dtype)
+            a: np.ndarray = np.asarray(cols[k], dtype)
             if a.shape != (n, *shape):
                 a = np.broadcast_to(a, (n, *shape)).copy()
             self._chunks[k].append(a)
@@ -186,12 +198,11 @@ class FrameProcessor:
         if warp is None and motion in ("telemetry", "both") and self.prev_pose is not None:
             warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, crown_z)
         t1 = time.perf_counter()
-        det = detect_canopies(
-            frame,
-            gsd,
-            st.detection,
-            gsd_at=lambda uv, C=C, R=R, z=crown_z: gsd_at_pixels(uv, C, R, cam, z),
-        )
+
+        def gsd_here(uv: np.ndarray) -> np.ndarray:  # metres per pixel at pixels (N, 2)
+            return gsd_at_pixels(uv, C, R, cam, crown_z)
+
+        det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
         ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
         fa = self.tracker.step(
@@ -350,106 +361,3 @@ def track_video(
         if (k - start) % stride == 0:
             fp.skip(k, "undecodable")
     return fp.result()
-
-
-def write_tracks_csv(
-    tv: TrackedVideo, path, tree_of_track: dict[int, int] | None = None, confirmed_only: bool = True
-) -> int:
-    """``tracks.csv`` (DESIGN): ``frame,time_utc,track_id,tree_id,u,v,lat,lon`` plus
-    ``partial,diameter_m``; one row per observation of a (confirmed) track. ``tree_of_track``
-    maps tracks to surveyed trees (passes merged); without it a track is its own tree."""
-    from ..timeutil import format_utc
-
-    ok = {s.track_id for s in tv.confirmed} if confirmed_only else None
-    tid_all = tv.track_id
-    keep = np.isin(tid_all, list(ok)) if ok is not None else np.ones(len(tid_all), bool)
-    idx = np.flatnonzero(keep)
-    times: dict[float, str] = {}  # one string per frame time, not per observation
-    count = [0]
-
-    def rows():  # streamed in chunks: a long flight's rows never sit in memory at once
-        for c0 in range(0, len(idx), 20000):
-            sel = idx[c0 : c0 + 20000]
-            g = tv.ground_enu[sel]
-            lat, lon, _ = tv.frame_of_reference.to_geodetic(g)
-            fr, tt, tids = tv.frame[sel], tv.t_utc[sel], tid_all[sel]
-            uv, part, diam = tv.uv[sel], tv.partial[sel], tv.diameter_m[sel]
-            for j in range(len(sel)):
-                t = float(tt[j])
-                ts = times.get(t)
-                if ts is None:
-                    ts = times[t] = format_utc(t)
-                tid = int(tids[j])
-                yield [
-                    int(fr[j]),
-                    ts,
-                    tid,
-                    tid if tree_of_track is None else tree_of_track.get(tid, -1),
-                    round(float(uv[j, 0]), 2),
-                    round(float(uv[j, 1]), 2),
-                    f"{lat[j]:.9f}",
-                    f"{lon[j]:.9f}",
-                    int(part[j]),
-                    round(float(diam[j]), 3),
-                ]
-                count[0] += 1
-
-    write_csv_atomic(
-        path,
-        [
-            "frame",
-            "time_utc",
-            "track_id",
-            "tree_id",
-            "u",
-            "v",
-            "lat",
-            "lon",
-            "partial",
-            "diameter_m",
-        ],
-        rows(),
-    )
-    return count[0]
-
-
-def write_track_summary_csv(tv: TrackedVideo, path) -> int:
-    """One row per track: frames seen, full-canopy frames, diameter (median of full-canopy
-    observations), mean detection score, the frames its crown was well in view and the share of
-    them it was detected in (see ``counted_tracks``), counted or not, first and last frame."""
-    conf = {s.track_id for s in tv.confirmed}
-    tracks = [s for _, s in sorted(tv.tracks.items())]
-    hits_in, frames_in = seen_in_view(tv, tracks)
-    rows = []
-    for s, h, f in zip(tracks, hits_in.tolist(), frames_in.tolist(), strict=True):
-        rows.append(
-            [
-                s.track_id,
-                s.first_frame,
-                s.last_frame,
-                s.hits,
-                s.full_hits,
-                round(s.diameter_m, 3) if np.isfinite(s.diameter_m) else "",
-                round(float(np.mean(s.scores)), 3) if s.scores else "",
-                f,
-                round(min(h / f, 1.0), 3) if f else "",
-                int(s.track_id in conf),
-            ]
-        )
-    write_csv_atomic(
-        path,
-        [
-            "track_id",
-            "first_frame",
-            "last_frame",
-            "frames_seen",
-            "full_frames",
-            "diameter_m",
-            "score",
-            "frames_in_view",
-            "seen_rate",
-            "confirmed",
-        ],
-        rows,
-    )
-    return len(rows)

@@ -16,7 +16,8 @@ import numpy as np
 import shapely
 
 from ..config import ZoneConfig, ZoneRule
-from .density import SIZE_CLASSES, DensityGrid
+from ..sizes import SIZE_CLASSES
+from .density import DensityGrid
 
 __all__ = ["Zone", "management_zones", "cell_rules"]
 

@@ -9,15 +9,62 @@ refused (405). Bound to 127.0.0.1 unless told otherwise.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from pathlib import Path
 
-from .errors import ServiceError
+from ..errors import ServiceError
 
-__all__ = ["StatusServer", "PAGE"]
+__all__ = ["PAGE", "LinkStatus", "LiveStatus", "StatusServer"]
+
+# how often the server looks for a stop: the end of a run waits at most this long for it
+SHUTDOWN_POLL_S = 0.05
+
+
+@dataclass(frozen=True)
+class LinkStatus:
+    """The MAVLink link as the status page shows it."""
+
+    url: str
+    sysid: int | None
+    packets: int
+    bad_data: int
+    foreign: int
+    reboots: int
+    sent: int
+    clock: str
+    host_minus_vehicle_s: float | None
+
+
+@dataclass(frozen=True)
+class LiveStatus:
+    """A live run now: counts, frames, the video and the link, where the camera looks, and
+    the warnings a pilot must see (``status.json``, and ``summary.json``'s ``live``)."""
+
+    trees: int
+    missing: int | None
+    fps: float
+    frames_received: int
+    frames_processed: int
+    frames_dropped: int
+    frames_skipped: dict[str, int]
+    video_state: str
+    video_losses: int
+    telemetry_age_s: float | None
+    link: LinkStatus
+    footprint_lonlat: list[list[float]]
+    position_lonlat: list[float] | None
+    warnings: list[str]
+    uptime_s: float
+
+    def as_dict(self) -> dict:
+        """The JSON form (the keys of ``status.json``)."""
+        return dataclasses.asdict(self)
+
 
 PAGE = """<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>fieldcount live</title>
@@ -186,12 +233,17 @@ class StatusServer:
         self.httpd.daemon_threads = True
         self.address = self.httpd.server_address[:2]
         self.thread = threading.Thread(
-            target=self.httpd.serve_forever, name="fieldcount-status", daemon=True
+            target=self.httpd.serve_forever,
+            kwargs={"poll_interval": SHUTDOWN_POLL_S},
+            name="fieldcount-status",
+            daemon=True,
         )
 
     @property
     def url(self) -> str:
-        return f"http://{self.address[0]}:{self.address[1]}/"
+        host, port = self.address[0], self.address[1]
+        host = host.decode() if isinstance(host, bytes) else host
+        return f"http://{host}:{port}/"
 
     def start(self) -> StatusServer:
         self.thread.start()

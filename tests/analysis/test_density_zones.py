@@ -7,10 +7,10 @@ import shapely
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fieldcount.analysis.density import density_grid
+from fieldcount.analysis.zones import cell_rules, management_zones
 from fieldcount.config import ZoneConfig, ZoneRule
 from fieldcount.errors import ConfigError
-from fieldcount.survey.density import density_grid
-from fieldcount.survey.zones import cell_rules, management_zones
 
 X0, Y0 = 305_000.0, 6_185_000.0
 

@@ -1,5 +1,6 @@
-"""Live mode on loopback: a simulated flight's telemetry replayed over UDP at its own pace and
-its video played at its frame rate; faults injected into the stream."""
+"""Live mode: a simulated flight's telemetry and video replayed on a manual clock (one thread,
+no waiting: the faults), and on loopback in real time (UDP, pymavlink's own replay program,
+the status page, a network stream lost and back)."""
 
 import copy
 import json
@@ -14,6 +15,7 @@ import urllib.request
 import numpy as np
 import pytest
 from builders import chromium_flags, process_sim, replay_tlog
+from clocked import clocked_session
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from fieldcount.evaluate import evaluate
@@ -103,11 +105,10 @@ def run_with(sess: LiveSession, replay: Replay) -> dict:
 
 
 def test_live_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path):
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port)
-    rep = Replay(tiny_flight, port)
-    s = run_with(sess, rep)
     out = tmp_path / "live"
+    sess, link, _ = clocked_session(tiny_flight, out)
+    s = sess.run()
+    assert sess.state == "done"
     ev_live, ev_post = evaluate(out, tiny_flight[0]), evaluate(post_flight, tiny_flight[0])
     assert abs(ev_live.trees.f1 - ev_post.trees.f1) <= 0.01
     n_post = json.loads((post_flight / "summary.json").read_text())["counts"]["trees"]
@@ -127,10 +128,10 @@ def test_live_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path)
     assert live_s["frames_received"] == tiny_flight[1]["video"]["frames"]
     assert live_s["link"]["clock"] in ("min_latency", "timesync")
     assert "frames_dropped" in s["counts"]
-    # the count went back to the ground station on the same link
-    named = [m for m in rep.replies if m.get_type() == "NAMED_VALUE_INT"]
-    assert named and {m.name for m in named} >= {"TREES"}
-    assert [m for m in named if m.name == "TREES"][-1].value == s["counts"]["trees"]
+    # the count goes back to the ground station on the same link
+    named = [m[1:] for m in link.outbox() if m[0] == "named_int"]
+    assert named and {name for name, _ in named} >= {"TREES"}
+    assert [v for name, v in named if name == "TREES"][-1] == s["counts"]["trees"]
     # the recorded telemetry gives the same post-flight result
     res2 = process_flight(
         tiny_flight[0] / "flight.mp4",
@@ -169,9 +170,8 @@ def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, post_flight, tm
             out.append(_packet(m, sysid=42))
         return out
 
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port, sysid=None)
-    s = run_with(sess, Replay(tiny_flight, port, edit))
+    sess, _, _ = clocked_session(tiny_flight, tmp_path / "live", edit=edit, sysid=None)
+    s = sess.run()
     link = s["live"]["link"]
     assert link["bad_data"] > 0 and link["foreign"] > 0 and link["sysid"] == 1
     ev = evaluate(tmp_path / "live", tiny_flight[0])
@@ -188,24 +188,17 @@ def test_telemetry_silence_keeps_detecting_and_says_so(tiny_flight, tmp_path):
     def edit(t, pkt):
         return [] if quiet[0] <= t < quiet[1] else [pkt]
 
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port, status_port=0, max_wait_s=0.3)
+    sess, _, clock = clocked_session(tiny_flight, tmp_path / "live", edit=edit, max_wait_s=0.3)
     seen = []
+    last = [0.0]
 
-    def watch():
-        while sess.server is None:
-            time.sleep(0.05)
-        url = sess.server.url + "status.json"
-        for _ in range(200):
-            try:
-                seen.append(json.loads(urllib.request.urlopen(url, timeout=1).read()))
-            except (urllib.error.URLError, OSError):
-                break
-            time.sleep(0.1)
+    def watch(now):  # the status page's view, ten times a second
+        if sess.state == "running" and now - last[0] >= 0.1:
+            seen.append(sess.status().as_dict())
+            last[0] = now
 
-    w = threading.Thread(target=watch, daemon=True)
-    w.start()
-    s = run_with(sess, Replay(tiny_flight, port, edit))
+    clock.on_advance(watch)
+    s = sess.run()
     assert any("telemetry silent" in " ".join(x["warnings"]) for x in seen)
     skipped = s["frames"]["skipped"].get("no_pose", 0)
     # the 3 s of silence, widened by the link latency and the interpolation limit at its edges
@@ -230,9 +223,8 @@ def test_autopilot_reboot_is_followed(tiny_flight, post_flight, tmp_path):
         m.time_boot_ms -= ms
         return [_packet(m, m.get_srcSystem(), m.get_srcComponent())]
 
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port)
-    s = run_with(sess, Replay(tiny_flight, port, edit))
+    sess, _, _ = clocked_session(tiny_flight, tmp_path / "live", edit=edit)
+    s = sess.run()
     assert s["live"]["link"]["reboots"] == 1
     ev = evaluate(tmp_path / "live", out)
     assert ev.trees.f1 >= evaluate(post_flight, out).trees.f1 - 0.1
@@ -258,9 +250,8 @@ def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, post_f
         twin.time_boot_ms -= 30000  # booted 30 s after ours
         return [pkt, _packet(twin, m.get_srcSystem(), m.get_srcComponent())]
 
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port)
-    s = run_with(sess, Replay(tiny_flight, port, edit))
+    sess, _, _ = clocked_session(tiny_flight, tmp_path / "live", edit=edit)
+    s = sess.run()
     link = s["live"]["link"]
     assert link["reboots"] == 0 and link["foreign"] > 0
     ev = evaluate(tmp_path / "live", out)

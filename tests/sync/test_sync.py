@@ -6,14 +6,14 @@ from builders import tlog_bytes, vehicle_records
 from fieldcount.config import load_camera
 from fieldcount.errors import ConfigError, SyncError
 from fieldcount.geo import Camera
-from fieldcount.telemetry import read_log
-from fieldcount.telemetry.sync import (
+from fieldcount.sync import (
     measure_image_motion,
     sync_auto,
     sync_from_event,
     sync_from_offset,
     sync_from_start,
 )
+from fieldcount.telemetry import read_log
 
 BOOT = 1.75e9
 

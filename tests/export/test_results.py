@@ -10,11 +10,11 @@ import pytest
 from builders import chromium_flags, read_csv
 from click.testing import CliRunner
 
-from fieldcount.analytics import build_report
 from fieldcount.cli import cli
 from fieldcount.config import Settings, load_zones, resource_path
 from fieldcount.errors import InputFileError
 from fieldcount.evaluate import evaluate
+from fieldcount.export.results import build_report
 
 ZONES = resource_path("configs", "zones", "spray_by_size.toml")
 
@@ -241,7 +241,7 @@ def test_health_follows_the_planting_grid_into_the_report(results, monkeypatch):
     """The verdict is made with the analytics (the planting grid), so the report built with
     them shows it: with the implausibility share lowered, the demo's 2 missing of 30 places
     are reported."""
-    import fieldcount.health as health
+    import fieldcount.analysis.health as health
 
     res, _ = results
     monkeypatch.setattr(health, "MAX_MISSING_SHARE", 0.05)

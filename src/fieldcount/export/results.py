@@ -1,12 +1,7 @@
-"""Field analytics from an inventory: planting grid, missing trees, density grids, zones, report.
-
-``analyse`` is the pure part: tree positions (lat, lon), diameters and the surveyed area in, the
-lattice, the missing places, the density grid and the management zones out, all computed in the
-flight's UTM zone. ``build_report`` is the I/O part: it reads a results folder (``trees.csv``,
-``coverage.geojson``, ``summary.json``, the footprints and flight path), runs ``analyse`` with
-the given settings and writes ``missing.geojson``, ``density.tif``, ``density.geojson``,
-``zones.shp``/``zones.gpkg``, ``report.html``, the trees again with their row and position, and
-the analytics section of ``summary.json``. ``fieldcount process`` calls it on its own outputs,
+"""A results folder's analytics files: reading back ``trees.csv`` and the coverage, writing
+``missing.geojson``, ``density.tif``, ``density.geojson``, ``zones.shp``/``zones.gpkg``,
+``report.html``, the trees with their row and position, and the analytics section of
+``summary.json``. ``fieldcount process`` calls ``build_report`` on its own outputs,
 ``fieldcount report`` on a finished run, so both give the same files.
 """
 
@@ -15,158 +10,56 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import shapely
 import shapely.errors
-from pyproj import CRS, Proj, Transformer
+from pyproj import CRS, Transformer
 
-from .config import Settings, SurveyConfig, ZoneConfig
-from .detect.canopy import size_classes
-from .errors import InputFileError
-from .evaluate import read_table
-from .geo.frames import utm_crs_for
-from .health import assess_health
-from .outputs import points_feature_collection, write_csv_atomic, write_json_atomic
-from .survey.density import SIZE_CLASSES, DensityGrid, density_grid
-from .survey.grid import Lattice, fit_lattice, lattice_places
-from .survey.zones import Zone, management_zones
+from ..analysis.analyse import Analytics, analyse, reproject
+from ..analysis.health import assess_health
+from ..config import Settings
+from ..errors import InputFileError
+from ..inputs import read_table
+from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
+from ..sizes import SIZE_CLASSES
 
 __all__ = [
-    "Analytics",
-    "analyse",
     "build_report",
-    "read_trees_table",
     "read_surveyed_area",
-    "reproject",
+    "read_trees_table",
+    "surveyed_area",
+    "trees_columns",
+    "write_analytics",
+    "write_results",
 ]
-
-
-@dataclass(frozen=True)
-class Analytics:
-    """Everything ``analyse`` finds; metric arrays are in ``crs`` (UTM) metres."""
-
-    crs: CRS
-    tree_xy_m: np.ndarray  # (N, 2)
-    size_class: np.ndarray  # (N,)
-    lattice: Lattice
-    missing_xy_m: np.ndarray  # (G, 2)
-    missing_lat: np.ndarray
-    missing_lon: np.ndarray
-    missing_row: np.ndarray
-    missing_position: np.ndarray
-    surveyed_m: shapely.Geometry
-    grid: DensityGrid
-    zones: list[Zone]
-
-    def to_dict(self) -> dict:
-        per_row: dict[int, int] = {}
-        for r in self.lattice.row[self.lattice.row > 0]:
-            per_row[int(r)] = per_row.get(int(r), 0) + 1
-        g = self.grid
-        return {
-            "utm_crs": self.crs.to_string(),
-            "planting_grid": self.lattice.to_dict(),
-            "trees_per_row": {str(k): v for k, v in sorted(per_row.items())},
-            "trees_off_grid": int((self.lattice.row < 0).sum()) if self.lattice.found else None,
-            "missing_trees": len(self.missing_xy_m),
-            "surveyed_area_ha": round(self.surveyed_m.area / 1e4, 5),
-            "density": {
-                "cell_m": g.cell_m,
-                "cells_covered": int(g.covered.sum()),
-                "trees_in_cells": int(g.count.sum()),
-                "mean_trees_per_ha": round(
-                    float(g.count.sum() / max(self.surveyed_m.area / 1e4, 1e-9)), 2
-                ),
-            },
-            "zones": [
-                {
-                    "name": z.name,
-                    "rate": z.rate,
-                    "unit": z.unit,
-                    "area_ha": round(z.area_m2 / 1e4, 5),
-                    "trees": z.trees,
-                    "cells": z.cells,
-                }
-                for z in self.zones
-            ],
-        }
-
-
-def reproject(geom, tr: Transformer):
-    """A geometry, or an array of them, through a pyproj transformer (x, y order)."""
-    if np.all(shapely.is_empty(geom)):
-        return geom
-    return shapely.transform(geom, lambda x, y: tr.transform(x, y), interleaved=False)
-
-
-def _to_utm(crs: CRS) -> Transformer:
-    return Transformer.from_crs("EPSG:4326", crs, always_xy=True)
-
-
-def analyse(
-    lat: np.ndarray,
-    lon: np.ndarray,
-    diameter_m: np.ndarray,
-    surveyed_lonlat: shapely.Geometry,
-    survey: SurveyConfig | None = None,
-    zones: ZoneConfig | None = None,
-) -> Analytics:
-    """The field analytics of one inventory (see module doc); ``surveyed_lonlat`` is the area the
-    frames covered, a (multi)polygon in longitude/latitude."""
-    survey = survey or SurveyConfig()
-    zones = zones or ZoneConfig()
-    lat = np.asarray(lat, float).reshape(-1)
-    lon = np.asarray(lon, float).reshape(-1)
-    diam = np.asarray(diameter_m, float).reshape(-1)
-    if len(lat):
-        ref_lat, ref_lon = float(np.median(lat)), float(np.median(lon))
-    else:
-        c = surveyed_lonlat.centroid if not surveyed_lonlat.is_empty else shapely.Point(0, 0)
-        ref_lat, ref_lon = c.y, c.x
-    crs = utm_crs_for(ref_lat, ref_lon)
-    fwd = _to_utm(crs)
-    x, y = fwd.transform(lon, lat)
-    xy = np.column_stack([x, y]).reshape(-1, 2)
-    surveyed = (
-        reproject(surveyed_lonlat, fwd) if not surveyed_lonlat.is_empty else shapely.Polygon()
-    )
-    classes = size_classes(diam, survey.small_max_m, survey.young_max_m)
-    lattice = fit_lattice(xy)
-    if lattice.found:  # the fit is in grid bearings; growers read bearings from true north
-        conv = Proj(crs).get_factors(ref_lon, ref_lat).meridian_convergence
-        lattice = dataclasses.replace(
-            lattice, row_azimuth_deg=float((lattice.row_azimuth_deg + conv) % 180.0)
-        )
-    places, prow, ppos = lattice_places(lattice, xy, surveyed if not surveyed.is_empty else None)
-    mlon, mlat = fwd.transform(places[:, 0], places[:, 1], direction="INVERSE")
-    grid = density_grid(xy, classes, surveyed, survey.density_cell_m)
-    zs = management_zones(grid, zones, surveyed, xy)
-    return Analytics(
-        crs,
-        xy,
-        classes,
-        lattice,
-        places,
-        np.asarray(mlat).reshape(-1),
-        np.asarray(mlon).reshape(-1),
-        prow,
-        ppos,
-        surveyed,
-        grid,
-        zs,
-    )
 
 
 # --------------------------------------------------------------------------------------------
 # Reading a results folder
 
 
+TREE_TABLE_REQUIRED = ("id", "lat", "lon", "diameter_m", "size_class", "observations")
+
+
 def read_trees_table(path: Path) -> dict[str, np.ndarray]:
     """``trees.csv`` as columns: id, lat, lon, diameter_m (NaN where unknown), observations."""
-    cols = read_table(path, ("id", "lat", "lon", "diameter_m", "size_class", "observations"))
+    return _tree_columns(read_table(path, TREE_TABLE_REQUIRED), path)
+
+
+def trees_columns(header: list[str], rows: list[list]) -> dict[str, np.ndarray]:
+    """Rows of ``trees.csv`` in memory as ``read_trees_table`` gives them back from the file
+    (the cells' text, the numbers as written), so that a run's analytics and a later
+    ``fieldcount report`` work on the same values."""
+    cols = {
+        c: np.asarray(["" if r[j] is None else str(r[j]).strip() for r in rows], dtype=object)
+        for j, c in enumerate(header)
+    }
+    return _tree_columns(cols, Path("trees.csv"))
+
+
+def _tree_columns(cols: dict[str, np.ndarray], path: Path) -> dict[str, np.ndarray]:
     out: dict[str, np.ndarray] = {k: v for k, v in cols.items()}
     for name in ("lat", "lon", "diameter_m"):
         vals = []
@@ -209,7 +102,11 @@ def read_surveyed_area(results: Path) -> shapely.Geometry:
     path = results / "coverage.geojson"
     if not path.exists():
         path = results / "footprints.geojson"
-    fc = _read_geojson(path)
+    return surveyed_area(_read_geojson(path), path)
+
+
+def surveyed_area(fc: dict, path: Path) -> shapely.Geometry:
+    """The union of a FeatureCollection's geometries (lon/lat); ``path`` names it in errors."""
     try:
         geoms = [shapely.geometry.shape(f["geometry"]) for f in fc["features"]]
     except (KeyError, TypeError, ValueError, shapely.errors.GEOSException) as exc:
@@ -330,8 +227,8 @@ def _zone_layer(an: Analytics) -> tuple[np.ndarray, dict[str, np.ndarray]]:
 
 def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
     """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
-    from .export.gis import geojson_layers, write_layers, write_shapefile
-    from .export.kml import write_kml
+    from .gis import geojson_layers, write_layers, write_shapefile
+    from .kml import write_kml
 
     notes: list[str] = []
     _write_trees(out, trees, an)
@@ -348,7 +245,7 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
     )
     if "geotiff" in st.output.formats:
         try:
-            from .export.raster import write_density_tif
+            from .raster import write_density_tif
 
             write_density_tif(out / "density.tif", an.grid, an.crs.to_wkt())
         except InputFileError as exc:
@@ -413,10 +310,28 @@ def build_report(
     summary = _read_json(summary_path, "JSON")
     if not isinstance(summary, dict):
         raise InputFileError(f"{summary_path}: expected a JSON object")
-    st = settings or Settings()
     trees = read_trees_table(out / "trees.csv")
-    surveyed = read_surveyed_area(out)
-    an = analyse(trees["lat"], trees["lon"], trees["diameter_m"], surveyed, st.survey, st.zones)
+    section = write_results(out, summary, trees, read_surveyed_area(out), settings, html=html)
+    write_json_atomic(summary_path, summary, indent=2, default=str)
+    return section
+
+
+def write_results(
+    out: Path,
+    summary: dict,
+    trees: dict[str, np.ndarray],
+    surveyed_lonlat: shapely.Geometry,
+    settings: Settings | None = None,
+    *,
+    html: bool | None = None,
+) -> dict:
+    """The analytics of ``trees`` (columns as ``read_trees_table`` gives them) over the surveyed
+    area, their files and the report into ``out``, and their sections into ``summary`` (which
+    the caller writes, once); returns the analytics section."""
+    st = settings or Settings()
+    an = analyse(
+        trees["lat"], trees["lon"], trees["diameter_m"], surveyed_lonlat, st.survey, st.zones
+    )
     notes = write_analytics(out, trees, an, st)
     section = an.to_dict()
     section["notes"] = notes
@@ -433,13 +348,13 @@ def build_report(
     }
     if html if html is not None else "html" in st.output.formats:
         try:
-            from .export.report import write_report
+            from .report import write_report
 
             write_report(out / "report.html", summary, an, out)
         except ImportError:
             notes.append(
                 "report.html skipped: matplotlib is missing (pip install 'fieldcount[plots]')"
             )
-    summary["outputs"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
-    write_json_atomic(summary_path, summary, indent=2, default=str)
+    names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
+    summary["outputs"] = sorted(names | {"summary.json"})
     return section

@@ -9,7 +9,7 @@ import socket
 import pytest
 
 from fieldcount.errors import ServiceError
-from fieldcount.statusserver import StatusServer
+from fieldcount.live.status import StatusServer
 
 
 @pytest.fixture

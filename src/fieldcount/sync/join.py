@@ -19,10 +19,10 @@ import numpy as np
 
 from ..errors import SyncError
 from ..geo.camera import Camera
+from ..telemetry.trajectory import Trajectory
 from ..timeutil import format_utc, has_time_zone, parse_utc
-from ..track.motion import image_similarity, similarity_motion
+from ..video.motion import image_similarity, similarity_motion
 from ..video.source import VideoFile
-from .trajectory import Trajectory
 
 __all__ = [
     "SyncResult",
@@ -36,6 +36,7 @@ __all__ = [
     "PoseOverlap",
     "pose_overlap",
     "MIN_POSE_SHARE",
+    "resolve_sync",
 ]
 
 # below this share of frames with a pose the run is refused (a wrong start, another log)

@@ -6,9 +6,10 @@ import numpy as np
 from builders import read_csv
 
 from fieldcount.config import Settings, load_camera
+from fieldcount.export.tables import write_track_summary_csv, write_tracks_csv
+from fieldcount.frames.processor import track_video
 from fieldcount.geo import Camera
 from fieldcount.telemetry import read_log
-from fieldcount.track.video import track_video, write_track_summary_csv, write_tracks_csv
 
 
 def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-__all__ = ["DensityGrid", "density_grid", "SIZE_CLASSES"]
+__all__ = ["DensityGrid", "density_grid"]
 
-SIZE_CLASSES = ("small", "young", "large")
+from ..sizes import SIZE_CLASSES
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,101 @@
+"""Where the frames looked: the footprints, the covered area and the flight path, as GeoJSON."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import shapely
+
+from ..errors import GeometryError
+from ..frames.processor import TrackedVideo
+from ..geo.camera import footprint_polygon
+from ..outputs import write_json_atomic
+from ..timeutil import format_utc
+
+__all__ = ["write_coverage"]
+
+
+def _feature_collection(features: list[dict]) -> dict:
+    return {"type": "FeatureCollection", "features": features}
+
+
+def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict]:
+    """``footprints.geojson`` (every ``every``-th processed frame), ``coverage.geojson`` and
+    ``flight_path.geojson``; returns the area covered (m^2, the union of all processed frames'
+    footprints) and the coverage as written (a GeoJSON FeatureCollection, lon/lat)."""
+
+    fr = tv.local_frame
+    polys, feats, path = [], [], []
+    for i, (k, t, C, R, gz) in enumerate(tv.frame_poses):
+        path.append(C)
+        try:
+            poly = footprint_polygon(C, R, tv.frame_camera, gz, per_side=4)
+        except GeometryError:
+            continue
+        polys.append(poly)
+        if i % every == 0:
+            ring = np.asarray(poly.exterior.coords)
+            lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
+            feats.append(
+                {
+                    "type": "Feature",
+                    "geometry": {
+                        "type": "Polygon",
+                        "coordinates": [
+                            [
+                                [round(float(a), 9), round(float(b), 9)]
+                                for a, b in zip(lon, lat, strict=True)
+                            ]
+                        ],
+                    },
+                    "properties": {"frame": int(k), "time_utc": format_utc(t)},
+                }
+            )
+    write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
+    union = shapely.union_all(polys) if polys else shapely.Polygon()
+    # the surveyed area for the analytics (density cells, missing trees, zones)
+
+    def to_lonlat(x, y):
+        lat, lon, _ = fr.to_geodetic(np.column_stack([x, y, np.zeros(len(x))]))
+        return lon, lat
+
+    cov = (
+        shapely.transform(shapely.simplify(union, 0.05), to_lonlat, interleaved=False)
+        if polys
+        else union
+    )
+    coverage = _feature_collection(
+        [
+            {
+                "type": "Feature",
+                "geometry": shapely.geometry.mapping(shapely.set_precision(cov, 1e-9)),
+                "properties": {"frames": len(polys), "area_m2": round(float(union.area), 2)},
+            }
+        ]
+        if polys
+        else []
+    )
+    write_json_atomic(out / "coverage.geojson", coverage)
+    if path:
+        P = np.array(path)
+        lat, lon, alt = fr.to_geodetic(P)
+        # 2D: a GeoJSON height is read as ellipsoidal (EPSG:4979), and the log's is above
+        # mean sea level; the heights are a property instead, named for their datum
+        line = {
+            "type": "Feature",
+            "geometry": {
+                "type": "LineString",
+                "coordinates": [
+                    [round(float(a), 9), round(float(b), 9)] for a, b in zip(lon, lat, strict=True)
+                ],
+            },
+            "properties": {
+                "frames": len(P),
+                "alt_amsl_min_m": round(float(np.min(alt)), 2),
+                "alt_amsl_max_m": round(float(np.max(alt)), 2),
+                "alt_amsl_m": [round(float(h), 2) for h in alt],
+            },
+        }
+        write_json_atomic(out / "flight_path.geojson", _feature_collection([line]))
+    return float(union.area), coverage
