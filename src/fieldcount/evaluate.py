@@ -61,6 +61,9 @@ def _floats(
 
 @dataclass(frozen=True)
 class TreeScores:
+    """The inventory against the true trees: matches within ``radius_m``, precision, recall,
+    F1, count error, position RMSE / CE90 / bias (m), diameter MAE (m) and the size classes."""
+
     radius_m: float
     n_truth: int
     n_optional: int
@@ -153,6 +156,9 @@ def score_trees(
 
 @dataclass(frozen=True)
 class TrackScores:
+    """The tracks against the true per-frame crowns (CLEAR MOT and identity scores through
+    motmetrics): MOTA, MOTP, IDF1, ID switches, fragmentations."""
+
     gate_fraction: float
     frames: int
     truth_observations: int
@@ -299,6 +305,9 @@ def score_gaps(
 
 @dataclass(frozen=True)
 class Evaluation:
+    """Every score of one results folder against one simulated flight's truth
+    (``evaluation.json``)."""
+
     results: str
     truth: str
     trees: TreeScores
@@ -377,7 +386,14 @@ def evaluate(
     radius_m: float | None = None,
     gate_fraction: float = 0.5,
 ) -> Evaluation:
-    """Score ``RESULTS/trees.csv`` (and ``tracks.csv`` when present) against a truth folder."""
+    """Score ``RESULTS/trees.csv`` (and ``tracks.csv`` when present) against a truth folder
+    (a simulated flight's: ``truth.csv``, ``frames_truth.csv``, ``scenario.json``).
+
+    Example:
+        >>> ev = evaluate("demo/results", "demo/flight")  # doctest: +SKIP
+        >>> ev.trees.f1, ev.trees.count_error_pct  # doctest: +SKIP
+        (1.0, 0.0)
+    """
     res, tru = Path(results_dir), Path(truth_dir)
     for d in (res, tru):
         if not d.is_dir():

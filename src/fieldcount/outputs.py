@@ -39,17 +39,20 @@ def atomic_output(path: str | Path) -> Iterator[Path]:
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:
+    """``text`` into ``path`` under a temporary name, then renamed: never half a file."""
     with atomic_output(path) as tmp:
         tmp.write_text(text)
 
 
 def write_json_atomic(path: str | Path, obj: Any, **kwargs: Any) -> None:
+    """``obj`` as JSON into ``path`` atomically (``kwargs`` to ``json.dumps``)."""
     write_text_atomic(path, json.dumps(obj, **kwargs))
 
 
 def write_csv_atomic(
     path: str | Path, header: Sequence[str], rows: Iterable[Sequence[Any]]
 ) -> None:
+    """A CSV file (``header``, then ``rows``, which may be a generator) written atomically."""
     with atomic_output(path) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)

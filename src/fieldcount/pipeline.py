@@ -21,12 +21,12 @@ import numpy as np
 
 from ._version import __version__
 from .config import CameraConfig, Settings, load_camera
-from .errors import GeometryError, InputFileError, SyncError
+from .errors import InputFileError, SyncError
 from .export.coverage import write_coverage
 from .export.results import surveyed_area, trees_columns, write_results
 from .export.tables import TREE_COLUMNS, tree_rows, write_track_summary_csv, write_tracks_csv
 from .frames.processor import TrackedVideo, track_video
-from .geo.camera import Camera, footprint_polygon
+from .geo.camera import Camera
 from .outputs import write_json_atomic
 from .sizes import SIZE_CLASSES
 from .survey.trees import Inventory, build_inventory
@@ -55,6 +55,9 @@ __all__ = [
 
 @dataclass(frozen=True)
 class FlightResult:
+    """One processed flight: its results folder, the inventory, the tracked observations, the
+    sync and the summary (``summary.json``'s content)."""
+
     out_dir: str
     inventory: Inventory
     tracked: TrackedVideo
@@ -74,7 +77,7 @@ def systematic_sigma_m(prep: PreparedFlight, tv: TrackedVideo, st: Settings) -> 
 
     if not tv.frame_poses:
         return float("nan")
-    heights = np.array([C[2] - gz for _, _, C, _, gz in tv.frame_poses])
+    heights = np.array([p.height_m for p in tv.frame_poses])
     H = float(np.median(heights))
     h_acc = prep.trajectory.h_acc_m
     h = float(np.nanmedian(h_acc)) if len(h_acc) and np.isfinite(h_acc).any() else None
@@ -149,7 +152,6 @@ def track_flight(
     """Detect, track and geotag frames ``start:stop:stride`` of a prepared flight; with
     ``annotated_video``, also write the annotated frames there."""
     st = settings or Settings()
-    on_frame = None
     av = None
     if annotated_video is not None:
         from .export.annotate import AnnotatedVideo
@@ -159,14 +161,8 @@ def track_flight(
             prep.info.fps / stride,
             (prep.info.width, prep.info.height),
             st.tracking.min_hits,
+            camera=prep.camera,
         )
-
-        def on_frame(frame, k, det, track_id, ground, C, R, ground_z):
-            try:
-                fp = np.asarray(footprint_polygon(C, R, prep.camera, ground_z).exterior.coords)
-            except GeometryError:
-                fp = None
-            av.add(frame, k, det.uv, det.radius_px, track_id, det.partial, ground, fp)
 
     ok = False
     try:
@@ -180,7 +176,7 @@ def track_flight(
             stop=stop,
             stride=stride,
             progress=progress,
-            on_frame=on_frame,
+            observers=() if av is None else (av,),
         )
         ok = True
     finally:
@@ -386,8 +382,11 @@ def finish_flight(
     frames_s: float = float("nan"),
     t_all: float | None = None,
     overlap: PoseOverlap | None = None,
+    amend: Callable[[dict], None] | None = None,
 ) -> FlightResult:
-    """From tracked frames to the outputs: the inventory, every file of DESIGN, the analytics."""
+    """From tracked frames to the outputs: the inventory, every file of DESIGN, the analytics.
+    ``amend`` adds the caller's sections to the summary (live, batch) before it is written,
+    once."""
     st = settings or Settings()
     out = _make_out(out_dir)
     t_all = time.perf_counter() if t_all is None else t_all
@@ -473,5 +472,7 @@ def finish_flight(
     trees = trees_columns(TREE_COLUMNS, tree_rows(inv))
     write_results(out, summary, trees, surveyed_area(coverage, out / "coverage.geojson"), st)
     summary["timings"]["analytics_s"] = time.perf_counter() - t
+    if amend is not None:
+        amend(summary)
     write_json_atomic(out / "summary.json", summary, indent=2, default=str)
     return FlightResult(str(out), inv, tv, sres, summary)

@@ -15,6 +15,7 @@ import pytest
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
+from fieldcount.sim import Scenario, load_scenario
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -136,9 +137,10 @@ def test_report_and_evaluate_files(demo_results, tmp_path, kind):
 @pytest.mark.parametrize("kind", ["empty", "random", "wrong kind", "folder"])
 def test_scenario_and_manifest_files(tmp_path, kind):
     files = _kinds(tmp_path, None, ".toml")
-    # an empty scenario file is every default: a valid scenario
-    _no_traceback(
-        ["simulate", "--scenario-file", str(files[kind]), "--out", str(tmp_path / "s")],
-        may_succeed=kind == "empty",
-    )
+    if kind == "empty":
+        # an empty scenario file is every default: a valid scenario (its flight is simulated
+        # by the simulator's own tests; here an --out that is a file fails it in one line)
+        assert load_scenario(files[kind]) == Scenario()
+        (tmp_path / "s").write_text("")
+    _no_traceback(["simulate", "--scenario-file", str(files[kind]), "--out", str(tmp_path / "s")])
     _no_traceback(["batch", str(files[kind]), "--out", str(tmp_path / "b")])

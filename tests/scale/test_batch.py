@@ -231,6 +231,8 @@ def test_unreachable_scheduler_is_one_line(tmp_path, tiny_flight):
             str(tmp_path / "b"),
             "--scheduler",
             f"tcp://127.0.0.1:{_free_port()}",
+            "--connect-timeout",
+            "1",
         ],
     )
     assert r.exit_code == 1 and "cannot reach the Dask scheduler" in r.output

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fieldcount.config import CameraConfig, TrackingConfig
-from fieldcount.frames.processor import TrackedVideo, counted_tracks
+from fieldcount.frames.processor import FramePose, TrackedVideo, counted_tracks
 from fieldcount.geo import Camera, body_to_enu, pixel_to_ground, world_to_pixel
 from fieldcount.track import Tracker
 from fieldcount.track.tracker import PIECE
@@ -99,7 +99,7 @@ def fly(
                 ground_enu=g,
                 shading_enu=np.zeros((len(uv), 2)),
             )
-            tv.frame_poses.append((k, k / FPS, C, R, 0.0))
+            tv.frame_poses.append(FramePose(k, k / FPS, C, R, 0.0))
         prev = (C, R)
     return tr, ids
 
@@ -349,6 +349,6 @@ def test_remove_drift_follows_a_gnss_walk():
     on = TrackingConfig(motion="telemetry", remove_drift=True)
     tr, ids = fly(trees, hide=hide, geotag_error=walk, cfg=on)
     assert all(len(final_ids(tr, ids)[t]) == 1 for t in hidden)
-    assert np.hypot(*tr.drift_xy) > 5.0  # it followed the walk
+    assert np.hypot(*tr.rules.drift_xy) > 5.0  # it followed the walk
     tr0, ids0 = fly(trees, hide=hide, geotag_error=walk)
     assert sum(len(final_ids(tr0, ids0)[t]) > 1 for t in hidden) >= 2

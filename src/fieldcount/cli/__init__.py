@@ -52,6 +52,7 @@ _register()
 
 
 def main(argv: list[str] | None = None) -> None:
+    """The ``fieldcount`` command (``argv``: the arguments, default the process's)."""
     cli.main(args=argv, prog_name="fieldcount", standalone_mode=True)
 
 

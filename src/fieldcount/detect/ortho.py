@@ -29,6 +29,9 @@ __all__ = ["OrthoResult", "detect_image", "overview", "write_outputs"]
 
 @dataclass(frozen=True)
 class OrthoResult:
+    """The crowns found in one orthomosaic or image: its size and geo-reference, the detections
+    in full-resolution pixels and their positions and sizes on the ground."""
+
     path: str
     width: int
     height: int

@@ -14,6 +14,9 @@ __all__ = ["FrameScore", "score_frame"]
 
 @dataclass(frozen=True)
 class FrameScore:
+    """One frame's detections against its truth: true and false positives, misses, and the
+    diameter errors (m) of the matched full canopies."""
+
     tp: int
     fp: int
     fn: int

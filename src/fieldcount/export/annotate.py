@@ -13,7 +13,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from ..errors import InputFileError
+from ..errors import GeometryError, InputFileError
+from ..frames.processor import FrameResult
+from ..geo.camera import Camera, footprint_polygon
 
 __all__ = ["AnnotatedVideo"]
 
@@ -40,6 +42,7 @@ class AnnotatedVideo:
         size: tuple[int, int],
         min_hits: int = 3,
         map_px: int | None = None,
+        camera: Camera | None = None,
     ):
         self.path = Path(path)
         self.tmp = self.path.with_name(f".{self.path.stem}.part{self.path.suffix or '.mp4'}")
@@ -53,6 +56,29 @@ class AnnotatedVideo:
         if not self.writer.isOpened():
             raise InputFileError(f"{self.path}: cannot write an MP4 video here")
         self.frames = 0
+        self.camera = camera  # for the footprint in the map inset
+
+    def frame_done(self, result: FrameResult) -> None:
+        """A ``FrameObserver``: annotate and write the processed frame."""
+        p = result.pose
+        fp = None
+        if self.camera is not None:
+            try:
+                poly = footprint_polygon(p.C_enu, p.R_cam_to_enu, self.camera, p.ground_z_m)
+                fp = np.asarray(poly.exterior.coords)
+            except GeometryError:
+                fp = None
+        d = result.detections
+        self.add(
+            result.image,
+            p.frame,
+            d.uv,
+            d.radius_px,
+            result.track_id,
+            d.partial,
+            result.ground_enu,
+            fp,
+        )
 
     @property
     def counted(self) -> int:

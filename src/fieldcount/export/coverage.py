@@ -27,7 +27,8 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
 
     fr = tv.local_frame
     polys, feats, path = [], [], []
-    for i, (k, t, C, R, gz) in enumerate(tv.frame_poses):
+    for i, fp in enumerate(tv.frame_poses):
+        k, t, C, R, gz = fp.frame, fp.t_utc, fp.C_enu, fp.R_cam_to_enu, fp.ground_z_m
         path.append(C)
         try:
             poly = footprint_polygon(C, R, tv.frame_camera, gz, per_side=4)

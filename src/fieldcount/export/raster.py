@@ -23,6 +23,8 @@ DENSITY_BANDS = ("trees_per_ha", "coverage", *(f"trees_per_ha_{c}" for c in SIZE
 
 
 def write_density_tif(path: str | Path, grid: DensityGrid, crs_wkt: str) -> Path:
+    """The density grid as a GeoTIFF (``DENSITY_BANDS``: trees per hectare, coverage, per class)
+    in ``crs_wkt``; nodata outside the surveyed area. Returns the path written."""
     try:
         import rasterio
         from rasterio.transform import Affine

@@ -7,14 +7,15 @@ motion from telemetry, the images, or both.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import cv2
 import numpy as np
 
 from ..config import Settings
-from ..detect import detect_canopies
+from ..detect import Detections, detect_canopies
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
@@ -24,6 +25,9 @@ from ..video.motion import PointTracker, image_warp, telemetry_warp
 from ..video.source import VideoFile
 
 __all__ = [
+    "FrameObserver",
+    "FramePose",
+    "FrameResult",
     "TrackedVideo",
     "FrameProcessor",
     "seen_in_view",
@@ -46,6 +50,44 @@ OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
 }
 
 
+@dataclass(frozen=True)
+class FramePose:
+    """Where the camera was for one processed frame: the joint between a frame's pose and
+    everything that looks back at the frames (footprints, coverage, views of a crown)."""
+
+    frame: int
+    t_utc: float
+    C_enu: np.ndarray  # (3,) camera centre, local ENU m
+    R_cam_to_enu: np.ndarray  # (3, 3) camera axes (x right, y down, z forward) in ENU
+    ground_z_m: float  # the ground's height in ENU under the camera
+
+    @property
+    def height_m(self) -> float:
+        """The camera's height above the ground."""
+        return float(self.C_enu[2] - self.ground_z_m)
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """One processed frame as its observers see it: the image (BGR), its pose, its
+    detections, their track ids (N,) (-1: a piece of a crown) and ground points (N, 3) ENU m."""
+
+    image: np.ndarray
+    pose: FramePose
+    detections: Detections
+    track_id: np.ndarray
+    ground_enu: np.ndarray
+
+
+class FrameObserver(Protocol):
+    """Something that follows the frames as they are processed (the annotated video, a live
+    map): called once per processed frame, in order."""
+
+    def frame_done(self, result: FrameResult) -> None:
+        """One frame processed (``result`` is not kept by the processor)."""
+        ...
+
+
 @dataclass
 class TrackedVideo:
     """Observations (one row per detection assigned to a track) and the tracks.
@@ -54,14 +96,12 @@ class TrackedVideo:
     long flight's memory grows with its trees, not with Python objects); the columns
     (``frame``, ``t_utc``, ``track_id``, ``uv`` (N, 2) px, ``partial``, ``diameter_m``,
     ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2)) are joined on first use.
-    ``frame_poses`` holds (frame, t_utc, C (3,), R (3, 3), ground_z) per processed frame and
+    ``frame_poses`` holds a ``FramePose`` per processed frame and
     ``skipped_frames`` (frame, reason) per skipped one.
     """
 
     frame_of_reference: LocalFrame | None = None
-    frame_poses: list[tuple[int, float, np.ndarray, np.ndarray, float]] = field(
-        default_factory=list
-    )
+    frame_poses: list[FramePose] = field(default_factory=list)
     camera: Camera | None = None
     tracks: dict[int, TrackSummary] = field(default_factory=dict)
     confirmed: list[TrackSummary] = field(default_factory=list)
@@ -134,8 +174,8 @@ class FrameProcessor:
     """The per-frame work shared by post-flight, batch and live processing: pose -> camera,
     camera motion, detection, tracking, geotags; observations appended to ``out``.
 
-    ``on_frame(frame, k, det, track_ids, ground, C, R, ground_z)`` is called after each frame
-    (the annotated video, the live map).
+    Each ``observers`` member's ``frame_done`` is called after each frame (the annotated
+    video, the live map).
     """
 
     def __init__(
@@ -145,7 +185,7 @@ class FrameProcessor:
         frame_of_reference: LocalFrame,
         settings: Settings | None = None,
         frames_total: int = 0,
-        on_frame: Callable[..., None] | None = None,
+        observers: Sequence[FrameObserver] = (),
     ):
         self.st = settings or Settings()
         self.cam = camera
@@ -154,7 +194,7 @@ class FrameProcessor:
             frames_total=frames_total, frame_of_reference=frame_of_reference, camera=camera
         )
         self.out.skipped = {"no_pose": 0, "no_ground": 0}
-        self.on_frame = on_frame
+        self.observers = tuple(observers)
         self.prev_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.prev_grey: np.ndarray | None = None
         self.img_scale = min(1.0, 480.0 / camera.width)
@@ -238,10 +278,13 @@ class FrameProcessor:
             shading_enu=shade,
         )
         out.frames_processed += 1
-        out.frame_poses.append((k, t_utc, C, R, ground_z))
+        pose = FramePose(k, t_utc, C, R, ground_z)
+        out.frame_poses.append(pose)
         self.prev_pose = (C, R)
-        if self.on_frame is not None:
-            self.on_frame(frame, k, det, fa.track_id, ground, C, R, ground_z)
+        if self.observers:
+            result = FrameResult(frame, pose, det, fa.track_id, ground)
+            for obs in self.observers:
+                obs.frame_done(result)
         return len(det)
 
     def result(self) -> TrackedVideo:
@@ -280,11 +323,11 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
     cam = tv.camera
     if cam is None or not tv.frame_poses or not k:
         return hits_in, frames_in
-    pf = np.array([p[0] for p in tv.frame_poses])
+    pf = np.array([p.frame for p in tv.frame_poses])
     order = np.argsort(pf, kind="stable")
     pf = pf[order]
-    C = np.array([tv.frame_poses[i][2] for i in order])
-    R = np.array([tv.frame_poses[i][3] for i in order])
+    C = np.array([tv.frame_poses[i].C_enu for i in order])
+    R = np.array([tv.frame_poses[i].R_cam_to_enu for i in order])
     tid, fr, g = tv.track_id, tv.frame, tv.ground_enu
     det_in = in_view(tv.uv, cam.width, cam.height)
     full = ~tv.partial & np.isfinite(g[:, 0])
@@ -339,7 +382,7 @@ def track_video(
     stop: int | None = None,
     stride: int = 1,
     progress: Callable[[int, int], None] | None = None,
-    on_frame: Callable[..., None] | None = None,
+    observers: Sequence[FrameObserver] = (),
 ) -> TrackedVideo:
     """Every frame ``start:stop:stride`` of a video file, streamed (see FrameProcessor)."""
     st = settings or Settings()
@@ -350,7 +393,7 @@ def track_video(
         if (camera.width, camera.height) == (info.width, info.height)
         else camera.scaled(info.width, info.height)
     )
-    fp = FrameProcessor(cam, info.fps / stride, traj.frame, st, info.frame_count, on_frame)
+    fp = FrameProcessor(cam, info.fps / stride, traj.frame, st, info.frame_count, observers)
     n_expected = len(range(start, stop if stop is not None else info.frame_count, stride))
     for done, (k, t_s, frame) in enumerate(vf.frames(start=start, stop=stop, stride=stride), 1):
         t_utc = video_start_utc + t_s

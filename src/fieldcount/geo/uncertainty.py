@@ -26,6 +26,9 @@ __all__ = ["ErrorBudget", "ground_sigma_m"]
 
 @dataclass(frozen=True)
 class ErrorBudget:
+    """The 1-sigma error sources of a geotag: attitude (rad), sync (s), height above ground (m),
+    GNSS horizontal (m), and the pixel error of a crown centre."""
+
     attitude_sigma_rad: float = np.radians(0.5)
     sync_sigma_s: float = 0.02
     height_sigma_m: float = 0.3

@@ -107,6 +107,9 @@ class FrameSource(Protocol):
 
 @dataclass(frozen=True)
 class LiveOptions:
+    """The settings of a live run: the MAVLink link, the camera stream and its camera, the output
+    folder, the status server, and the timing of publishing and waiting."""
+
     mavlink: str
     video: str
     camera: str | Path | CameraConfig
@@ -367,7 +370,8 @@ class LiveSession:
         """The newest frame's footprint and the vehicle's position, for the status page."""
         if not tv.frame_poses:
             return
-        _, _, C, R, gz = tv.frame_poses[-1]
+        last = tv.frame_poses[-1]
+        C, R, gz = last.C_enu, last.R_cam_to_enu, last.ground_z_m
         try:
             ring = np.asarray(footprint_polygon(C, R, cam, gz, per_side=2).exterior.coords)
             la, lo, _ = tv.local_frame.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
@@ -459,13 +463,20 @@ class LiveSession:
             (),
             {},
         )
+
+        def live_sections(summary: dict) -> None:
+            summary["live"] = live_status
+            summary["counts"]["frames_dropped"] = live_status["frames_dropped"]
+
         res = finish_flight(
-            prep, tv, self.out, self.opt.settings, frames_s=self.clock.now() - self._t0
+            prep,
+            tv,
+            self.out,
+            self.opt.settings,
+            frames_s=self.clock.now() - self._t0,
+            amend=live_sections,
         )
         s = res.summary
-        s["live"] = live_status
-        s["counts"]["frames_dropped"] = live_status["frames_dropped"]
-        write_json_atomic(self.out / "summary.json", s, indent=2, default=str)
         self.trees = s["counts"]["trees"]
         self.link.send_named_int("TREES", self.trees)
         self.say(

@@ -39,6 +39,8 @@ __all__ = ["BatchResult", "run_batch", "merge_field"]
 
 @dataclass(frozen=True)
 class BatchResult:
+    """A batch's results folder with each flight's and each field's summary."""
+
     out_dir: str
     flights: dict[str, dict]
     fields: dict[str, dict]
@@ -101,28 +103,46 @@ def _finish_task(
     if refused is not None:
         return refused
     try:
-        return _finish(prep, segs, st, out, spec, *tvs)
+        return _finish(prep, segs, st, out, spec, [x for x in tvs if not isinstance(x, _Refused)])
     except FieldcountError as exc:
         return _Refused(str(exc))
 
 
-def _finish(prep, segs, st, out, spec, *tvs) -> dict:
+def _finish(
+    prep: PreparedFlight,
+    segs: list[Segment],
+    st: Settings,
+    out: str,
+    spec: FlightSpec,
+    tvs: list[TrackedVideo],
+) -> dict:
+    """One flight's segments stitched and its outputs written; its line of the batch."""
     t = time.perf_counter()
     tv = stitch(segs, list(tvs), st.tracking)
     tv.camera = prep.camera
     wall = sum(x.timings_ms.pop("segment_wall_s", 0.0) for x in tvs)
     tv.timings_ms.pop("segment_wall_s", None)
+
+    def batch_section(summary: dict) -> None:
+        summary["batch"] = {
+            "segments": len(segs),
+            "segment_frames": [g.core_frames for g in segs],
+            "stitch_and_write_s": time.perf_counter() - t,
+            "worker_frame_seconds": wall,
+        }
+
     res = finish_flight(
-        prep, tv, out, st, start=spec.start, stop=spec.stop, stride=spec.stride, frames_s=wall
+        prep,
+        tv,
+        out,
+        st,
+        start=spec.start,
+        stop=spec.stop,
+        stride=spec.stride,
+        frames_s=wall,
+        amend=batch_section,
     )
     s = res.summary
-    s["batch"] = {
-        "segments": len(segs),
-        "segment_frames": [g.core_frames for g in segs],
-        "stitch_and_write_s": time.perf_counter() - t,
-        "worker_frame_seconds": wall,
-    }
-    write_json_atomic(Path(out) / "summary.json", s, indent=2, default=str)
     return {"trees": s["counts"]["trees"], "frames": s["frames"]["processed"], "out": out}
 
 

@@ -52,6 +52,8 @@ KEYS = (
 
 @dataclass(frozen=True)
 class FlightSpec:
+    """One flight of a batch manifest: its files, camera, sync and field (validated paths)."""
+
     name: str
     video: str
     telemetry: str

@@ -130,7 +130,7 @@ def stitch(
         cols = _columns(tv, keep)
         cols["track_id"] = gid[keep]
         out.add(**cols)
-        in_core = [p for p in tv.frame_poses if seg.core_start <= p[0] < seg.core_stop]
+        in_core = [p for p in tv.frame_poses if seg.core_start <= p.frame < seg.core_stop]
         out.frame_poses.extend(in_core)
         out.skipped_frames.extend(
             s for s in tv.skipped_frames if seg.core_start <= s[0] < seg.core_stop

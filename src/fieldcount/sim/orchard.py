@@ -109,6 +109,8 @@ def _tone(rng: np.random.Generator, size_class: str, variation: float) -> np.nda
 
 
 def make_orchard(cfg: OrchardConfig, rng: np.random.Generator) -> Orchard:
+    """The trees of a simulated orchard: the planting grid of ``cfg`` with its gaps, jitter,
+    crown sizes and colours, drawn from ``rng``."""
     az = np.radians(cfg.row_azimuth_deg)
     along = np.array([np.sin(az), np.cos(az)])
     across = np.array([np.cos(az), -np.sin(az)])

@@ -24,6 +24,9 @@ __all__ = ["FrameRenderer", "FrameTruth", "TreeProjector"]
 
 @dataclass
 class FrameRenderer:
+    """Renders frames of the simulated ground texture through the camera at true poses, with the
+    scenario's appearance (light, blur, noise), and the per-frame truth of the crowns in view."""
+
     camera: Camera
     texture: GroundTexture
     cfg: VideoSimConfig

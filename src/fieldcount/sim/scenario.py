@@ -95,6 +95,8 @@ class OrchardConfig(Validated):
 
 @dataclass(frozen=True)
 class SunConfig(Validated):
+    """The sun of a simulated flight: its direction and how dark the shadows are."""
+
     azimuth_deg: float = setting(135.0, lo=0.0, hi=360.0)
     elevation_deg: float = setting(50.0, lo=5.0, hi=90.0)
     shadow_strength: float = setting(0.45, lo=0.0, hi=0.95)
@@ -239,6 +241,8 @@ class TelemetrySimConfig(Validated):
 
 @dataclass(frozen=True)
 class VideoSimConfig(Validated):
+    """The simulated video: frame rate, size (default the camera's), start and encoding."""
+
     fps: float = setting(25.0, lo=1.0, hi=240.0)
     width: int | None = setting(None, lo=16, hi=8000, doc="None: the camera's")
     height: int | None = setting(None, lo=16, hi=8000)
@@ -256,6 +260,9 @@ class VideoSimConfig(Validated):
 
 @dataclass(frozen=True)
 class Scenario(Validated):
+    """A whole simulated flight: orchard, flight, camera, telemetry, sun, look and video, from a
+    scenario TOML (``sim_logs/``); validated like a settings file."""
+
     name: str = "unnamed"
     description: str = ""
     seed: int = setting(0, lo=0, hi=2**63 - 1)

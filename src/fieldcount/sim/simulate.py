@@ -167,6 +167,12 @@ def simulate(
 
     ``base_dir`` is where a relative camera profile path of the scenario is looked up (the
     scenario file's folder when a path is given).
+
+    Example:
+        >>> from fieldcount.sim import load_scenario
+        >>> meta = simulate(load_scenario("demo"), "demo/flight")  # doctest: +SKIP
+        >>> meta["video"]["start_utc"], meta["orchard"]["trees"]  # doctest: +SKIP
+        ('2026-05-01T10:00:40.000Z', 28)
     """
     if not isinstance(scenario, Scenario):
         base_dir = scenario_path(scenario).parent

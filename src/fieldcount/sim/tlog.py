@@ -29,6 +29,8 @@ COPTER_AUTO_MODE = 3
 
 @dataclass(frozen=True)
 class TlogStats:
+    """What the simulated telemetry writer did: messages per type, packets lost, latency."""
+
     messages: dict[str, int]
     lost: int
     latency_median_s: float

@@ -69,6 +69,8 @@ class Inventory:
 
 
 def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
+    """One ground point per confirmed track (the median of its full-canopy geotags), with its
+    spread, diameter, observations and shading."""
     conf = {s.track_id: s for s in tv.confirmed}
     tid = tv.track_id
     g = tv.ground_enu

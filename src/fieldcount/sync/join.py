@@ -45,6 +45,9 @@ MIN_POSE_SHARE = 0.5
 
 @dataclass(frozen=True)
 class SyncResult:
+    """The video's start on the log's UTC clock and how it was found (method, confidence,
+    detail; ``assumed_utc`` when a start without a zone was taken as UTC)."""
+
     video_start_utc: float
     method: str
     confidence: float | None = None
@@ -125,6 +128,7 @@ def pose_overlap(
 
 
 def sync_from_start(text: str) -> SyncResult:
+    """The sync from a given ``--video-start`` (ISO 8601; no zone: taken as UTC and said)."""
     naive = not has_time_zone(text)
     return SyncResult(
         parse_utc(text, what="--video-start"),
@@ -141,6 +145,7 @@ def sync_from_offset(traj: Trajectory, offset_s: float) -> SyncResult:
 
 
 def sync_from_event(traj: Trajectory) -> SyncResult:
+    """The sync from the log's first camera event (the recording started with a trigger)."""
     if len(traj.t_events) == 0:
         raise SyncError(
             f"{traj.source}: no camera event in the log (CAMERA_FEEDBACK, CAMERA_TRIGGER, "

@@ -41,6 +41,7 @@ def _open(p: Path):
 
 
 def read_dataflash(path: str | Path) -> Trajectory:
+    """An ArduPilot DataFlash log (``.bin``) to a ``Trajectory`` (GPS week/ms to UTC)."""
     p = Path(path)
     log = _open(p)
     rows: dict[str, list[dict]] = {t: [] for t in _TYPES}

@@ -27,6 +27,8 @@ FIX_NAMES = {
 
 @dataclass(frozen=True)
 class LogInfo:
+    """What ``fieldcount info`` says of a log: kind, system, time span, rates and problems."""
+
     path: str
     kind: str
     sysid: int | None
@@ -61,6 +63,7 @@ def _rate(t: np.ndarray) -> float:
 
 
 def summarise(tr: Trajectory) -> LogInfo:
+    """The facts and problems of a trajectory (rates too low, gaps, no GNSS fix, no events)."""
     problems = []
     rates = {"position": _rate(tr.t_pos), "attitude": _rate(tr.t_att), "gnss": _rate(tr.t_gnss)}
     if rates["position"] < 4:
@@ -106,4 +109,5 @@ def summarise(tr: Trajectory) -> LogInfo:
 
 
 def log_info(path: str, sysid: int | None = None) -> LogInfo:
+    """``summarise`` of the log at ``path``."""
     return summarise(read_log(path, sysid=sysid))

@@ -182,6 +182,8 @@ class BootTracker:
 
 @dataclass
 class LinkStats:
+    """Counts of a live link: packets kept, damaged, foreign, reboots, sent; the last receive."""
+
     packets: int = 0
     bad_data: int = 0
     foreign: int = 0  # other systems, or our system id from another vehicle (identity, clock)

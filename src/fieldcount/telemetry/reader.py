@@ -34,7 +34,15 @@ def detect_log_kind(path: str | Path) -> str:
 
 
 def read_log(path: str | Path, *, sysid: int | None = None) -> Trajectory:
-    """Read any supported flight log into a Trajectory."""
+    """Read any supported flight log (.tlog, DataFlash .bin, ULog .ulg: told by its content)
+    into a Trajectory on the vehicle's UTC clock; ``sysid`` picks the vehicle of a log with
+    several.
+
+    Example:
+        >>> traj = read_log("flight.tlog")  # doctest: +SKIP
+        >>> traj.kind, traj.poses_at(traj.t_pos[:1]).valid  # doctest: +SKIP
+        ('tlog', array([ True]))
+    """
     kind = detect_log_kind(path)
     if kind == "tlog":
         from .tlog import read_tlog

@@ -111,6 +111,8 @@ class MsgTable:
 
 @dataclass
 class TlogScan:
+    """Every message table of a .tlog (one ``MsgTable`` per type) and its packet counts."""
+
     path: str
     tables: dict[str, MsgTable] = field(default_factory=dict)
     packets: int = 0

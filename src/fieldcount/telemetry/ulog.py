@@ -75,6 +75,7 @@ def _parse(p: Path) -> tuple[dict[str, dict[str, np.ndarray]], tuple[int, int]]:
 
 
 def read_ulog(path: str | Path) -> Trajectory:
+    """A PX4 ULog (``.ulg``) to a ``Trajectory`` (needs pyulog: ``fieldcount[px4]``)."""
     p = Path(path)
     try:
         from pyulog import ULog

@@ -35,12 +35,25 @@ from scipy.spatial import cKDTree
 
 from ..config import TrackingConfig
 from ..geo.matching import pairs_within, solve_pairs
+from .ground import PIECE, GroundRules
 from .kalman import KalmanBank
+from .state import TrackTable
 
-__all__ = ["Tracker", "TrackSummary", "FrameAssignment", "summarise", "confirmed_tracks"]
+__all__ = [
+    "PIECE",
+    "FrameAssignment",
+    "Tracker",
+    "TrackSummary",
+    "confirmed_tracks",
+    "in_view",
+    "summarise",
+]
 
-PIECE = -1  # track_id of a detection that is a piece of a crown tracked in the same frame
 VIEW_MARGIN = 0.025  # of the image width: nearer the border a crown is cut and may be lost
+# without re-identification, a track out of view coasts this many skip budgets plus frames
+OUT_OF_VIEW_SKIPS, OUT_OF_VIEW_EXTRA = 6, 10
+# gates up to this many times the median share one vectorised search; wider ones are apart
+WIDE_GATE = 2.0
 _EMA = 0.3  # weight of a new observation in a track's ground and diameter estimates
 
 
@@ -69,21 +82,6 @@ class TrackSummary:
         return float(np.median(self.diameters_m)) if self.diameters_m else float("nan")
 
 
-# per-track state kept beside the Kalman bank, in the bank's order
-_STATE: dict[str, tuple[tuple[int, ...], type, float]] = {
-    "ids": ((), int, 0),
-    "hits": ((), int, 0),
-    "skipped": ((), int, 0),  # frames missed while predicted in view
-    "out": ((), int, 0),  # frames missed while predicted out of view
-    "gxy": ((2,), float, np.nan),  # ground position estimate, local ENU m (nan: unknown)
-    "gfull": ((), bool, False),  # that estimate comes from full-canopy observations
-    "recheck": ((), bool, False),  # the estimate just became a full-canopy one
-    "dia": ((), float, np.nan),  # crown diameter estimate from full canopies, m
-    "first": ((), int, 0),  # frame of the first detection
-    "last": ((), int, 0),  # frame of the latest detection
-}
-
-
 def in_view(p: np.ndarray, width: int, height: int) -> np.ndarray:
     """Pixels (N, 2) well inside a width x height image (N,) bool: ``VIEW_MARGIN`` of the width
     from the border, where a crown is cut and its detection may be lost."""
@@ -91,55 +89,50 @@ def in_view(p: np.ndarray, width: int, height: int) -> np.ndarray:
     return (p[:, 0] >= m) & (p[:, 0] < width - m) & (p[:, 1] >= m) & (p[:, 1] < height - m)
 
 
-def _empty_state() -> dict[str, np.ndarray]:
-    return {k: np.full((0, *shape), fill, dtype) for k, (shape, dtype, fill) in _STATE.items()}
-
-
 class Tracker:
+    """The multi-tree tracker of one video (see module doc): ``step`` once per frame with its
+    detections; the tracks' summaries and the observations' final ids come from its log.
+
+    ``rules`` is the ground-rule policy (``track/ground.py``), by default from ``cfg``.
+    """
+
     def __init__(
         self,
         cfg: TrackingConfig,
         image_size: tuple[int, int],
         fps: float,
         max_out_of_view: int | None = None,
+        rules: GroundRules | None = None,
     ):
         self.cfg = cfg
         self.W, self.H = image_size
         self.dt = 1.0 / fps
         self.kf = KalmanBank(q=cfg.process_noise_px**2, r=cfg.measurement_sigma_px**2)
-        self.s = _empty_state()  # live tracks
-        self.lost = _empty_state()  # removed tracks, re-identifiable for reid_s after "last"
-        self.reid_frames = int(round(cfg.reid_s * fps)) if cfg.ground_rules else 0
+        self.rules = rules or GroundRules(cfg, fps)
+        self.s = TrackTable.empty()  # live tracks
+        self.lost = TrackTable.empty()  # removed tracks, re-identifiable for reid_s after "last"
         # out of view a track coasts as long as a lost one can be re-identified
-        default_out = self.reid_frames if self.reid_frames > 0 else 6 * cfg.max_skipped + 10
+        reid = self.rules.reid_frames
+        default_out = reid if reid > 0 else OUT_OF_VIEW_SKIPS * cfg.max_skipped + OUT_OF_VIEW_EXTRA
         self.max_out = max_out_of_view if max_out_of_view is not None else default_out
-        # a new track is compared with the lost ones until it has been tracked this long
-        self.young_frames = 4 * self.reid_frames
         self.next_id = 1
         self.reidentified = 0  # detections that continued a lost track
         self.pieces = 0  # detections taken for pieces of a crown tracked in the same frame
         self.alias: dict[int, int] = {}  # a new track found to continue a lost one: new -> old
-        # the geotags' error common to a frame (GNSS walk), against the tracks' settled ground
-        # positions: removed before any ground comparison when ``remove_drift`` is on
-        self.drift_xy = np.zeros(2)
         self._log: list[tuple[np.ndarray, ...]] = []
         self.frame = -1
 
     @property
     def ids(self) -> np.ndarray:
-        return self.s["ids"]
+        return self.s.ids
 
     @property
     def hits(self) -> np.ndarray:
-        return self.s["hits"]
+        return self.s.hits
 
     @property
     def n_live(self) -> int:
-        return len(self.s["ids"])
-
-    def _gate_m(self, dia: np.ndarray) -> np.ndarray:
-        """Ground gate per track (m): half its crown diameter, at least ``reid_gate_m``."""
-        return np.fmax(self.cfg.reid_gate_m, 0.5 * dia)
+        return len(self.s.ids)
 
     def step(
         self,
@@ -155,77 +148,107 @@ class Tracker:
         """Advance to ``frame`` with its detections (pixel centroids (N, 2)). ``warp`` is the
         homography from the previous frame's image to this one (camera motion), or None;
         ``ground_xy`` (N, 2) the detections' ground positions (local ENU, m; nan where
-        unknown), or None to track in the image alone."""
+        unknown), or None to track in the image alone. Returns each detection's track id
+        (-1: a piece of a crown tracked in the same frame).
+
+        Example:
+            >>> import numpy as np
+            >>> from fieldcount.config import TrackingConfig
+            >>> trk = Tracker(TrackingConfig(min_hits=2), (640, 480), fps=25.0)
+            >>> for k in range(3):  # one crown moving 5 px a frame
+            ...     fa = trk.step(k, np.array([[100.0 + 5 * k, 200.0]]))
+            >>> fa.track_id.tolist(), [t.track_id for t in trk.confirmed()]
+            ([1], [1])
+        """
         uv = np.asarray(uv, float).reshape(-1, 2)
-        n_det = len(uv)
-        partial = np.zeros(n_det, bool) if partial is None else np.asarray(partial, bool)
-        diam = np.full(n_det, np.nan) if diameter_m is None else np.asarray(diameter_m, float)
-        g = (
-            np.full((n_det, 2), np.nan)
-            if ground_xy is None or not self.cfg.ground_rules
-            else np.asarray(ground_xy, float).reshape(-1, 2)[:, :2]
-        )
-        gap = 1 if self.frame < 0 else max(1, frame - self.frame)
-        self.frame = frame
-        use_warp = warp if self.cfg.motion != "none" else None
-        self.kf.predict(self.dt * gap, use_warp, self.cfg.motion_sigma_px)
-        assign = np.full(n_det, -1, int)
-        g_raw = g
-        g = g_raw - self.drift_xy  # (drift zero unless remove_drift; then last frame's)
+        n = len(uv)
+        partial = np.zeros(n, bool) if partial is None else np.asarray(partial, bool)
+        diam = np.full(n, np.nan) if diameter_m is None else np.asarray(diameter_m, float)
+        rules = self.rules
+        g_raw = rules.ground(ground_xy, n)
+        self._predict(frame, warp)
+        assign = np.full(n, -1, int)
+        # 1. assignment in the image (the drift, zero unless remove_drift, is last frame's)
+        g = g_raw - rules.drift_xy
         ti, di = self._associate(uv, g)
         if self.cfg.remove_drift and len(ti):
-            self._update_drift(ti, g_raw[di], partial[di])
-            g = g_raw - self.drift_xy
+            rules.update_drift(self, ti, g_raw[di], partial[di])
+            g = g_raw - rules.drift_xy
         self.kf.update(ti, uv[di])
         self._matched(ti, di, assign, g, diam, partial)
         matched_t = np.zeros(self.n_live, bool)
         matched_t[ti] = True
-        if self.reid_frames > 0:
-            ri, _ = self._reidentify(uv, g, diam, partial, assign, matched_t)
+        # 2. the ground: lost tracks found again, pieces of crowns, young tracks stitched
+        if rules.remembers:
+            ri, _ = rules.reidentify(self, uv, g, diam, partial, assign, matched_t)
             matched_t = np.zeros(self.n_live, bool)  # revived tracks were appended
             matched_t[ti] = True
             matched_t[ri] = True
-        piece = self._pieces(g, diam, assign, ti, di)
-        if self.reid_frames > 0:
-            matched_t = self._stitch(matched_t, assign)
+        piece = rules.pieces(self, g, diam, assign, ti, di)
+        if rules.remembers:
+            matched_t = rules.stitch(self, matched_t, assign)
+        # 3. the life cycle: unmatched tracks age, the other detections start tracks
         self._age(matched_t)
-        new = np.flatnonzero((assign < 0) & ~piece)
-        if len(new):
-            self.kf.add(uv[new])
-            ids = np.arange(self.next_id, self.next_id + len(new))
-            self.next_id += len(new)
-            fr = np.full(len(new), frame)
-            self._append(self.s, ids=ids, hits=np.ones(len(new), int), first=fr, last=fr)
-            assign[new] = ids
-            self._observe(
-                np.arange(self.n_live - len(new), self.n_live), g[new], diam[new], partial[new]
-            )
-        # one log row per detection; summaries are built from it when asked for
+        self._start(np.flatnonzero((assign < 0) & ~piece), uv, g, diam, partial, assign)
+        self._log_frame(assign, partial, diam, score)
+        return FrameAssignment(frame, assign)
+
+    def _predict(self, frame: int, warp: np.ndarray | None) -> None:
+        """Every track to ``frame``, carried by the camera's motion when it is used."""
+        gap = 1 if self.frame < 0 else max(1, frame - self.frame)
+        self.frame = frame
+        use_warp = warp if self.cfg.motion != "none" else None
+        self.kf.predict(self.dt * gap, use_warp, self.cfg.motion_sigma_px)
+
+    def _start(
+        self,
+        new: np.ndarray,
+        uv: np.ndarray,
+        g: np.ndarray,
+        diam: np.ndarray,
+        partial: np.ndarray,
+        assign: np.ndarray,
+    ) -> None:
+        """New tentative tracks from detections ``new``."""
+        if not len(new):
+            return
+        self.kf.add(uv[new])
+        ids = np.arange(self.next_id, self.next_id + len(new))
+        self.next_id += len(new)
+        fr = np.full(len(new), self.frame)
+        born = TrackTable.new(
+            len(new), ids=ids, hits=np.ones(len(new), int), first_frame=fr, last_frame=fr
+        )
+        self.s = TrackTable.concat([self.s, born])
+        assign[new] = ids
+        self._observe(
+            np.arange(self.n_live - len(new), self.n_live), g[new], diam[new], partial[new]
+        )
+
+    def _log_frame(
+        self,
+        assign: np.ndarray,
+        partial: np.ndarray,
+        diam: np.ndarray,
+        score: np.ndarray | None,
+    ) -> None:
+        """One log row per detection; summaries are built from it when asked for."""
+        n = len(assign)
         self._log.append(
             (
-                np.full(n_det, frame),
+                np.full(n, self.frame),
                 assign.copy(),
                 partial.copy(),
                 diam.copy(),
-                np.full(n_det, np.nan) if score is None else np.asarray(score, float),
+                np.full(n, np.nan) if score is None else np.asarray(score, float),
             )
         )
-        return FrameAssignment(frame, assign)
 
     # --- per-track state -------------------------------------------------------------------
 
-    @staticmethod
-    def _append(state: dict[str, np.ndarray], **cols: np.ndarray) -> None:
-        n = len(cols["ids"])
-        for k in state:
-            shape, dtype, fill = _STATE[k]
-            v = cols.get(k)
-            v = np.full((n, *shape), fill, dtype) if v is None else np.asarray(v, dtype)
-            state[k] = np.concatenate([state[k], v.reshape(n, *shape)])
-
     def _keep(self, mask: np.ndarray) -> None:
         self.kf.keep(mask)
-        self.s = {k: v[mask] for k, v in self.s.items()}
+        self.s = self.s.take(mask)
 
     def _observe(self, ti: np.ndarray, g: np.ndarray, diam: np.ndarray, part: np.ndarray) -> None:
         """Fold observations into tracks ``ti``' ground and diameter estimates. A partial
@@ -234,63 +257,47 @@ class Tracker:
         if not len(ti):
             return
         s = self.s
-        cur, cfull = s["gxy"][ti], s["gfull"][ti]
+        cur, cfull = s.ground_xy[ti], s.ground_full[ti]
         ok = np.isfinite(g[:, 0])
         full = ok & ~part
         use = ok & (full | ~cfull)
         fresh = use & (~np.isfinite(cur[:, 0]) | (full & ~cfull))
         est = np.where(fresh[:, None], g, cur + _EMA * (g - cur))
-        s["gxy"][ti[use]] = est[use]
-        s["recheck"][ti[use & full & ~cfull]] = True
-        s["gfull"][ti[use]] |= full[use]
+        s.ground_xy[ti[use]] = est[use]
+        s.recheck[ti[use & full & ~cfull]] = True
+        s.ground_full[ti[use]] |= full[use]
         dok = ~part & np.isfinite(diam)
-        cd = s["dia"][ti]
+        cd = s.diameter_m[ti]
         d_est = np.where(np.isfinite(cd), cd + _EMA * (diam - cd), diam)
-        s["dia"][ti[dok]] = d_est[dok]
-
-    def _update_drift(self, ti: np.ndarray, g_raw: np.ndarray, part: np.ndarray) -> None:
-        """The geotags' error common to every crown in a frame (a GNSS walk, a slow attitude
-        bias), against the ground positions the tracks have settled on: the median offset of
-        this frame's full-canopy geotags from their tracks' full-canopy estimates (at least 5
-        tracks followed for 5 frames or more). Static crowns do not move, so that is the drift
-        to remove before any ground comparison."""
-        s = self.s
-        ok = ~part & np.isfinite(g_raw[:, 0]) & s["gfull"][ti] & (s["hits"][ti] >= 5)
-        if ok.sum() >= 5:
-            self.drift_xy = np.median(g_raw[ok] - s["gxy"][ti[ok]], axis=0)
+        s.diameter_m[ti[dok]] = d_est[dok]
 
     def _matched(self, ti, di, assign, g, diam, partial) -> None:
         if not len(ti):
             return
         s = self.s
-        assign[di] = s["ids"][ti]
-        s["hits"][ti] += 1
-        s["skipped"][ti] = 0
-        s["out"][ti] = 0
-        s["last"][ti] = self.frame
+        assign[di] = s.ids[ti]
+        s.hits[ti] += 1
+        s.skipped[ti] = 0
+        s.out_of_view[ti] = 0
+        s.last_frame[ti] = self.frame
         self._observe(ti, g[di], diam[di], partial[di])
 
     def _age(self, matched_t: np.ndarray) -> None:
         """Unmatched tracks coast: in view they spend the skipped budget, out of view another;
         removed ones are kept for re-identification for ``reid_s``."""
         s = self.s
-        if self.reid_frames > 0 and len(self.lost["ids"]):
-            young = self.frame - self.lost["last"] <= self.reid_frames + self.young_frames
-            self.lost = {k: v[young] for k, v in self.lost.items()}
-        if not len(s["ids"]):
+        self.rules.forget(self)
+        if not len(s.ids):
             return
         # near the border a track coasts like one outside the view
         inview = in_view(self.kf.x[:, :2], self.W, self.H)
-        s["skipped"][~matched_t & inview] += 1
-        s["out"][~matched_t & ~inview] += 1
-        tentative = s["hits"] < self.cfg.min_hits
-        alive = (s["skipped"] <= self.cfg.max_skipped) & (s["out"] <= self.max_out)
+        s.skipped[~matched_t & inview] += 1
+        s.out_of_view[~matched_t & ~inview] += 1
+        tentative = s.hits < self.cfg.min_hits
+        alive = (s.skipped <= self.cfg.max_skipped) & (s.out_of_view <= self.max_out)
         # a tentative track may miss once, in view or out of it
-        alive &= ~(tentative & (s["skipped"] + s["out"] > 1))
-        dead = ~alive & np.isfinite(s["gxy"][:, 0])
-        if self.reid_frames > 0 and dead.any():
-            cols = {k: v[dead] for k, v in s.items()}
-            self._append(self.lost, **cols)
+        alive &= ~(tentative & (s.skipped + s.out_of_view > 1))
+        self.rules.remember(self, ~alive)
         self._keep(alive)
 
     # --- association -----------------------------------------------------------------------
@@ -311,7 +318,7 @@ class Tracker:
             radius = np.full(len(pred), self.cfg.gate_px)
         # candidates: most tracks share one search radius (one vectorised KD-tree query); the
         # few whose gate has grown while coasting are searched on their own
-        r_cap = 2.0 * float(np.median(radius))
+        r_cap = WIDE_GATE * float(np.median(radius))
         wide = radius > r_cap
         tight = np.flatnonzero(~wide)
         r, c, _ = pairs_within(pred[tight], uv, r_cap)
@@ -336,152 +343,12 @@ class Tracker:
             ok = d2 <= self.cfg.gate_chi2
         else:
             ok = np.hypot(y[:, 0], y[:, 1]) <= self.cfg.gate_px
-        # a track that has missed frames takes only a detection on its own crown (its image
-        # gate has grown while it coasted; the ground has not moved)
-        s = self.s
-        coasted = (s["skipped"][r] + s["out"][r]) >= 2
-        gd = np.hypot(*(g[c] - s["gxy"][r]).T)
-        ok &= ~(coasted & np.isfinite(gd) & (gd > self._gate_m(s["dia"][r])))
+        ok &= self.rules.coasted_gate(self, r, c, g)
         r, c, y = r[ok], c[ok], y[ok]
         if not len(r):
             return empty
         # Euclidean centroid distance (the paper's cost)
         return solve_pairs(r, c, np.hypot(y[:, 0], y[:, 1]))
-
-    def _candidates(self, live: np.ndarray, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
-        """State ``keys`` of live tracks ``live`` followed by every lost track's."""
-        return {k: np.concatenate([self.s[k][live], self.lost[k]]) for k in keys}
-
-    def _reidentify(self, uv, g, diam, partial, assign, matched_t):
-        """Unmatched detections on the crown of a track that lost its detection (live and
-        unmatched, or removed within ``reid_s``) continue it. Returns the continued live
-        tracks' indices and their detections."""
-        none = np.zeros(0, int), np.zeros(0, int)
-        free = np.flatnonzero((assign < 0) & np.isfinite(g[:, 0]))
-        if not len(free):
-            return none
-        s, lost = self.s, self.lost
-        # within reid_s of their last detection: later, a tree is seen again on another pass
-        live = np.flatnonzero(
-            ~matched_t & np.isfinite(s["gxy"][:, 0]) & (self.frame - s["last"] <= self.reid_frames)
-        )
-        c = self._candidates(live, ("gxy", "dia"))
-        if not len(c["gxy"]):
-            return none
-        cd = c["dia"]
-        recent = np.r_[np.ones(len(live), bool), self.frame - lost["last"] <= self.reid_frames]
-        gate = self._gate_m(cd)
-        i, j, dist = pairs_within(g[free], c["gxy"], float(np.max(gate)))
-        ok = (dist <= gate[j]) & recent[j]
-        # the same crown has about the same size (a cut one is smaller)
-        ratio = diam[free][i] / cd[j]
-        known = np.isfinite(ratio)
-        ok &= ~known | (ratio <= 2.0)
-        ok &= ~(known & ~partial[free][i] & (ratio < 0.5))
-        a, cand = solve_pairs(i[ok], j[ok], dist[ok])
-        if not len(a):
-            return none
-        det = free[a]
-        is_live = cand < len(live)
-        # live tracks: the image state starts again at the detection
-        li, ld = live[cand[is_live]], det[is_live]
-        self.kf.reset(li, uv[ld])
-        s["skipped"][li] = 0
-        s["out"][li] = 0
-        # removed tracks come back with their id and history
-        lj, lsel = det[~is_live], cand[~is_live] - len(live)
-        if len(lj):
-            self.kf.add(uv[lj])
-            self._append(s, **{k: lost[k][lsel] for k in _STATE})
-            back = np.ones(len(lost["ids"]), bool)
-            back[lsel] = False
-            self.lost = {k: v[back] for k, v in lost.items()}
-        idx = np.concatenate([li, np.arange(self.n_live - len(lj), self.n_live)])
-        dets = np.concatenate([ld, lj])
-        self._matched(idx, dets, assign, g, diam, partial)
-        self.reidentified += len(dets)
-        return idx, dets
-
-    def _stitch(self, matched_t: np.ndarray, assign: np.ndarray) -> np.ndarray:
-        """A young track (born within 4 ``reid_s``) with a full-canopy ground position on the
-        crown of an older track is that crown: it continues a track last detected at most
-        ``reid_s`` before it was born (a crown that came back as a sliver at the border, too far
-        from its centre to be re-identified at once), and a track it was seen together with
-        when both centres, from full canopies, are within half the larger crown (a crown the
-        detector split, both pieces tracked). It takes the older track's id (``alias`` maps
-        its own id to it); observations of one id in one frame are resolved afterwards (see
-        ``relabel``). Returns ``matched_t`` for the tracks left."""
-        s, lost = self.s, self.lost
-        # checked when the first full canopy comes in, then every 5th frame (staggered)
-        age = self.frame - s["first"]
-        due = s["recheck"] | (age % 5 == 0)
-        young = np.flatnonzero(matched_t & s["gfull"] & (age <= self.young_frames) & due)
-        s["recheck"][young] = False
-        if not len(young):
-            return matched_t
-        live = np.flatnonzero(np.isfinite(s["gxy"][:, 0]))
-        nl = len(live)
-        c = self._candidates(live, ("gxy", "dia", "last", "first", "gfull", "ids"))
-        yd, yf = s["dia"][young], s["first"][young]
-        gate = self._gate_m(c["dia"])
-        r_max = max(
-            float(np.max(gate, initial=0.0)), 0.5 * float(np.nanmax(np.r_[yd, c["dia"], 0.0]))
-        )
-        i, j, dist = pairs_within(s["gxy"][young], c["gxy"], r_max)
-        i_t = young[i]
-        gap = yf[i] - c["last"][j]
-        older = (c["first"][j] < yf[i]) | ((c["first"][j] == yf[i]) & (c["ids"][j] < s["ids"][i_t]))
-        # not seen together: within reid_s (later, a tree is seen again on another pass)
-        ratio = yd[i] / c["dia"][j]
-        apart = (gap > 0) & (gap <= self.reid_frames) & (dist <= gate[j])
-        apart &= ~np.isfinite(ratio) | ((ratio >= 0.5) & (ratio <= 2.0))
-        # seen together: two pieces of one crown
-        together = (gap <= 0) & c["gfull"][j] & older
-        together &= dist <= 0.5 * np.fmax(yd[i], c["dia"][j])
-        not_self = np.r_[live, np.full(len(lost["ids"]), -1)][j] != i_t
-        ok = (apart | together) & not_self
-        a, b = solve_pairs(i[ok], j[ok], dist[ok])
-        if not len(a):
-            return matched_t
-        a = young[a]
-        # a track absorbed here cannot also absorb another (no chains within one frame)
-        is_a = np.zeros(self.n_live, bool)
-        is_a[a] = True
-        absorber = np.full(len(b), -1)
-        in_live = b < nl
-        absorber[in_live] = live[b[in_live]]
-        keep_pair = (absorber < 0) | ~is_a[np.maximum(absorber, 0)]
-        a, b = a[keep_pair], b[keep_pair]
-        drop = np.zeros(self.n_live, bool)
-        gone = np.zeros(len(lost["ids"]), bool)
-        for t, j in zip(a.tolist(), b.tolist(), strict=True):
-            new_id = int(s["ids"][t])
-            if j < nl:  # an older live track absorbs the young one, and its image state
-                o = int(live[j])
-                old_id = int(s["ids"][o])
-                if not matched_t[o]:
-                    self.kf.x[o], self.kf.P[o] = self.kf.x[t], self.kf.P[t]
-                    s["skipped"][o] = s["out"][o] = 0
-                    matched_t[o] = True
-                s["hits"][o] += s["hits"][t]
-                s["first"][o] = min(s["first"][o], s["first"][t])
-                s["last"][o] = self.frame
-                drop[t] = True
-            else:  # the young track takes a lost track's id and history
-                k = j - nl
-                old_id = int(lost["ids"][k])
-                s["ids"][t] = old_id
-                s["hits"][t] += lost["hits"][k]
-                s["first"][t] = lost["first"][k]
-                if not np.isfinite(s["dia"][t]):
-                    s["dia"][t] = lost["dia"][k]
-                gone[k] = True
-            self.alias[new_id] = old_id
-            assign[assign == new_id] = old_id
-        self.reidentified += len(a)
-        self.lost = {k: v[~gone] for k, v in lost.items()}
-        self._keep(~drop)
-        return matched_t[~drop]
 
     def relabel(
         self, frame: np.ndarray, track_id: np.ndarray, diameter_m: np.ndarray
@@ -518,30 +385,6 @@ class Tracker:
         pos = np.clip(np.searchsorted(keys, track_id), 0, len(keys) - 1)
         hit = keys[pos] == track_id
         return np.where(hit, vals[pos], track_id)
-
-    def _pieces(self, g, diam, assign, ti, di) -> np.ndarray:
-        """Unmatched detections that are pieces of a crown matched this frame (N,) bool: within
-        half its diameter of its centre, while the matched detection is smaller than the crown
-        and the two together are not larger."""
-        piece = np.zeros(len(assign), bool)
-        free = np.flatnonzero((assign < 0) & np.isfinite(g[:, 0]) & np.isfinite(diam))
-        if not len(free) or not len(ti):
-            return piece
-        s = self.s
-        D = s["dia"][ti]
-        ok_t = s["gfull"][ti] & np.isfinite(D) & np.isfinite(diam[di]) & (diam[di] < 0.85 * D)
-        if not ok_t.any():
-            return piece
-        ti, di, D = ti[ok_t], di[ok_t], D[ok_t]
-        tg = s["gxy"][ti]
-        dist = np.hypot(g[free, None, 0] - tg[None, :, 0], g[free, None, 1] - tg[None, :, 1])
-        together = np.hypot(diam[free, None], diam[di][None, :]) <= 1.3 * D[None, :]
-        ok = (dist <= 0.5 * D[None, :]) & together
-        hit = ok.any(axis=1)
-        piece[free[hit]] = True
-        assign[free[hit]] = PIECE
-        self.pieces += int(hit.sum())
-        return piece
 
     @property
     def summaries(self) -> dict[int, TrackSummary]:

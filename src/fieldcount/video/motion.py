@@ -27,6 +27,8 @@ __all__ = [
 
 
 def telemetry_warp(C0, R0, C1, R1, camera: Camera, ground_z: float = 0.0) -> np.ndarray:
+    """The image motion (3x3 homography) of the ground plane at ``ground_z`` between two
+    camera poses (C: (3,) ENU m, R: camera-to-ENU (3, 3))."""
     G0 = ground_to_pixel_homography(C0, R0, camera, ground_z)
     G1 = ground_to_pixel_homography(C1, R1, camera, ground_z)
     W = G1 @ np.linalg.inv(G0)

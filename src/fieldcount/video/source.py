@@ -26,6 +26,8 @@ __all__ = ["VideoInfo", "VideoFile", "probe_video"]
 
 @dataclass(frozen=True)
 class VideoInfo:
+    """A video file's facts: size, frame rate, frame count, duration and codec."""
+
     path: str
     width: int
     height: int
@@ -50,6 +52,7 @@ def _open(path: Path) -> cv2.VideoCapture:
 
 
 def probe_video(path: str | Path) -> VideoInfo:
+    """The ``VideoInfo`` of a file, or a ``VideoError`` naming it."""
     p = Path(path)
     cap = _open(p)
     try:
