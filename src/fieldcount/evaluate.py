@@ -316,9 +316,11 @@ class Evaluation:
     grid: GridScores | None = None
 
     def to_dict(self) -> dict[str, Any]:
+        """Every score as JSON-ready dicts (``evaluation.json``)."""
         return asdict(self)
 
     def table(self) -> str:
+        """The scores as the text table ``fieldcount evaluate`` prints."""
         t = self.trees
 
         def f(x: float, nd: int = 3) -> str:

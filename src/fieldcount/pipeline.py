@@ -209,6 +209,7 @@ class ResultSet:
         self.staging: Path | None = None
 
     def check(self) -> None:
+        """Refuse an ``--out`` that is a file, or holds a run, unless ``overwrite``."""
         out = self.out
         if out.exists() and not out.is_dir():
             raise InputFileError(f"{out}: exists and is not a folder (--out expects a folder)")
@@ -253,6 +254,7 @@ class ResultSet:
         return self.out
 
     def discard(self) -> None:
+        """Remove the staging folder (a failed run leaves nothing behind)."""
         import shutil
 
         if self.staging is not None:

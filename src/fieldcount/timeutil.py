@@ -71,12 +71,15 @@ class SystemClock:
     """The real clock: ``time.time``, ``time.sleep`` and a blocking ``Queue.get``."""
 
     def now(self) -> float:
+        """The time (Unix s)."""
         return time.time()
 
     def sleep(self, seconds: float) -> None:
+        """Sleep."""
         time.sleep(max(seconds, 0.0))
 
     def get(self, q: queue.Queue[T], timeout_s: float) -> T:
+        """The next item of ``q``, waiting up to ``timeout_s``."""
         return q.get(timeout=timeout_s)
 
 
@@ -108,14 +111,17 @@ class ManualClock:
         self._callbacks.append(callback)
 
     def now(self) -> float:
+        """The clock's time (Unix s)."""
         return self.t
 
     def sleep(self, seconds: float) -> None:
+        """Move the clock on and call the callbacks."""
         self.t += max(seconds, 0.0)
         for cb in self._callbacks:
             cb(self.t)
 
     def get(self, q: queue.Queue[T], timeout_s: float) -> T:
+        """The next item of ``q``, moving the clock on in small steps while it waits."""
         end = self.t + timeout_s
         while True:
             try:

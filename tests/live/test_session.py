@@ -97,13 +97,6 @@ def live(flight, tmp_path, port, **kw) -> LiveSession:
     return LiveSession(opt)
 
 
-def run_with(sess: LiveSession, replay: Replay) -> dict:
-    replay.start()
-    res = sess.run()
-    replay.join(10)
-    return res
-
-
 def test_live_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path):
     out = tmp_path / "live"
     sess, link, _ = clocked_session(tiny_flight, out)
@@ -259,55 +252,63 @@ def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, post_f
 
 
 def test_status_page_in_headless_chromium(tiny_flight, tmp_path):
+    """The status page of a session held mid-flight (its manual clock stops 4 s into the video
+    while Chromium reads the page), served by the real status server on loopback."""
     chromium = shutil.which("chromium")
     if chromium is None:
         pytest.skip("needs Debian's chromium (.ci/run installs it)")
-    port = free_port()
-    sess = live(tiny_flight, tmp_path, port, status_port=0)
-    rep = Replay(tiny_flight, port, lead_s=2.0)
-    rep.start()
+    sess, _, clock = clocked_session(tiny_flight, tmp_path / "live", status_port=0)
+    hold_at = tiny_flight[1]["video"]["start_unix_s"] + 4.0  # trees are being published
+    held, release = threading.Event(), threading.Event()
+
+    def hold(now):
+        if now >= hold_at and not release.is_set():
+            held.set()
+            release.wait(120)
+
+    clock.on_advance(hold)
     runner = threading.Thread(target=sess.run, daemon=True)
     runner.start()
-    while sess.server is None:
-        time.sleep(0.05)
-    time.sleep(4.0)  # trees are being published
-    url = sess.server.url
-    with pytest.raises(urllib.error.HTTPError) as e:
-        urllib.request.urlopen(
-            urllib.request.Request(url + "status.json", data=b"x", method="POST"), timeout=2
+    try:
+        assert held.wait(60)
+        url = sess.server.url
+        with pytest.raises(urllib.error.HTTPError) as e:
+            urllib.request.urlopen(
+                urllib.request.Request(url + "status.json", data=b"x", method="POST"), timeout=2
+            )
+        assert e.value.code == 405
+        st = json.loads(urllib.request.urlopen(url + "status.json", timeout=2).read())
+        keys = {"trees", "fps", "frames_dropped", "telemetry_age_s", "link", "video_state"}
+        assert keys <= set(st)
+        assert st["trees"] > 0
+        flags = chromium_flags(tmp_path)
+        dom = subprocess.run(
+            [chromium, *flags, "--virtual-time-budget=3000", "--dump-dom", url],
+            capture_output=True,
+            text=True,
+            timeout=60,
         )
-    assert e.value.code == 405
-    st = json.loads(urllib.request.urlopen(url + "status.json", timeout=2).read())
-    assert {"trees", "fps", "frames_dropped", "telemetry_age_s", "link", "video_state"} <= set(st)
-    flags = chromium_flags(tmp_path)
-    dom = subprocess.run(
-        [chromium, *flags, "--virtual-time-budget=3000", "--dump-dom", url],
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert dom.returncode == 0
-    assert 'data-updated="' in dom.stdout  # the script ran and fetched both documents
-    n = st["trees"]
-    assert f'id="trees">{n}<' in dom.stdout or 'id="trees">' in dom.stdout
-    assert 'id="trees">-<' not in dom.stdout
-    shot = tmp_path / "live.png"
-    subprocess.run(
-        [
-            chromium,
-            *flags,
-            "--virtual-time-budget=3000",
-            "--window-size=900,600",
-            f"--screenshot={shot}",
-            url,
-        ],
-        capture_output=True,
-        timeout=60,
-    )
-    assert shot.exists() and shot.stat().st_size > 5000
-    sess.stop()
-    runner.join(30)
-    rep.join(10)
+        assert dom.returncode == 0
+        assert 'data-updated="' in dom.stdout  # the script ran and fetched both documents
+        assert f'id="trees">{st["trees"]}<' in dom.stdout
+        shot = tmp_path / "live.png"
+        subprocess.run(
+            [
+                chromium,
+                *flags,
+                "--virtual-time-budget=3000",
+                "--window-size=900,600",
+                f"--screenshot={shot}",
+                url,
+            ],
+            capture_output=True,
+            timeout=60,
+        )
+        assert shot.exists() and shot.stat().st_size > 5000
+    finally:
+        release.set()
+        sess.stop()
+        runner.join(60)
 
 
 def _mavplayback(tlog, port, tmp_path):

@@ -40,6 +40,7 @@ class Analytics:
     zones: list[Zone]
 
     def to_dict(self) -> dict:
+        """The ``analytics`` section of ``summary.json``."""
         per_row: dict[int, int] = {}
         for r in self.lattice.row[self.lattice.row > 0]:
             per_row[int(r)] = per_row.get(int(r), 0) + 1

@@ -36,6 +36,7 @@ class Detections(ColumnTable):
 
     @classmethod
     def empty(cls, threshold: float = math.nan) -> Detections:
+        """No canopy (``threshold``: the index threshold the frame had)."""
         z = np.zeros(0)
         return cls(
             np.zeros((0, 2)), z, z, z, np.zeros((0, 4), int), z.astype(bool), z, z, z, threshold

@@ -6,6 +6,7 @@ motion from telemetry, the images, or both.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -19,6 +20,7 @@ from ..detect import Detections, detect_canopies
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
+from ..table import ColumnTable
 from ..telemetry.trajectory import Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
@@ -26,6 +28,7 @@ from ..video.source import VideoFile
 
 __all__ = [
     "FrameObserver",
+    "Observations",
     "FramePose",
     "FrameResult",
     "TrackedVideo",
@@ -48,6 +51,38 @@ OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
     "ground_enu": ((3,), np.float64),
     "shading_enu": ((2,), np.float64),
 }
+
+
+@dataclass(frozen=True)
+class Observations(ColumnTable):
+    """Detections assigned to tracks, one row each (N,): the run's log of what was seen."""
+
+    frame: np.ndarray  # (N,) int, the frame index
+    t_utc: np.ndarray  # (N,) the frame's time, UTC s
+    track_id: np.ndarray  # (N,) int, -1 for a piece of a crown tracked in the same frame
+    uv: np.ndarray  # (N, 2) pixel centroid
+    partial: np.ndarray  # (N,) bool, cut by the frame edge
+    diameter_m: np.ndarray  # (N,) crown diameter on its own plane
+    score: np.ndarray  # (N,) the detector's score (NaN: none)
+    ground_enu: np.ndarray  # (N, 3) geotag, local ENU m
+    shading_enu: np.ndarray  # (N, 2) the sunlit side's direction on the ground
+
+    @classmethod
+    def of(cls, **cols: np.ndarray) -> Observations:
+        """One frame's rows: every column of ``OBS_COLUMNS``, scalars broadcast to its length."""
+        n = len(cols["track_id"])
+        out = {}
+        for k, (shape, dtype) in OBS_COLUMNS.items():
+            a: np.ndarray = np.asarray(cols[k], dtype)
+            if a.shape != (n, *shape):
+                a = np.broadcast_to(a, (n, *shape)).copy()
+            out[k] = a
+        return cls(**out)
+
+    @classmethod
+    def empty(cls) -> Observations:
+        """No row."""
+        return cls(**{k: np.zeros((0, *shape), dtype) for k, (shape, dtype) in OBS_COLUMNS.items()})
 
 
 @dataclass(frozen=True)
@@ -112,10 +147,7 @@ class TrackedVideo:
     timings_ms: dict[str, float] = field(default_factory=dict)
     # re-identified detections, crown pieces, tracks dropped as intermittent (see tracker)
     track_stats: dict[str, int] = field(default_factory=dict)
-    _chunks: dict[str, list[np.ndarray]] = field(
-        default_factory=lambda: {k: [] for k in OBS_COLUMNS}, repr=False
-    )
-    _joined: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    _chunks: list[Observations] = field(default_factory=list, repr=False)
 
     @property
     def local_frame(self) -> LocalFrame:
@@ -133,31 +165,31 @@ class TrackedVideo:
 
     def add(self, **cols: np.ndarray) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
-        n = len(cols["track_id"])
-        for k, (shape, dtype) in OBS_COLUMNS.items():
-            a: np.ndarray = np.asarray(cols[k], dtype)
-            if a.shape != (n, *shape):
-                a = np.broadcast_to(a, (n, *shape)).copy()
-            self._chunks[k].append(a)
-        self._joined.clear()
+        self._chunks.append(Observations.of(**cols))
+
+    def add_table(self, obs: Observations) -> None:
+        """Append observations as they are."""
+        self._chunks.append(obs)
+
+    def table(self) -> Observations:
+        """Every observation so far (the per-frame chunks joined once, and kept joined)."""
+        if len(self._chunks) > 1:
+            self._chunks = [Observations.concat(self._chunks)]
+        return self._chunks[0] if self._chunks else Observations.empty()
 
     def set_track_ids(self, track_id: np.ndarray) -> None:
         """Replace every observation's ``track_id`` (N,) (tracks found to be one)."""
-        assert len(track_id) == len(self)
-        self._chunks["track_id"] = [np.asarray(track_id, np.int64)]
-        self._joined.pop("track_id", None)
+        t = self.table()
+        if len(track_id) != len(t):
+            raise ValueError(f"{len(track_id)} track ids for {len(t)} observations")
+        self._chunks = [dataclasses.replace(t, track_id=np.asarray(track_id, np.int64))]
 
     def column(self, name: str) -> np.ndarray:
-        if name not in self._joined:
-            shape, dtype = OBS_COLUMNS[name]
-            ch = self._chunks[name]
-            if len(ch) > 1:  # join once and keep the join as the only chunk
-                self._chunks[name] = [np.concatenate(ch)]
-            self._joined[name] = self._chunks[name][0] if ch else np.zeros((0, *shape), dtype)
-        return self._joined[name]
+        """One column of every observation (see ``Observations``)."""
+        return getattr(self.table(), name)
 
     def __len__(self) -> int:
-        return len(self.column("track_id"))
+        return sum(len(c) for c in self._chunks)
 
     frame = property(lambda self: self.column("frame"))
     t_utc = property(lambda self: self.column("t_utc"))

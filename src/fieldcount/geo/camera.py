@@ -80,6 +80,7 @@ class Camera:
 
     @classmethod
     def from_config(cls, cfg: CameraConfig) -> Camera:
+        """The camera model of a camera profile (intrinsics from the FOV or the calibration)."""
         w, h = cfg.width, cfg.height
         if cfg.fx is not None:
             fx = cfg.fx

@@ -28,6 +28,7 @@ class FlatGround:
     z_m: float = 0.0
 
     def height_enu(self, xy_enu: np.ndarray) -> np.ndarray:
+        """The ground's height (ENU z, m) under ENU points (N, 2)."""
         return np.full(len(np.atleast_2d(xy_enu)), self.z_m)
 
 
@@ -44,6 +45,7 @@ class DemGround:
 
     @classmethod
     def open(cls, path: str | Path, frame: LocalFrame) -> DemGround:
+        """A DEM GeoTIFF as ground, in the flight's local frame (needs rasterio)."""
         try:
             import rasterio
         except ImportError:

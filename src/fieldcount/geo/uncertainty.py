@@ -37,6 +37,7 @@ class ErrorBudget:
 
     @classmethod
     def from_config(cls, cfg: GeolocationConfig, pixel_sigma_px: float = 1.0) -> ErrorBudget:
+        """The error budget of the geolocation settings."""
         return cls(
             np.radians(cfg.attitude_sigma_deg), cfg.sync_sigma_s, cfg.height_sigma_m, pixel_sigma_px
         )

@@ -84,6 +84,7 @@ class Journal:
         )
 
     def flush(self) -> None:
+        """Flush both tables to the disk."""
         for f in (self._obs, self._frm):
             if f is not None:
                 f.flush()

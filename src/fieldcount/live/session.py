@@ -32,13 +32,9 @@ import numpy as np
 
 from ..config import CameraConfig, Settings, load_camera
 from ..errors import FieldcountError, GeometryError, InputFileError
-from ..export.tables import write_trees
 from ..frames.processor import FrameProcessor, TrackedVideo
 from ..geo.camera import Camera, footprint_polygon
-from ..outputs import write_json_atomic
 from ..pipeline import PreparedFlight, finish_flight
-from ..survey.grid import fit_lattice, lattice_places
-from ..survey.trees import build_inventory
 from ..sync import SyncResult
 from ..telemetry.live import LinkStats, LiveClock, LiveLink
 from ..telemetry.tlog import scan_tlog, trajectory_from_scan
@@ -47,6 +43,7 @@ from ..timeutil import SYSTEM_CLOCK, Clock, parse_utc
 from ..video.live import LiveFrame, LiveFrames
 from ..video.source import VideoInfo
 from .journal import Journal
+from .publish import Count, Publisher
 from .status import LinkStatus, LiveStatus, StatusServer
 
 __all__ = ["FrameSource", "LiveOptions", "LiveSession", "TelemetrySource", "run_live"]
@@ -65,9 +62,6 @@ POLL_S = 0.02
 # the main loop's wait for a frame before it checks for the end
 FRAME_WAIT_S = 0.2
 
-# the live count of missing trees needs this many trees to fit a planting grid to
-MIN_TREES_FOR_GRID = 8
-
 State = Literal["created", "running", "finishing", "done"]
 
 
@@ -79,14 +73,37 @@ class TelemetrySource(Protocol):
     sysid: int | None
     home: tuple[float, float, float] | None
 
-    def start(self) -> None: ...
-    def wait_ready(self, timeout: float = 10.0) -> None: ...
-    def stop(self) -> None: ...
-    def join(self, timeout: float | None = None) -> None: ...
-    def age_s(self, now: float | None = None) -> float | None: ...
-    def trajectory(self, max_age_s: float = 0.25) -> Trajectory | None: ...
-    def send_named_int(self, name: str, value: int) -> None: ...
-    def send_text(self, text: str) -> None: ...
+    def start(self) -> None:
+        """Start receiving (a thread, or nothing for a fed link)."""
+        ...
+
+    def wait_ready(self, timeout: float = 10.0) -> None:
+        """Until the link is open; a ``TelemetryError`` if it cannot be."""
+        ...
+
+    def stop(self) -> None:
+        """Stop receiving."""
+        ...
+
+    def join(self, timeout: float | None = None) -> None:
+        """Wait for the receiver to end."""
+        ...
+
+    def age_s(self, now: float | None = None) -> float | None:
+        """Seconds since the vehicle's last packet (None: none yet)."""
+        ...
+
+    def trajectory(self, max_age_s: float = 0.25) -> Trajectory | None:
+        """The poses of the recent window (None before a position and an attitude)."""
+        ...
+
+    def send_named_int(self, name: str, value: int) -> None:
+        """Send a NAMED_VALUE_INT to the ground station."""
+        ...
+
+    def send_text(self, text: str) -> None:
+        """Send a STATUSTEXT to the ground station."""
+        ...
 
 
 class FrameSource(Protocol):
@@ -100,9 +117,17 @@ class FrameSource(Protocol):
     losses: int
     fps: float | None
 
-    def start(self) -> None: ...
-    def stop(self) -> None: ...
-    def join(self, timeout: float | None = None) -> None: ...
+    def start(self) -> None:
+        """Start delivering frames into ``q``."""
+        ...
+
+    def stop(self) -> None:
+        """Stop delivering frames."""
+        ...
+
+    def join(self, timeout: float | None = None) -> None:
+        """Wait for the reader to end."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -187,6 +212,7 @@ class LiveSession:
         self.fp: FrameProcessor | None = None
         self.cam: Camera | None = None
         self.journal = Journal(self.out)
+        self.publisher = Publisher(self.out, self.link, opt.settings.survey)
         self._stop = threading.Event()
         self._t0 = clock.now()
         self._processed_times: list[float] = []
@@ -386,31 +412,15 @@ class LiveSession:
     def _publish(self, final: bool) -> None:
         """The trees so far (``trees.geojson``, ``summary.json``) and the count on the link."""
         if self.fp is None:
-            write_json_atomic(
-                self.out / "summary.json", {"live": self.status().as_dict()}, indent=2, default=str
-            )
+            self.publisher.status_only(self.status().as_dict())
             return
-        tv = self.fp.result()
-        inv = build_inventory(tv, self.opt.settings.survey)
-        write_trees(inv, self.out)
-        missing = None
-        if inv.count >= MIN_TREES_FOR_GRID and not final:
-            lat = fit_lattice(inv.xy_enu)
-            if lat.found:
-                missing = len(lattice_places(lat, inv.xy_enu)[0])
-        with self._lock:
-            self.trees = inv.count
-            if missing is not None:
-                self.missing = missing
-        self.link.send_named_int("TREES", inv.count)
-        if self.missing is not None:
-            self.link.send_named_int("MISSING", self.missing)
-        write_json_atomic(
-            self.out / "summary.json",
-            {"counts": {"trees": inv.count}, "live": self.status().as_dict()},
-            indent=2,
-            default=str,
-        )
+
+        def status(count: Count) -> dict:
+            with self._lock:
+                self.trees, self.missing = count.trees, count.missing
+            return self.status().as_dict()
+
+        self.publisher.publish(self.fp.result(), status, grid=not final)
 
     # -- the end -----------------------------------------------------------------------------
     def finish(self) -> dict:

@@ -246,9 +246,11 @@ class StatusServer:
         return f"http://{host}:{port}/"
 
     def start(self) -> StatusServer:
+        """Serve in a thread; returns the server."""
         self.thread.start()
         return self
 
     def stop(self) -> None:
+        """Stop serving and close the port."""
         self.httpd.shutdown()
         self.httpd.server_close()

@@ -11,13 +11,14 @@ inventory (geographic merge of passes) as a serial run.
 
 from __future__ import annotations
 
+import dataclasses
 from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..config import TrackingConfig
-from ..frames.processor import OBS_COLUMNS, TrackedVideo, counted_tracks
+from ..frames.processor import TrackedVideo, counted_tracks
 from ..track.tracker import confirmed_tracks, summarise
 
 __all__ = ["Segment", "plan_segments", "stitch"]
@@ -65,10 +66,6 @@ def plan_segments(
         c1 = cores[i + 1] if i + 1 < len(cores) else stop
         segs.append(Segment(i, c0, c1, max(start, c0 - over)))
     return segs
-
-
-def _columns(tv: TrackedVideo, keep: np.ndarray) -> dict[str, np.ndarray]:
-    return {k: tv.column(k)[keep] for k in OBS_COLUMNS}
 
 
 def _identity(
@@ -127,9 +124,7 @@ def stitch(
         gid = np.array([gid_of[t] for t in tid.tolist()], np.int64)
         fr = tv.frame
         keep = (fr >= seg.core_start) & (fr < seg.core_stop)
-        cols = _columns(tv, keep)
-        cols["track_id"] = gid[keep]
-        out.add(**cols)
+        out.add_table(dataclasses.replace(tv.table().take(keep), track_id=gid[keep]))
         in_core = [p for p in tv.frame_poses if seg.core_start <= p.frame < seg.core_stop]
         out.frame_poses.extend(in_core)
         out.skipped_frames.extend(

@@ -42,6 +42,7 @@ class GroundTexture:
         )
 
     def to_px(self, xy_enu: np.ndarray) -> np.ndarray:
+        """Texture pixel coordinates (N, 2) of ENU points (N, 2)."""
         xy = np.asarray(xy_enu, float)
         return np.stack(
             [(xy[..., 0] - self.x0) / self.res_m, (self.y0 - xy[..., 1]) / self.res_m], -1

@@ -56,6 +56,7 @@ class Orchard:
         return np.stack([rel @ self.along, rel @ self.across], axis=-1)
 
     def from_field(self, ac: np.ndarray) -> np.ndarray:
+        """ENU points (N, 2) of field-frame points (N, 2) (along, across the rows)."""
         ac = np.asarray(ac, float)
         return self.centre + ac[..., :1] * self.along + ac[..., 1:2] * self.across
 

@@ -138,6 +138,7 @@ class TreeProjector:
         self._corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
 
     def __call__(self, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> FrameTruth:
+        """The crowns in view of a camera at ``C_enu`` with axes ``R_enu_cam``."""
         empty = FrameTruth(np.zeros(0, int), np.zeros((0, 2)), np.zeros(0), np.zeros(0, bool))
         if self._kd is None:
             return empty

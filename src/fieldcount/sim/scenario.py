@@ -147,6 +147,7 @@ class Look:
     bitrate_mbps: float | None
 
     def as_dict(self) -> dict[str, Any]:
+        """The section as plain values (``scenario.json``)."""
         return dataclasses.asdict(self)
 
 
@@ -298,6 +299,7 @@ class Scenario(Validated):
         return from_mapping(Scenario, _tuples_to_lists(data), source=f"scenario {self.name}")
 
     def to_toml(self) -> str:
+        """The scenario as a TOML file that loads back to it."""
         return to_toml(self)
 
 

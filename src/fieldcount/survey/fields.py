@@ -62,6 +62,7 @@ class Change:
     diameter_after_m: np.ndarray
 
     def counts(self) -> dict[str, int]:
+        """The numbers of the change: kept, new, gone."""
         return {
             s: int((self.status == s).sum()) for s in ("new", "gone", "grown", "shrunk", "same")
         }

@@ -70,6 +70,7 @@ class Lattice:
         return self.origin_xy + along[:, None] * self.along + across[:, None] * self.across
 
     def to_dict(self) -> dict:
+        """The ``planting_grid`` of the analytics section."""
         if not self.found:
             return {"found": False, "reason": self.reason}
         return {

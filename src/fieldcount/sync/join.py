@@ -55,6 +55,7 @@ class SyncResult:
     assumed_utc: bool = False  # --video-start had no time zone: taken as UTC (say so)
 
     def describe(self) -> str:
+        """The sync in words (the CLI's sync line)."""
         c = "" if self.confidence is None else f", confidence {self.confidence:.2f}"
         return f"video start {format_utc(self.video_start_utc)} ({self.method}{c}){self.detail}"
 
@@ -73,6 +74,7 @@ class PoseOverlap:
         return self.frames_with_pose / self.frames if self.frames else 0.0
 
     def describe(self) -> str:
+        """The overlap in words: the share of frames with a pose and both time ranges."""
         v0, v1 = (format_utc(t) for t in self.video_utc)
         g0, g1 = (format_utc(t) for t in self.log_utc)
         return (
@@ -81,6 +83,7 @@ class PoseOverlap:
         )
 
     def likely_cause(self) -> str:
+        """What most likely caused a poor overlap (a time zone, another log, a cut log)."""
         v0, v1 = self.video_utc
         g0, g1 = self.log_utc
         if v1 < g0 or v0 > g1:
@@ -94,6 +97,7 @@ class PoseOverlap:
         return "gaps in the log's position or attitude messages"
 
     def as_dict(self) -> dict[str, object]:
+        """The ``time_overlap`` section of ``summary.json``."""
         return {
             "frames": self.frames,
             "frames_with_pose": self.frames_with_pose,

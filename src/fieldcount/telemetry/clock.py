@@ -65,6 +65,7 @@ class BootClock:
     pairs: int
 
     def to_utc(self, t_boot_s):
+        """Boot seconds (M,) to UTC seconds, by the fitted offset of their boot segment."""
         return np.asarray(t_boot_s, float) + self.offset_s
 
 

@@ -53,6 +53,7 @@ class LogInfo:
     skipped: dict[str, int]
 
     def to_dict(self) -> dict:
+        """The facts as JSON-ready values (``fieldcount info --json``)."""
         return asdict(self)
 
 

@@ -55,6 +55,7 @@ class LiveClock:
         self.latest_host: float | None = None  # when it was heard
 
     def add_system_time(self, time_boot_ms: int, time_unix_usec: int) -> None:
+        """A SYSTEM_TIME: the boot clock's offset to UTC."""
         if time_unix_usec > 0:
             self.boot_to_utc = time_unix_usec / 1e6 - time_boot_ms / 1000.0
 
@@ -66,6 +67,7 @@ class LiveClock:
         self._sync.clear()
 
     def vehicle_utc(self, time_boot_ms: int) -> float | None:
+        """A boot time in the vehicle's UTC (None before a SYSTEM_TIME)."""
         return None if self.boot_to_utc is None else time_boot_ms / 1000.0 + self.boot_to_utc
 
     def add_message(self, t_host: float, time_boot_ms: int) -> None:
@@ -163,6 +165,7 @@ class BootTracker:
         return self.offset_s is not None and abs(obs - self.offset_s) <= BOOT_TOLERANCE_S
 
     def classify(self, t_host: float, time_boot_ms: int) -> str:
+        """'current', 'reboot' or 'other' for a packet with this boot time at ``t_host``."""
         obs = t_host - time_boot_ms / 1000.0
         if self.offset_s is None:
             self.offset_s, self.last_current = obs, t_host
@@ -234,6 +237,7 @@ class LiveLink(threading.Thread):
 
     # -- the thread ----------------------------------------------------------------------
     def run(self) -> None:
+        """The receiver thread: packets from the connection until ``stop``."""
         from pymavlink import mavutil
 
         busy = udp_port_in_use(self.url)
@@ -413,15 +417,19 @@ class LiveLink(threading.Thread):
             raise TelemetryError(self.error)
 
     def stop(self) -> None:
+        """Stop the receiver thread."""
         self._halt.set()
 
     def send_named_int(self, name: str, value: int) -> None:
+        """Queue a NAMED_VALUE_INT for the ground station."""
         self._outbox.append(("named_int", name, value))
 
     def send_text(self, text: str) -> None:
+        """Queue a STATUSTEXT for the ground station."""
         self._outbox.append(("text", text))
 
     def age_s(self, now: float | None = None) -> float | None:
+        """Seconds since the vehicle's last packet (None: none yet)."""
         t = self.stats.last_rx_host
         return None if t is None else (self.host_clock.now() if now is None else now) - t
 
@@ -457,11 +465,14 @@ class FedLink(LiveLink):
     ``outbox()``."""
 
     def start(self) -> None:
+        """Ready at once: there is no connection to open."""
         self._ready.set()
 
     def join(self, timeout: float | None = None) -> None:
+        """Nothing to wait for."""
         pass
 
     def stop(self) -> None:
+        """Close the record."""
         self._halt.set()
         self.close()

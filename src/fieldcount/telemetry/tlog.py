@@ -99,6 +99,7 @@ class MsgTable:
         return self.cols[key]
 
     def where(self, mask: np.ndarray) -> MsgTable:
+        """The rows where ``mask`` (N,) is true."""
         return MsgTable(
             self.name,
             self.t_rx[mask],
@@ -124,6 +125,7 @@ class TlogScan:
     bad_timestamps: int = 0
 
     def table(self, name: str) -> MsgTable | None:
+        """The table of one message type, or None."""
         t = self.tables.get(name)
         return t if t is not None and len(t) else None
 

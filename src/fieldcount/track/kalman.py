@@ -68,6 +68,7 @@ class KalmanBank:
         self.P[idx] = self.p0
 
     def keep(self, mask: np.ndarray) -> None:
+        """Keep the filters where ``mask`` (K,) is true."""
         self.x, self.P = self.x[mask], self.P[mask]
 
     def predict(self, dt: float, warp: np.ndarray | None = None, warp_sigma: float = 0.0) -> None:

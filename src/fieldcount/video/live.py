@@ -82,6 +82,7 @@ class LiveFrames(threading.Thread):
         self._halt = threading.Event()
 
     def stop(self) -> None:
+        """Stop reading."""
         self._halt.set()
 
     def _open(self) -> cv2.VideoCapture | None:
@@ -126,6 +127,7 @@ class LiveFrames(threading.Thread):
                     pass
 
     def run(self) -> None:
+        """The reader thread: frames into ``q`` until the end or ``stop``."""
         k = 0
         while not self._halt.is_set():
             cap = self._open()
@@ -202,6 +204,7 @@ class ReplayFrames:
         self._cap: cv2.VideoCapture | None = None
 
     def start(self) -> None:
+        """Open the file (``state`` 'failed' and ``ended`` set when it cannot be)."""
         cap = cv2.VideoCapture(self.path)
         if not cap.isOpened():
             self.state = "failed"
@@ -233,6 +236,7 @@ class ReplayFrames:
             self.received += 1
 
     def stop(self) -> None:
+        """The end of the replay: the file closed, ``ended`` set."""
         if self._cap is not None:
             self._cap.release()
             self._cap = None
@@ -241,4 +245,5 @@ class ReplayFrames:
         self.ended.set()
 
     def join(self, timeout: float | None = None) -> None:
+        """Nothing to wait for (no thread)."""
         pass
