@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import re
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import numpy as np
 
 from .errors import EvaluationError, InputFileError
 
-__all__ = ["read_input_bytes", "read_table"]
+__all__ = ["read_input_bytes", "read_result_json", "read_table"]
 
 
 def read_input_bytes(path: str | Path, expected: str, limit: int | None = None) -> bytes:
@@ -72,3 +73,16 @@ def read_table(path: Path, required: tuple[str, ...]) -> dict[str, np.ndarray]:
     except (UnicodeDecodeError, csv.Error):
         raise EvaluationError(f"{path}: not a text CSV file") from None
     return {c: np.asarray(v, dtype=object) for c, v in cols.items()}
+
+
+def read_result_json(path: Path, what: str = "JSON") -> object:
+    """A JSON file of a results folder (``what``: the kind, for the error); a missing, folder
+    or broken file is one ``InputFileError`` line naming it."""
+    try:
+        return json.loads(path.read_text())
+    except FileNotFoundError:
+        raise InputFileError(f"{path}: not found (is this a fieldcount results folder?)") from None
+    except IsADirectoryError:
+        raise InputFileError(f"{path}: is a folder, expected a {what} file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputFileError(f"{path}: not valid {what} ({exc})") from None

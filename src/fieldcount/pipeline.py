@@ -10,7 +10,6 @@ summary.json). Every file is written under a temporary name and renamed into pla
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 import warnings
 from collections.abc import Callable
@@ -24,10 +23,10 @@ from .config import CameraConfig, Settings, load_camera
 from .errors import InputFileError, SyncError
 from .export.coverage import write_coverage
 from .export.results import surveyed_area, trees_columns, write_results
+from .export.summary import RunSummary
 from .export.tables import TREE_COLUMNS, tree_rows, write_track_summary_csv, write_tracks_csv
 from .frames.processor import TrackedVideo, track_video
 from .geo.camera import Camera
-from .outputs import write_json_atomic
 from .sizes import SIZE_CLASSES
 from .survey.trees import Inventory, build_inventory
 from .sync import (
@@ -384,7 +383,7 @@ def finish_flight(
     frames_s: float = float("nan"),
     t_all: float | None = None,
     overlap: PoseOverlap | None = None,
-    amend: Callable[[dict], None] | None = None,
+    amend: Callable[[RunSummary], None] | None = None,
 ) -> FlightResult:
     """From tracked frames to the outputs: the inventory, every file of DESIGN, the analytics.
     ``amend`` adds the caller's sections to the summary (live, batch) before it is written,
@@ -407,17 +406,17 @@ def finish_flight(
     timings["export_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all
     classes = {c: int((inv.size_class == c).sum()) for c in SIZE_CLASSES}
-    summary = {
-        "fieldcount_version": __version__,
-        "counts": {
+    summary = RunSummary(
+        fieldcount_version=__version__,
+        counts={
             "trees": inv.count,
             "size_classes": classes,
             "tracks_confirmed": len(tv.confirmed),
             "tracks_started": len(tv.tracks),
         },
-        "tracking": dict(tv.track_stats),
-        "area_covered_ha": area_m2 / 1e4,
-        "inputs": {  # file names only: a results folder moves between machines
+        tracking=dict(tv.track_stats),
+        area_covered_ha=area_m2 / 1e4,
+        inputs={  # file names only: a results folder moves between machines
             "video": Path(prep.video).name,
             "frames": info.frame_count,
             "fps": info.fps,
@@ -427,54 +426,54 @@ def finish_flight(
             "sysid": traj.sysid,
             "home": list(traj.home),
         },
-        "sync": {
+        sync={
             "video_start_utc": format_utc(sres.video_start_utc),
             "method": sres.method,
             "confidence": sres.confidence,
             "detail": sres.describe(),
             "assumed_utc": sres.assumed_utc,
         },
-        "frames": {
+        frames={
             "processed": tv.frames_processed,
             "detections": len(tv.frame),
             "skipped": tv.skipped,
             "range": [start, stop],
             "stride": stride,
         },
-        "telemetry": {
+        telemetry={
             "clock": traj.clock.method,
             "skipped": traj.skipped,
             "warnings": list(traj.warnings) + [w for w in log_warnings if w not in traj.warnings],
         },
-        "outputs": sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
-        "output_notes": export_notes,
-        "survey": {
+        outputs=sorted(p.name for p in out.iterdir() if not p.name.startswith(".")),
+        output_notes=export_notes,
+        survey={
             "merge_radius_m": inv.merge_radius_m,
             "flat_patches_rejected": inv.flat_rejected,
             "joined_at_one_grid_place": inv.lattice_joined,
             "fragments_dropped": inv.fragments_dropped,
         },
-        "settings": dataclasses.asdict(st),
-        "camera": dataclasses.asdict(cam_cfg),
-        "timings": {
+        settings=dataclasses.asdict(st),
+        camera=dataclasses.asdict(cam_cfg),
+        timings={
             **timings,
             "ms_per_frame": {k: round(v, 3) for k, v in tv.timings_ms.items()},
             "fps": tv.frames_processed / max(timings["frames_s"], 1e-9)
             if np.isfinite(timings["frames_s"])
             else None,
         },
-    }
+    )
     if overlap is not None:
-        summary["time_overlap"] = overlap.as_dict()
+        summary.time_overlap = overlap.as_dict()
     # the analytics (and the health verdict, which needs the planting grid) on the trees and
     # the coverage exactly as written, and the summary in its JSON form: `fieldcount report`
     # on this folder gives the same files
     t = time.perf_counter()
-    summary = json.loads(json.dumps(summary, default=str))
+    summary = summary.normalised()
     trees = trees_columns(TREE_COLUMNS, tree_rows(inv))
     write_results(out, summary, trees, surveyed_area(coverage, out / "coverage.geojson"), st)
-    summary["timings"]["analytics_s"] = time.perf_counter() - t
+    summary.timings["analytics_s"] = time.perf_counter() - t
     if amend is not None:
         amend(summary)
-    write_json_atomic(out / "summary.json", summary, indent=2, default=str)
-    return FlightResult(str(out), inv, tv, sres, summary)
+    summary.write(out / "summary.json")
+    return FlightResult(str(out), inv, tv, sres, summary.to_dict())

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import json
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -21,9 +21,10 @@ from ..analysis.analyse import Analytics, analyse, reproject
 from ..analysis.health import assess_health
 from ..config import Settings
 from ..errors import InputFileError
-from ..inputs import read_table
+from ..inputs import read_result_json, read_table
 from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from ..sizes import SIZE_CLASSES
+from .summary import RunSummary, read_summary
 
 __all__ = [
     "build_report",
@@ -78,19 +79,8 @@ def _tree_columns(cols: dict[str, np.ndarray], path: Path) -> dict[str, np.ndarr
     return out
 
 
-def _read_json(path: Path, what: str) -> object:
-    try:
-        return json.loads(path.read_text())
-    except FileNotFoundError:
-        raise InputFileError(f"{path}: not found (is this a fieldcount results folder?)") from None
-    except IsADirectoryError:
-        raise InputFileError(f"{path}: is a folder, expected a {what} file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputFileError(f"{path}: not valid {what} ({exc})") from None
-
-
 def _read_geojson(path: Path) -> dict:
-    fc = _read_json(path, "GeoJSON")
+    fc = read_result_json(path, "GeoJSON")
     if not isinstance(fc, dict) or fc.get("type") != "FeatureCollection":
         raise InputFileError(f"{path}: expected a GeoJSON FeatureCollection")
     return fc
@@ -280,11 +270,11 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
     return notes
 
 
-def _health(summary: dict, trees: int, section: dict) -> dict[str, object]:
+def _health(summary: RunSummary, trees: int, section: dict) -> dict[str, Any]:
     """The run's health verdict from its summary and these analytics (see health.py)."""
-    frames = summary.get("frames")
-    frames = frames if isinstance(frames, dict) and "processed" in frames else None
-    overlap = summary.get("time_overlap") or {}
+    given = summary.frames if isinstance(summary.frames, dict) else {}
+    frames = given if "processed" in given else None
+    overlap = summary.time_overlap if isinstance(summary.time_overlap, dict) else {}
     return assess_health(
         trees,
         None if frames is None else int(frames["processed"] or 0),
@@ -307,18 +297,16 @@ def build_report(
     if not out.is_dir():
         raise InputFileError(f"{out}: not a folder (expected a fieldcount results folder)")
     summary_path = out / "summary.json"
-    summary = _read_json(summary_path, "JSON")
-    if not isinstance(summary, dict):
-        raise InputFileError(f"{summary_path}: expected a JSON object")
+    summary = read_summary(summary_path)
     trees = read_trees_table(out / "trees.csv")
     section = write_results(out, summary, trees, read_surveyed_area(out), settings, html=html)
-    write_json_atomic(summary_path, summary, indent=2, default=str)
+    summary.write(summary_path)
     return section
 
 
 def write_results(
     out: Path,
-    summary: dict,
+    summary: RunSummary,
     trees: dict[str, np.ndarray],
     surveyed_lonlat: shapely.Geometry,
     settings: Settings | None = None,
@@ -336,13 +324,13 @@ def write_results(
     section = an.to_dict()
     section["notes"] = notes
     classes = {c: int((an.size_class == c).sum()) for c in SIZE_CLASSES}
-    summary.setdefault("counts", {})["size_classes"] = classes
-    summary["analytics"] = section
-    summary["output_notes"] = notes
+    summary.counts["size_classes"] = classes
+    summary.analytics = section
+    summary.output_notes = notes
     # one area figure: the surveyed area these analytics use (the simplified coverage)
-    summary["area_covered_ha"] = section["surveyed_area_ha"]
-    summary["health"] = _health(summary, len(trees["lat"]), section)
-    summary["settings_report"] = {
+    summary.area_covered_ha = section["surveyed_area_ha"]
+    summary.health = _health(summary, len(trees["lat"]), section)
+    summary.settings_report = {
         "survey": dataclasses.asdict(st.survey),
         "zones": dataclasses.asdict(st.zones),
     }
@@ -350,11 +338,11 @@ def write_results(
         try:
             from .report import write_report
 
-            write_report(out / "report.html", summary, an, out)
+            write_report(out / "report.html", summary.to_dict(), an, out)
         except ImportError:
             notes.append(
                 "report.html skipped: matplotlib is missing (pip install 'fieldcount[plots]')"
             )
     names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
-    summary["outputs"] = sorted(names | {"summary.json"})
+    summary.outputs = sorted(names | {"summary.json"})
     return section

@@ -32,6 +32,7 @@ import numpy as np
 
 from ..config import CameraConfig, Settings, load_camera
 from ..errors import FieldcountError, GeometryError, InputFileError
+from ..export.summary import RunSummary
 from ..frames.processor import FrameProcessor, TrackedVideo
 from ..geo.camera import Camera, footprint_polygon
 from ..pipeline import PreparedFlight, finish_flight
@@ -474,9 +475,9 @@ class LiveSession:
             {},
         )
 
-        def live_sections(summary: dict) -> None:
-            summary["live"] = live_status
-            summary["counts"]["frames_dropped"] = live_status["frames_dropped"]
+        def live_sections(summary: RunSummary) -> None:
+            summary.extra["live"] = live_status
+            summary.counts["frames_dropped"] = live_status["frames_dropped"]
 
         res = finish_flight(
             prep,

@@ -28,6 +28,7 @@ import shapely
 
 from ..config import Settings, load_settings
 from ..errors import FieldcountError, InputFileError
+from ..export.summary import RunSummary
 from ..frames.processor import TrackedVideo
 from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from ..pipeline import PreparedFlight, finish_flight, prepare_flight, track_flight
@@ -123,8 +124,8 @@ def _finish(
     wall = sum(x.timings_ms.pop("segment_wall_s", 0.0) for x in tvs)
     tv.timings_ms.pop("segment_wall_s", None)
 
-    def batch_section(summary: dict) -> None:
-        summary["batch"] = {
+    def batch_section(summary: RunSummary) -> None:
+        summary.extra["batch"] = {
             "segments": len(segs),
             "segment_frames": [g.core_frames for g in segs],
             "stitch_and_write_s": time.perf_counter() - t,
