@@ -45,6 +45,17 @@ def scenario_flight(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
+def tiny_results(tiny_flight, tmp_path_factory) -> Path:
+    """The tiny flight processed once (post-flight), for the runs compared with it."""
+    from builders import process_sim
+
+    out, meta = tiny_flight
+    res = tmp_path_factory.mktemp("tiny_results")
+    process_sim(out, meta, res)
+    return res
+
+
+@pytest.fixture(scope="session")
 def demo_results(demo_flight, tmp_path_factory) -> tuple[Path, Path, dict]:
     """The demo flight processed once: (results folder, flight folder, scenario.json)."""
     from builders import process_sim

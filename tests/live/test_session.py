@@ -14,7 +14,7 @@ import urllib.request
 
 import numpy as np
 import pytest
-from builders import chromium_flags, process_sim, replay_tlog
+from builders import chromium_flags, replay_tlog
 from clocked import clocked_session
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -27,14 +27,6 @@ def free_port(kind=socket.SOCK_DGRAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
-
-
-@pytest.fixture(scope="module")
-def post_flight(tiny_flight, tmp_path_factory):
-    out, meta = tiny_flight
-    res = tmp_path_factory.mktemp("post")
-    process_sim(out, meta, res)
-    return res
 
 
 class Replay(threading.Thread):
@@ -97,14 +89,14 @@ def live(flight, tmp_path, port, **kw) -> LiveSession:
     return LiveSession(opt)
 
 
-def test_live_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path):
+def test_live_replay_agrees_with_post_flight(tiny_flight, tiny_results, tmp_path):
     out = tmp_path / "live"
     sess, link, _ = clocked_session(tiny_flight, out)
     s = sess.run()
     assert sess.state == "done"
-    ev_live, ev_post = evaluate(out, tiny_flight[0]), evaluate(post_flight, tiny_flight[0])
+    ev_live, ev_post = evaluate(out, tiny_flight[0]), evaluate(tiny_results, tiny_flight[0])
     assert abs(ev_live.trees.f1 - ev_post.trees.f1) <= 0.01
-    n_post = json.loads((post_flight / "summary.json").read_text())["counts"]["trees"]
+    n_post = json.loads((tiny_results / "summary.json").read_text())["counts"]["trees"]
     assert abs(s["counts"]["trees"] - n_post) <= max(1, 0.01 * n_post)
     for name in (
         "trees.geojson",
@@ -149,7 +141,7 @@ def _decode(pkt: bytes):
         return None
 
 
-def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, post_flight, tmp_path):
+def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, tiny_results, tmp_path):
     rng = np.random.default_rng(3)
 
     def edit(t, pkt):
@@ -168,7 +160,7 @@ def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, post_flight, tm
     link = s["live"]["link"]
     assert link["bad_data"] > 0 and link["foreign"] > 0 and link["sysid"] == 1
     ev = evaluate(tmp_path / "live", tiny_flight[0])
-    assert ev.trees.f1 >= evaluate(post_flight, tiny_flight[0]).trees.f1 - 0.01
+    assert ev.trees.f1 >= evaluate(tiny_results, tiny_flight[0]).trees.f1 - 0.01
     assert ev.trees.rmse_m < 0.2
 
 
@@ -200,7 +192,7 @@ def test_telemetry_silence_keeps_detecting_and_says_so(tiny_flight, tmp_path):
     assert s["live"]["frames_received"] == meta["video"]["frames"]
 
 
-def test_autopilot_reboot_is_followed(tiny_flight, post_flight, tmp_path):
+def test_autopilot_reboot_is_followed(tiny_flight, tiny_results, tmp_path):
     out, meta = tiny_flight
     t_reboot = meta["video"]["start_unix_s"] + 2.5
     shift: dict[str, int] = {}
@@ -220,11 +212,11 @@ def test_autopilot_reboot_is_followed(tiny_flight, post_flight, tmp_path):
     s = sess.run()
     assert s["live"]["link"]["reboots"] == 1
     ev = evaluate(tmp_path / "live", out)
-    assert ev.trees.f1 >= evaluate(post_flight, out).trees.f1 - 0.1
+    assert ev.trees.f1 >= evaluate(tiny_results, out).trees.f1 - 0.1
     assert ev.trees.rmse_m < 0.3
 
 
-def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, post_flight, tmp_path):
+def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, tiny_results, tmp_path):
     """Another vehicle's packets under our system id (its own boot clock, another airframe
     type) are counted as foreign; ours keep their geotags."""
     out, meta = tiny_flight
@@ -248,7 +240,7 @@ def test_a_second_vehicle_with_our_system_id_is_not_a_reboot(tiny_flight, post_f
     link = s["live"]["link"]
     assert link["reboots"] == 0 and link["foreign"] > 0
     ev = evaluate(tmp_path / "live", out)
-    assert ev.trees.f1 >= evaluate(post_flight, out).trees.f1 - 0.1
+    assert ev.trees.f1 >= evaluate(tiny_results, out).trees.f1 - 0.1
 
 
 def test_status_page_in_headless_chromium(tiny_flight, tmp_path):
@@ -421,8 +413,8 @@ def _replay_with_mavplayback(flight, post, tmp_path, watch_latency=False):
     return s, np.array(lat_s)
 
 
-def test_mavplayback_replay_agrees_with_post_flight(tiny_flight, post_flight, tmp_path):
-    _replay_with_mavplayback(tiny_flight, post_flight, tmp_path)
+def test_mavplayback_replay_agrees_with_post_flight(tiny_flight, tiny_results, tmp_path):
+    _replay_with_mavplayback(tiny_flight, tiny_results, tmp_path)
 
 
 @pytest.mark.slow

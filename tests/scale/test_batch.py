@@ -9,7 +9,7 @@ import time
 from pathlib import Path
 
 import pytest
-from builders import process_sim, read_csv
+from builders import read_csv
 from click.testing import CliRunner
 
 from fieldcount.cli import cli
@@ -48,15 +48,7 @@ def same_trees(a: Path, b: Path, tol_m: float = 0.05) -> None:
     assert cKDTree(pb).query(pa)[0].max() < tol_m
 
 
-@pytest.fixture(scope="module")
-def serial(tiny_flight, tmp_path_factory):
-    out, meta = tiny_flight
-    res = tmp_path_factory.mktemp("serial")
-    process_sim(out, meta, res)
-    return res
-
-
-def test_local_cluster_of_two_equals_serial_and_merges_fields(tiny_flight, serial, tmp_path):
+def test_local_cluster_of_two_equals_serial_and_merges_fields(tiny_flight, tiny_results, tmp_path):
     out, meta = tiny_flight
     n = meta["video"]["frames"]
     flights = [
@@ -80,10 +72,10 @@ def test_local_cluster_of_two_equals_serial_and_merges_fields(tiny_flight, seria
     assert s["workers"] == 2
     assert s["failed"] == ["broken"] and "missing.mp4" in s["flights"]["broken"]["error"]
     assert s["flights"]["full"]["status"] == "done" and s["flights"]["full"]["segments"] >= 3
-    same_trees(serial, tmp_path / "b" / "flights" / "full")
+    same_trees(tiny_results, tmp_path / "b" / "flights" / "full")
     assert any("segment" in m for m in messages) and any("FAILED" in m for m in messages)
     # the two halves of one survey: one inventory, the trees of the overlap counted once
-    full_n = len(trees(serial))
+    full_n = len(trees(tiny_results))
     merged = s["fields"]["orchard"]["surveys"]["2026-06"]
     assert merged["trees_before_merge"] > full_n
     assert abs(merged["trees"] - full_n) <= 1
@@ -99,7 +91,7 @@ def test_local_cluster_of_two_equals_serial_and_merges_fields(tiny_flight, seria
     assert on_disk["failed"] == ["broken"]
 
 
-def test_a_failed_segment_is_retried(tiny_flight, serial, tmp_path, monkeypatch):
+def test_a_failed_segment_is_retried(tiny_flight, tiny_results, tmp_path, monkeypatch):
     from dask.distributed import LocalCluster
 
     import fieldcount.scale.batch as batch
@@ -128,7 +120,7 @@ def test_a_failed_segment_is_retried(tiny_flight, serial, tmp_path, monkeypatch)
             retries=1,
         )
     assert calls["failed"] == 1 and res.summary["failed"] == []
-    same_trees(serial, tmp_path / "b" / "flights" / "f")
+    same_trees(tiny_results, tmp_path / "b" / "flights" / "f")
     # without retries the flight fails, and says why
     calls.pop("failed")
     with LocalCluster(
@@ -151,7 +143,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def test_separate_scheduler_and_worker_on_loopback(tiny_flight, serial, tmp_path):
+def test_separate_scheduler_and_worker_on_loopback(tiny_flight, tiny_results, tmp_path):
     out, meta = tiny_flight
     port = _free_port()
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
@@ -207,7 +199,7 @@ def test_separate_scheduler_and_worker_on_loopback(tiny_flight, serial, tmp_path
         )
         assert r.exit_code == 0, r.output
         assert "1 of 1 flights done" in r.output and "on 2 workers" in r.output
-        same_trees(serial, tmp_path / "b" / "flights" / "f")
+        same_trees(tiny_results, tmp_path / "b" / "flights" / "f")
     finally:
         worker.terminate()
         sched.terminate()

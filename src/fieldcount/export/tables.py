@@ -144,27 +144,29 @@ def write_track_summary_csv(tv: TrackedVideo, path) -> int:
 TREE_COLUMNS = ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks", "ce90_m"]
 
 
+def _ce90_cell(inv: Inventory, i: int) -> float | str:
+    c = None if inv.ce90_m is None else inv.ce90_m[i]
+    return round(float(c), 3) if c is not None and np.isfinite(c) else ""
+
+
+def _diameter_cell(inv: Inventory, i: int) -> float | None:
+    d = inv.diameter_m[i]
+    return round(float(d), 3) if np.isfinite(d) else None
+
+
 def tree_rows(inv: Inventory) -> list[list]:
     """The rows of ``trees.csv`` (``TREE_COLUMNS``) of an inventory, as they are written."""
-
-    def ce90(i: int) -> float | str:
-        c = None if inv.ce90_m is None else inv.ce90_m[i]
-        return round(float(c), 3) if c is not None and np.isfinite(c) else ""
-
-    def diameter(i: int) -> float | None:
-        d = inv.diameter_m[i]
-        return round(float(d), 3) if np.isfinite(d) else None
 
     return [
         [
             i + 1,
             f"{inv.lat[i]:.9f}",
             f"{inv.lon[i]:.9f}",
-            diameter(i) if diameter(i) is not None else "",
+            _diameter_cell(inv, i) if _diameter_cell(inv, i) is not None else "",
             inv.size_class[i],
             int(inv.observations[i]),
             int(inv.tracks_per_tree[i]),
-            ce90(i),
+            _ce90_cell(inv, i),
         ]
         for i in range(inv.count)
     ]
@@ -174,22 +176,14 @@ def write_trees(inv: Inventory, out: Path) -> None:
     """``trees.csv`` and ``trees.geojson`` of an inventory, without the analytics' row and
     position (the live snapshot while flying; rewritten atomically)."""
 
-    def ce90(i: int) -> float | str:
-        c = None if inv.ce90_m is None else inv.ce90_m[i]
-        return round(float(c), 3) if c is not None and np.isfinite(c) else ""
-
-    def diameter(i: int) -> float | None:
-        d = inv.diameter_m[i]
-        return round(float(d), 3) if np.isfinite(d) else None
-
     write_csv_atomic(out / "trees.csv", TREE_COLUMNS, tree_rows(inv))
     props = [
         {
             "id": i + 1,
-            "diameter_m": diameter(i),
+            "diameter_m": _diameter_cell(inv, i),
             "size_class": inv.size_class[i],
             "observations": int(inv.observations[i]),
-            "ce90_m": ce90(i) if ce90(i) != "" else None,
+            "ce90_m": _ce90_cell(inv, i) if _ce90_cell(inv, i) != "" else None,
         }
         for i in range(inv.count)
     ]
