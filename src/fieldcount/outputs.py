@@ -16,6 +16,9 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+from numpy.typing import ArrayLike
+
 __all__ = [
     "atomic_output",
     "write_text_atomic",
@@ -59,8 +62,9 @@ def write_csv_atomic(
         w.writerows(rows)
 
 
-def points_feature_collection(lat, lon, props: Iterable[dict]) -> dict:
-    """An RFC 7946 FeatureCollection of points (lon, lat order; no crs member)."""
+def points_feature_collection(lat: ArrayLike, lon: ArrayLike, props: Iterable[dict]) -> dict:
+    """An RFC 7946 FeatureCollection of points (N,) degrees (lon, lat order; no crs member)."""
+    lat, lon = np.asarray(lat, float).reshape(-1), np.asarray(lon, float).reshape(-1)
     feats = [
         {
             "type": "Feature",

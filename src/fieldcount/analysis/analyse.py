@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import shapely
@@ -74,7 +75,7 @@ class Analytics:
         }
 
 
-def reproject(geom, tr: Transformer):
+def reproject(geom: Any, tr: Transformer) -> Any:
     """A geometry, or an array of them, through a pyproj transformer (x, y order)."""
     if np.all(shapely.is_empty(geom)):
         return geom

@@ -398,7 +398,7 @@ def write_outputs(
         rows,
     )
     written.append(out / "trees.csv")
-    if res.georeferenced:
+    if res.georeferenced and res.lat is not None and res.lon is not None:
         props = [
             {
                 "id": i + 1,

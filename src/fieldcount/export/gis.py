@@ -133,7 +133,7 @@ def write_shapefile(
     return path
 
 
-def write_layers(path: Path, layers, driver: str) -> Path:
+def write_layers(path: Path, layers: list[tuple], driver: str) -> Path:
     """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically."""
     write = _raw_write(path, driver)
     with atomic_output(path) as tmp:

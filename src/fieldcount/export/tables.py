@@ -25,7 +25,10 @@ __all__ = [
 
 
 def write_tracks_csv(
-    tv: TrackedVideo, path, tree_of_track: dict[int, int] | None = None, confirmed_only: bool = True
+    tv: TrackedVideo,
+    path: str | Path,
+    tree_of_track: dict[int, int] | None = None,
+    confirmed_only: bool = True,
 ) -> int:
     """``tracks.csv`` (DESIGN): ``frame,time_utc,track_id,tree_id,u,v,lat,lon`` plus
     ``partial,diameter_m``; one row per observation of a (confirmed) track. ``tree_of_track``
@@ -99,7 +102,7 @@ def track_row(
     ]
 
 
-def write_track_summary_csv(tv: TrackedVideo, path) -> int:
+def write_track_summary_csv(tv: TrackedVideo, path: str | Path) -> int:
     """One row per track: frames seen, full-canopy frames, diameter (median of full-canopy
     observations), mean detection score, the frames its crown was well in view and the share of
     them it was detected in (see ``counted_tracks``), counted or not, first and last frame."""

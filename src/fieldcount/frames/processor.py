@@ -21,7 +21,7 @@ from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
 from ..table import ColumnTable
-from ..telemetry.trajectory import Trajectory
+from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
 from ..video.source import VideoFile
@@ -240,7 +240,7 @@ class FrameProcessor:
         self.prev_pose = None
         self.corners.points = None
 
-    def process(self, k: int, t_utc: float, frame: np.ndarray, poses) -> int:
+    def process(self, k: int, t_utc: float, frame: np.ndarray, poses: Poses) -> int:
         """One frame with its pose (``Poses`` of length 1); returns the detections tracked."""
         st, cam, out = self.st, self.cam, self.out
         if not poses.valid[0]:

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from pyproj import CRS, Transformer
 
 from ..errors import GeometryError
@@ -46,7 +47,9 @@ class LocalFrame:
         )
         object.__setattr__(self, "_tr", Transformer.from_pipeline(pipeline))
 
-    def to_enu(self, lat_deg, lon_deg, alt_m=None) -> np.ndarray:
+    def to_enu(
+        self, lat_deg: ArrayLike, lon_deg: ArrayLike, alt_m: ArrayLike | None = None
+    ) -> np.ndarray:
         """Geodetic (degrees, metres) to ENU metres, shape (N, 3) (or (3,) for scalars)."""
         lat = np.asarray(lat_deg, dtype=float)
         lon = np.asarray(lon_deg, dtype=float)
@@ -55,7 +58,7 @@ class LocalFrame:
         e, n, u = self._tr.transform(lon, lat, alt)
         return np.stack([np.asarray(e), np.asarray(n), np.asarray(u)], axis=-1)
 
-    def to_geodetic(self, enu) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def to_geodetic(self, enu: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ENU metres, shape (..., 3), to (lat_deg, lon_deg, alt_m); lon wrapped to [-180, 180)."""
         xyz = np.asarray(enu, dtype=float)
         lon, lat, alt = self._tr.transform(

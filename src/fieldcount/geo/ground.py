@@ -88,7 +88,11 @@ class DemGround:
 
 
 def ray_to_ground(
-    C_enu: np.ndarray, d_enu: np.ndarray, ground, iterations: int = 30, tol_m: float = 1e-3
+    C_enu: np.ndarray,
+    d_enu: np.ndarray,
+    ground: FlatGround | DemGround,
+    iterations: int = 30,
+    tol_m: float = 1e-3,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Where rays from ``C_enu`` along unit directions ``d_enu`` (N, 3) meet the ground model.
     Returns points (N, 3) and a mask of rays that converged in front of the camera."""
@@ -119,7 +123,11 @@ def ray_to_ground(
 
 
 def pixel_to_terrain(
-    uv: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray, camera: Camera, ground
+    uv: np.ndarray,
+    C_enu: np.ndarray,
+    R_enu_cam: np.ndarray,
+    camera: Camera,
+    ground: FlatGround | DemGround,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) to points on a ground model (see :func:`ray_to_ground`)."""
     return ray_to_ground(C_enu, pixel_to_ray_enu(uv, R_enu_cam, camera), ground)

@@ -8,6 +8,7 @@ Inside fieldcount a pose is a rotation matrix that maps camera axes to ENU:
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "NED_TO_ENU",
@@ -26,7 +27,9 @@ NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 R_MOUNT_CAM = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 
 
-def euler_zyx_to_matrix(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+def euler_zyx_to_matrix(
+    roll_rad: ArrayLike, pitch_rad: ArrayLike, yaw_rad: ArrayLike
+) -> np.ndarray:
     """R = Rz(yaw) @ Ry(pitch) @ Rx(roll): child axes expressed in the parent frame.
 
     Accepts scalars or arrays of shape (N,); returns (3, 3) or (N, 3, 3).
@@ -48,7 +51,7 @@ def euler_zyx_to_matrix(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
     return R
 
 
-def matrix_to_euler_zyx(R) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def matrix_to_euler_zyx(R: ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Inverse of :func:`euler_zyx_to_matrix`: (roll, pitch, yaw) in radians, yaw in (-pi, pi]."""
     R = np.asarray(R, float)
     pitch = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
@@ -57,7 +60,7 @@ def matrix_to_euler_zyx(R) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return roll, pitch, yaw
 
 
-def body_to_enu(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+def body_to_enu(roll_rad: ArrayLike, pitch_rad: ArrayLike, yaw_rad: ArrayLike) -> np.ndarray:
     """Body FRD axes in ENU from MAVLink attitude (ZYX Euler relative to NED)."""
     return NED_TO_ENU @ euler_zyx_to_matrix(roll_rad, pitch_rad, yaw_rad)
 

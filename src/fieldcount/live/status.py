@@ -216,7 +216,9 @@ class StatusServer:
                     return False
                 return True
 
-            def log_message(self, *args) -> None:  # quiet: the service has its own output
+            def log_message(
+                self, format: str, *args: object
+            ) -> None:  # quiet: the service has its own output
                 pass
 
         allowed = set(LOOPBACK_NAMES) | {h.lower() for h in extra_hosts}

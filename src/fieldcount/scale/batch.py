@@ -22,6 +22,7 @@ import traceback
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -185,7 +186,7 @@ def run_batch(
     overlap_s: float = 4.0,
     retries: int = 2,
     progress: Callable[[str], None] | None = None,
-    cluster=None,
+    cluster: Any = None,
     connect_timeout_s: float = 10.0,
 ) -> BatchResult:
     """Process every flight of ``manifest`` on a cluster (see module doc)."""

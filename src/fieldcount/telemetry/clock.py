@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from datetime import UTC, datetime
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "BootClock",
@@ -44,7 +45,7 @@ def leap_seconds_at(gps_seconds_since_epoch: float) -> int:
     return n
 
 
-def gps_to_utc(week, ms) -> np.ndarray:
+def gps_to_utc(week: ArrayLike, ms: ArrayLike) -> np.ndarray:
     """GPS week and milliseconds of week to Unix seconds UTC (vectorised)."""
     gps_s = np.asarray(week, float) * 604800.0 + np.asarray(ms, float) / 1000.0
     leaps = np.array([leap_seconds_at(g) for g in np.atleast_1d(gps_s)], float)
@@ -64,7 +65,7 @@ class BootClock:
     residual_s: float
     pairs: int
 
-    def to_utc(self, t_boot_s):
+    def to_utc(self, t_boot_s: ArrayLike) -> np.ndarray:
         """Boot seconds (M,) to UTC seconds, by the fitted offset of their boot segment."""
         return np.asarray(t_boot_s, float) + self.offset_s
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial.transform import Rotation, Slerp
 
 from ..errors import TelemetryError
@@ -26,14 +27,16 @@ __all__ = [
 ]
 
 
-def quat_enu_from_ned_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+def quat_enu_from_ned_euler(
+    roll_rad: ArrayLike, pitch_rad: ArrayLike, yaw_rad: ArrayLike
+) -> np.ndarray:
     """Body-to-ENU rotations as scipy quaternions (x, y, z, w), shape (N, 4), from MAVLink
     Euler angles (body FRD vs NED, ZYX)."""
     r_ned_body = Rotation.from_euler("ZYX", np.column_stack([yaw_rad, pitch_rad, roll_rad]))
     return (Rotation.from_matrix(NED_TO_ENU) * r_ned_body).as_quat()
 
 
-def quat_enu_from_ned_quat(q_wxyz) -> np.ndarray:
+def quat_enu_from_ned_quat(q_wxyz: ArrayLike) -> np.ndarray:
     """Body-to-ENU rotations (x, y, z, w) from MAVLink/PX4 quaternions (w, x, y, z) that rotate
     body FRD into NED."""
     q = np.asarray(q_wxyz, float).reshape(-1, 4)
@@ -149,7 +152,7 @@ class Trajectory:
     def t_end(self) -> float:
         return float(min(self.t_pos[-1], self.t_att[-1]))
 
-    def poses_at(self, t_utc, max_gap_s: float = 0.5) -> Poses:
+    def poses_at(self, t_utc: ArrayLike, max_gap_s: float = 0.5) -> Poses:
         """Poses at times ``t_utc`` (N,). Position: linear in ENU; attitude: slerp; where the
         samples bracketing a time are more than ``max_gap_s`` apart, or the time is outside
         the log, ``valid`` is False (counted in ``reasons``), nothing is guessed."""

@@ -102,7 +102,7 @@ def read_ulog(path: str | Path) -> Trajectory:
     assert est is not None
     offset, spread, _ = est
 
-    def gps_latlon(d: dict, sel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def gps_latlon(d: dict, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         if "latitude_deg" in d:  # newer PX4: degrees and metres as floats
             return d["latitude_deg"][sel], d["longitude_deg"][sel], d["altitude_msl_m"][sel]
         return d["lat"][sel] / 1e7, d["lon"][sel] / 1e7, d["alt"][sel] / 1000.0

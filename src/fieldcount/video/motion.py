@@ -26,7 +26,14 @@ __all__ = [
 ]
 
 
-def telemetry_warp(C0, R0, C1, R1, camera: Camera, ground_z: float = 0.0) -> np.ndarray:
+def telemetry_warp(
+    C0: np.ndarray,
+    R0: np.ndarray,
+    C1: np.ndarray,
+    R1: np.ndarray,
+    camera: Camera,
+    ground_z: float = 0.0,
+) -> np.ndarray:
     """The image motion (3x3 homography) of the ground plane at ``ground_z`` between two
     camera poses (C: (3,) ENU m, R: camera-to-ENU (3, 3))."""
     G0 = ground_to_pixel_homography(C0, R0, camera, ground_z)
