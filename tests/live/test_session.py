@@ -442,7 +442,8 @@ def test_video_stream_lost_and_back(tiny_flight, tmp_path):
                 ffmpeg,
                 "-v",
                 "error",
-                "-re",
+                "-readrate",  # twice the clip's own pace: the reader has no clock to keep
+                "2",
                 "-i",
                 str(out / "flight.mp4"),
                 "-c:v",
@@ -469,7 +470,7 @@ def test_video_stream_lost_and_back(tiny_flight, tmp_path):
     sess = LiveSession(opt)
     sess.frames.read_timeout_s = 1.5
     sess.frames.open_timeout_s = 20.0
-    rep = Replay(tiny_flight, port, lead_s=6.0)
+    rep = Replay(tiny_flight, port, lead_s=2.0)
     runner = threading.Thread(target=sess.run, daemon=True)
     runner.start()
     rep.start()
