@@ -64,10 +64,6 @@ class FlightResult:
     summary: dict
 
 
-def _feature_collection(features: list[dict]) -> dict:
-    return {"type": "FeatureCollection", "features": features}
-
-
 def systematic_sigma_m(prep: PreparedFlight, tv: TrackedVideo, st: Settings) -> float:
     """The per-axis geotag error no pass averages out, at nadir from the flight's median
     height: the GNSS accuracy the log reports and the attitude and height errors of the

@@ -157,6 +157,10 @@ def _diameter_cell(inv: Inventory, i: int) -> float | None:
     return round(float(d), 3) if np.isfinite(d) else None
 
 
+def _or_empty(v: float | None) -> float | str:
+    return "" if v is None else v
+
+
 def tree_rows(inv: Inventory) -> list[list]:
     """The rows of ``trees.csv`` (``TREE_COLUMNS``) of an inventory, as they are written."""
 
@@ -165,7 +169,7 @@ def tree_rows(inv: Inventory) -> list[list]:
             i + 1,
             f"{inv.lat[i]:.9f}",
             f"{inv.lon[i]:.9f}",
-            _diameter_cell(inv, i) if _diameter_cell(inv, i) is not None else "",
+            _or_empty(_diameter_cell(inv, i)),
             inv.size_class[i],
             int(inv.observations[i]),
             int(inv.tracks_per_tree[i]),

@@ -11,7 +11,8 @@ from types import TracebackType
 from typing import IO
 
 from ..export.tables import TRACK_COLUMNS, track_row
-from ..frames.processor import TrackedVideo
+from ..frames.processor import FrameResult
+from ..geo.frames import LocalFrame
 from ..timeutil import format_utc
 
 __all__ = ["FRAME_COLUMNS", "Journal"]
@@ -27,6 +28,7 @@ class Journal:
         self.out = out
         self._obs: IO[str] | None = None
         self._frm: IO[str] | None = None
+        self.local_frame: LocalFrame | None = None  # the geotags' frame, from the first pose
 
     def __enter__(self) -> Journal:
         self._obs = open(self.out / "observations.csv", "a", newline="")  # noqa: SIM115
@@ -49,30 +51,20 @@ class Journal:
                 f.close()
         self._obs = self._frm = None
 
-    def observations(self, tv: TrackedVideo, first: int) -> None:
-        """The observations ``tv[first:]`` (one frame's, just processed); a track is its own
-        tree until the survey."""
-        n = len(tv) - first
-        if n <= 0:
+    def frame_done(self, result: FrameResult) -> None:
+        """A ``FrameObserver``: the frame's observations, as the processor made them (a track
+        is its own tree until the survey); needs ``local_frame``."""
+        n = len(result.track_id)
+        if n == 0 or self.local_frame is None:
             return
-        lat, lon, _ = tv.local_frame.to_geodetic(tv.ground_enu[first:])
-        times: dict[float, str] = {}
+        p, d = result.pose, result.detections
+        lat, lon, _ = self.local_frame.to_geodetic(result.ground_enu)
+        ts = format_utc(p.t_utc)
         for i in range(n):
-            j = first + i
-            t = float(tv.t_utc[j])
-            ts = times.get(t) or times.setdefault(t, format_utc(t))
-            tid = int(tv.track_id[j])
+            tid = int(result.track_id[i])
             self._obs_w.writerow(
                 track_row(
-                    int(tv.frame[j]),
-                    ts,
-                    tid,
-                    tid,
-                    tv.uv[j],
-                    lat[i],
-                    lon[i],
-                    tv.partial[j],
-                    tv.diameter_m[j],
+                    p.frame, ts, tid, tid, d.uv[i], lat[i], lon[i], d.partial[i], d.diameter_m[i]
                 )
             )
 

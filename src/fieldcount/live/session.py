@@ -381,15 +381,20 @@ class LiveSession:
             h, w = fr.image.shape[:2]
             cam = Camera.from_config(self.cam_cfg)
             self.cam = cam if (cam.width, cam.height) == (w, h) else cam.scaled(w, h)
-            self.fp = FrameProcessor(self.cam, self.frames.fps or 25.0, traj.frame, opt.settings)
+            self.journal.local_frame = traj.frame
+            self.fp = FrameProcessor(
+                self.cam,
+                self.frames.fps or 25.0,
+                traj.frame,
+                opt.settings,
+                observers=(self.journal,),
+            )
             self.first_frame_utc = t_v
         poses = traj.poses_at(np.array([t_v]), opt.settings.geolocation.max_pose_gap_s)
         if not poses.valid[0]:  # telemetry silent, or a gap: keep going, geotag nothing
             return self._skip(fr.k, "no_pose")
-        before = len(self.fp.out)
         n = self.fp.process(fr.k, t_v, fr.image, poses)
         self._processed_times.append(self.clock.now())
-        self.journal.observations(self.fp.out, before)
         self._where_now(self.fp.out, self.cam)
         return "ok", n
 
