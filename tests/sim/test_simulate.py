@@ -148,3 +148,48 @@ def test_truth_diameter_is_the_outline_area(tiny_flight):
         np.where(fl.orchard.diameter_m < edges[1], "young", "large"),
     )
     assert (expect == fl.orchard.size_class).all()
+
+
+def test_crowns_stand_at_their_height(tiny_flight):
+    """Each crown is drawn on its own plane: its green sits where the crown's centre projects,
+    not where its ground point does (true parallax), and the truth says so."""
+    from fieldcount.geo.camera import world_to_pixel
+
+    out, _ = tiny_flight
+    fl = prepare(tiny_scenario())
+    o = fl.orchard
+    assert (o.crown_z_m > 0).all() and (o.crown_z_m < o.height_m).all()
+    frames = decode(out / "flight.mp4")
+    rows = [r for r in read_csv(out / "frames_truth.csv") if r["full"] == "1"]
+    closer, checked = 0, 0
+    for r in rows:
+        k, i = int(r["frame"]), int(r["tree_id"]) - 1
+        C, R = fl.frame_pose(k)
+        top, _ = world_to_pixel(np.array([[*o.xy_enu[i], o.crown_z_m[i]]]), C[0], R[0], fl.camera)
+        foot, _ = world_to_pixel(np.array([[*o.xy_enu[i], 0.0]]), C[0], R[0], fl.camera)
+        assert np.hypot(*(top[0] - [float(r["u"]), float(r["v"])])) < 1e-3
+        if np.hypot(*(top[0] - foot[0])) < 3.0:
+            continue
+        rad = float(r["radius_px"])
+        f = frames[k]
+        yy, xx = np.mgrid[0 : f.shape[0], 0 : f.shape[1]]
+        near = (xx - top[0, 0]) ** 2 + (yy - top[0, 1]) ** 2 <= (0.8 * rad) ** 2
+        near_foot = (xx - foot[0, 0]) ** 2 + (yy - foot[0, 1]) ** 2 <= (0.8 * rad) ** 2
+        g = exg(f) > 0.12
+        closer += g[near & ~near_foot].mean() > g[near_foot & ~near].mean()
+        checked += 1
+    assert checked >= 10
+    assert closer >= 0.9 * checked
+
+
+def test_heights_follow_the_size_classes():
+    fl = prepare(tiny_scenario())
+    o, mix = fl.orchard, fl.scenario.orchard.sizes
+    for cls, (lo, hi) in (
+        ("small", mix.small_height_m),
+        ("young", mix.young_height_m),
+        ("large", mix.large_height_m),
+    ):
+        m = o.size_class == cls
+        if m.any():
+            assert (o.height_m[m] >= lo - 1e-9).all() and (o.height_m[m] <= hi + 1e-9).all()

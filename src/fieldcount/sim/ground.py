@@ -17,20 +17,40 @@ from ..errors import ScenarioError
 from .orchard import Orchard, outline_polygon
 from .scenario import Look, OrchardConfig, SunConfig
 
-__all__ = ["GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
+__all__ = ["CrownSprite", "GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
 
 MAX_TEXTURE_PIXELS = 160e6
 _SHIFT = 4  # fixed-point bits for sub-pixel polygon filling
 
 
 @dataclass(frozen=True)
-class GroundTexture:
-    """BGR uint8 image pyramid (level 0 full resolution) and its placement in ENU."""
+class CrownSprite:
+    """One crown as a picture on its own horizontal plane ``z_m`` above the ground: BGRA uint8
+    levels (colour premultiplied by alpha; level n is 2^n texels per pixel), the ENU point of
+    level 0's first texel centre, and the texel size."""
 
     levels: tuple[np.ndarray, ...]
     x0: float
     y0: float
     res_m: float
+    z_m: float
+
+    def sprite_to_enu(self, level: int) -> np.ndarray:
+        """3x3 matrix from level-``level`` pixel (j, i, 1) to ENU (x, y, 1) on the crown plane."""
+        level = min(level, len(self.levels) - 1)
+        return GroundTexture((), self.x0, self.y0, self.res_m).texture_to_enu(level)
+
+
+@dataclass(frozen=True)
+class GroundTexture:
+    """BGR uint8 image pyramid (level 0 full resolution) and its placement in ENU, and the
+    crowns, which stand above it (a frame sees the ground behind a crown move against it)."""
+
+    levels: tuple[np.ndarray, ...]
+    x0: float
+    y0: float
+    res_m: float
+    crowns: tuple[CrownSprite, ...] = ()  # drawn above the ground, each on its own plane
 
     def texture_to_enu(self, level: int = 0) -> np.ndarray:
         """3x3 matrix from level-``level`` pixel (j, i, 1) to ground ENU (x, y, 1)."""
@@ -215,7 +235,8 @@ def render_ground(
     to_sun = np.array([math.sin(az), math.cos(az)])
     mask: np.ndarray = np.zeros((h, w), np.uint8)
     for k in range(orchard.n_trees):
-        off = -to_sun * orchard.height_m[k] / math.tan(el)
+        # the crown's shadow lands where the sun ray through its centre meets the ground
+        off = -to_sun * orchard.crown_z_m[k] / math.tan(el)
         for f in (0.35, 0.6, 0.8, 1.0):
             _fill(mask, tex.to_px(orchard.outlines[k] + f * off), 255, aa=False)
         a, b = tex.to_px(orchard.xy_enu[k]), tex.to_px(orchard.xy_enu[k] + 0.35 * off)
@@ -274,19 +295,44 @@ def render_ground(
         )
         _fill(out, tex.to_px(poly), colour)
 
-    # canopies: dome shading toward the sun, leafy texture, soft anti-aliased edge
+    gain = np.ones(3, np.float32)
+    if look is not None and (look.exposure != 1.0 or any(g != 1.0 for g in look.wb_gain_bgr)):
+        gain = look.exposure * np.asarray(look.wb_gain_bgr, np.float32)
+        for i0 in range(0, h, 512):  # in row blocks: no full-size float copy
+            blk = out[i0 : i0 + 512].astype(np.float32) * gain
+            out[i0 : i0 + 512] = np.clip(blk, 0, 255).astype(np.uint8)
+    levels: list[np.ndarray] = [out]
+    while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
+        levels.append(cv2.pyrDown(levels[-1]))
+    crowns = _crown_sprites(orchard, tex, sun, look, rng, gain, len(levels))
+    return GroundTexture(tuple(levels), xmin, ymax, res_m, crowns)
+
+
+def _crown_sprites(
+    orchard: Orchard,
+    tex: GroundTexture,
+    sun: SunConfig,
+    look: Look | None,
+    rng: np.random.Generator,
+    gain_bgr: np.ndarray,
+    n_levels: int,
+) -> tuple[CrownSprite, ...]:
+    """Each crown as a sprite on its own plane: dome shading toward the sun, leafy texture,
+    soft anti-aliased edge, the look's exposure and white balance."""
+    az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
+    to_sun = np.array([math.sin(az), math.cos(az)])
+    overcast = look is not None and look.overcast
+    px_per_m = 1.0 / tex.res_m
     light = np.array([math.cos(el) * to_sun[0], math.cos(el) * to_sun[1], math.sin(el)])
     if overcast:
         light = np.array([0.0, 0.0, 1.0])  # no lit side: the dome is lit from above
     leaf_amp = DEFAULT_CROWN_TEXTURE if look is None else look.crown_texture
     leaf_k = leaf_amp / DEFAULT_CROWN_TEXTURE
+    sprites = []
     for k in range(orchard.n_trees):
         poly = tex.to_px(orchard.outlines[k])
         j0, i0 = np.floor(poly.min(axis=0)).astype(int) - 2
         j1, i1 = np.ceil(poly.max(axis=0)).astype(int) + 3
-        j0, i0, j1, i1 = max(j0, 0), max(i0, 0), min(j1, w), min(i1, h)
-        if j1 <= j0 or i1 <= i0:
-            continue
         bh, bw = i1 - i0, j1 - j0
         alpha = np.zeros((bh, bw), np.uint8)
         _fill(alpha, poly - [j0, i0], 255)
@@ -306,17 +352,13 @@ def render_ground(
             + 0.08 * leaf_k * rng.standard_normal((bh, bw), dtype=np.float32)
         )
         shading = ((0.75 + 0.3 * lam) if overcast else (0.45 + 0.7 * lam)) * leaf
-        colour = shading[..., None] * orchard.tone_bgr[k].astype(np.float32)
+        colour = shading[..., None] * orchard.tone_bgr[k].astype(np.float32) * gain_bgr
         a = (alpha.astype(np.float32) / 255.0)[..., None]
-        patch = out[i0:i1, j0:j1].astype(np.float32)
-        out[i0:i1, j0:j1] = np.clip(patch * (1.0 - a) + colour * a, 0, 255).astype(np.uint8)
-
-    if look is not None and (look.exposure != 1.0 or any(g != 1.0 for g in look.wb_gain_bgr)):
-        gain = look.exposure * np.asarray(look.wb_gain_bgr, np.float32)
-        for i0 in range(0, h, 512):  # in row blocks: no full-size float copy
-            blk = out[i0 : i0 + 512].astype(np.float32) * gain
-            out[i0 : i0 + 512] = np.clip(blk, 0, 255).astype(np.uint8)
-    levels: list[np.ndarray] = [out]
-    while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
-        levels.append(cv2.pyrDown(levels[-1]))
-    return GroundTexture(tuple(levels), xmin, ymax, res_m)
+        bgra = np.concatenate([np.clip(colour, 0, 255) * a, 255.0 * a], axis=2)
+        levels: list[np.ndarray] = [np.clip(bgra + 0.5, 0, 255).astype(np.uint8)]
+        while len(levels) < n_levels and min(levels[-1].shape[:2]) > 4:
+            levels.append(cv2.pyrDown(levels[-1]))
+        x0 = tex.x0 + j0 * tex.res_m
+        y0 = tex.y0 - i0 * tex.res_m
+        sprites.append(CrownSprite(tuple(levels), x0, y0, tex.res_m, float(orchard.crown_z_m[k])))
+    return tuple(sprites)

@@ -1,6 +1,7 @@
 """The simulated orchard: planting lattice, trees with irregular canopies, gaps.
 
-Everything is in the flight's ENU frame (metres, on the ground plane z = 0). A tree's true
+Everything is in the flight's ENU frame (metres; the ground is the plane z = 0, each crown is
+drawn on a plane at its own height). A tree's true
 position is the area centroid of its canopy outline and its true diameter the diameter of the
 circle of the same area: what a perfect detector measures from above.
 """
@@ -24,7 +25,9 @@ OUTLINE_VERTICES = 72
 class Orchard:
     """Trees (N) and gaps (G) of one field.
 
-    ``outlines`` has shape (N, V, 2): each canopy's outline in ENU metres. ``row``/``pos`` are
+    ``outlines`` has shape (N, V, 2): each canopy's outline in ENU metres, on the crown's own
+    plane ``crown_z_m`` above the ground (the centre of a crown of depth ``height_m - crown_z_m``
+    times two: what the centroid of the crown seen from above sits on). ``row``/``pos`` are
     lattice indices (0-based). ``along``/``across`` are the unit row direction and its right
     normal in ENU; ``centre`` the field centre.
     """
@@ -32,7 +35,8 @@ class Orchard:
     xy_enu: np.ndarray
     diameter_m: np.ndarray
     size_class: np.ndarray
-    height_m: np.ndarray
+    height_m: np.ndarray  # (N,) total tree height above the ground, m
+    crown_z_m: np.ndarray  # (N,) height of the crown's centre (its drawn plane) above ground, m
     row: np.ndarray
     pos: np.ndarray
     outlines: np.ndarray
@@ -131,6 +135,7 @@ def make_orchard(cfg: OrchardConfig, rng: np.random.Generator) -> Orchard:
     mix = cfg.sizes
     probs = np.array([mix.small, mix.young, mix.large])
     ranges = [mix.small_range_m, mix.young_range_m, mix.large_range_m]
+    mix_heights = [mix.small_height_m, mix.young_height_m, mix.large_height_m]
     keep = np.flatnonzero(~missing)
     n = len(keep)
     cls_idx = rng.choice(3, size=n, p=probs)
@@ -151,13 +156,21 @@ def make_orchard(cfg: OrchardConfig, rng: np.random.Generator) -> Orchard:
     diameter = 2.0 * np.sqrt(area / np.pi)
     e0, e1 = cfg.class_edges_m
     size_class = np.where(diameter < e0, "small", np.where(diameter < e1, "young", "large"))
-    height = cfg.height_per_diameter * diameter * rng.uniform(0.85, 1.15, n)
+    # a bigger crown within its class stands taller, with scatter
+    hlo = np.array([mix_heights[i][0] for i in cls_idx])
+    hhi = np.array([mix_heights[i][1] for i in cls_idx])
+    frac = np.clip((nominal_d - lo) / np.maximum(hi - lo, 1e-9) + rng.normal(0, 0.25, n), 0, 1)
+    height = hlo + (hhi - hlo) * frac
+    dlo, dhi = cfg.crown_depth_fraction
+    depth = height * rng.uniform(dlo, dhi, n)
+    crown_z = height - depth / 2.0
 
     return Orchard(
         xy_enu=centroid,
         diameter_m=diameter,
         size_class=size_class.astype(object),
         height_m=height,
+        crown_z_m=crown_z,
         row=rows[keep],
         pos=poss[keep],
         outlines=outlines,

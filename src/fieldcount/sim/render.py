@@ -1,8 +1,10 @@
 """Frames from the ground texture with the TRUE pose, and each frame's tree truth.
 
 A frame is the perspective warp of the ground texture through the ground-to-image homography
-of the true pose (with the camera's distortion applied by remapping when it has any), then the
-camera's own faults: motion blur, exposure drift, vignetting and sensor noise.
+of the true pose (with the camera's distortion applied by remapping when it has any), then each
+crown in view warped from its own plane at its height (lowest first, so a taller crown hides
+a lower one and every crown hides the ground behind it: true parallax), then the camera's own
+faults: motion blur, exposure drift, vignetting and sensor noise.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geo.camera import Camera, ground_to_pixel_homography, pixel_to_ground, world_to_pixel
-from .ground import GroundTexture
+from .ground import CrownSprite, GroundTexture
 from .orchard import Orchard, polygon_area_centroid
 from .scenario import VideoSimConfig
 
@@ -34,6 +36,9 @@ class FrameRenderer:
     _vignette: np.ndarray = field(init=False, repr=False)
     _noise: list[tuple[np.ndarray, np.ndarray]] = field(init=False, repr=False)
     _ideal: np.ndarray | None = field(init=False, repr=False)
+    _crown_kd: cKDTree | None = field(init=False, repr=False)
+    _crown_reach_m: float = field(init=False, repr=False)
+    _order: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         cam = self.camera
@@ -56,6 +61,15 @@ class FrameRenderer:
             xy = cam.normalise(pix)
             self._ideal = np.stack(
                 [cam.fx * xy[:, 0] + cam.cx, cam.fy * xy[:, 1] + cam.cy, np.ones(len(xy))], axis=0
+            )
+        crowns = self.texture.crowns
+        self._crown_kd, self._crown_reach_m = None, 0.0
+        self._order = np.zeros(0, int)
+        if crowns:
+            centres = np.array([_sprite_centre(c) for c in crowns])
+            self._crown_kd = cKDTree(centres)
+            self._crown_reach_m = max(
+                0.5 * c.res_m * float(np.hypot(*c.levels[0].shape[:2])) for c in crowns
             )
 
     def _level(self, gsd_m: float) -> int:
@@ -88,6 +102,7 @@ class FrameRenderer:
             mx = (t[0] / t[2]).astype(np.float32).reshape(cam.height, cam.width)
             my = (t[1] / t[2]).astype(np.float32).reshape(cam.height, cam.width)
             frame = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        self._draw_crowns(frame, C_enu, R_enu_cam, level)
         if blur_px is not None:
             length = float(np.hypot(*blur_px))
             if length >= 1.0:
@@ -110,11 +125,85 @@ class FrameRenderer:
             frame = cv2.subtract(cv2.add(frame, pos), neg)
         return frame
 
+    def _draw_crowns(
+        self, frame: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray, level: int
+    ) -> None:
+        """Composite the crowns near the view onto ``frame`` (in place), lowest plane first."""
+        if self._crown_kd is None:
+            return
+        cam = self.camera
+        corners, ok = pixel_to_ground(_corners(cam), C_enu, R_enu_cam, cam)
+        if not ok.all():
+            return
+        centre = corners[:, :2].mean(axis=0)
+        radius = float(np.max(np.linalg.norm(corners[:, :2] - centre, axis=1)))
+        near = self._crown_kd.query_ball_point(centre, radius + self._crown_reach_m)
+        crowns = self.texture.crowns
+        for k in sorted(near, key=lambda i: crowns[i].z_m):
+            _composite(frame, crowns[k], C_enu, R_enu_cam, cam, level, self._ideal)
+
+
+def _corners(cam: Camera) -> np.ndarray:
+    w, h = cam.width - 1.0, cam.height - 1.0
+    return np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+
+
+def _sprite_centre(c: CrownSprite) -> np.ndarray:
+    h, w = c.levels[0].shape[:2]
+    return np.array([c.x0 + (w - 1) / 2.0 * c.res_m, c.y0 - (h - 1) / 2.0 * c.res_m])
+
+
+def _composite(
+    frame: np.ndarray,
+    crown: CrownSprite,
+    C_enu: np.ndarray,
+    R_enu_cam: np.ndarray,
+    cam: Camera,
+    level: int,
+    ideal: np.ndarray | None,
+) -> None:
+    """Warp one crown from its plane into ``frame`` and blend it over (premultiplied alpha)."""
+    lv = min(level, len(crown.levels) - 1)
+    src = crown.levels[lv]
+    M = ground_to_pixel_homography(C_enu, R_enu_cam, cam, crown.z_m) @ crown.sprite_to_enu(lv)
+    sh, sw = src.shape[:2]
+    box = np.array([[0, 0, 1], [sw, 0, 1], [sw, sh, 1], [0, sh, 1]], float) - [0.5, 0.5, 0]
+    # the sprite's corners in the image (the distorted image where the lens has distortion)
+    enu = box @ crown.sprite_to_enu(lv).T
+    pts = np.column_stack([enu[:, :2], np.full(4, crown.z_m)])
+    uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
+    if not front.all():
+        return
+    pad = 2 if ideal is None else 4 + int(0.02 * cam.width)  # distortion bends the box edges
+    u0 = max(0, int(math.floor(uv[:, 0].min())) - pad)
+    v0 = max(0, int(math.floor(uv[:, 1].min())) - pad)
+    u1 = min(cam.width, int(math.ceil(uv[:, 0].max())) + pad + 1)
+    v1 = min(cam.height, int(math.ceil(uv[:, 1].max())) + pad + 1)
+    if u1 <= u0 or v1 <= v0:
+        return
+    bw, bh = u1 - u0, v1 - v0
+    if ideal is None:
+        T = np.array([[1.0, 0.0, -u0], [0.0, 1.0, -v0], [0.0, 0.0, 1.0]])
+        patch = cv2.warpPerspective(
+            src, T @ M, (bw, bh), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT
+        )
+    else:
+        grid = ideal.reshape(3, cam.height, cam.width)[:, v0:v1, u0:u1].reshape(3, -1)
+        t = np.linalg.inv(M) @ grid
+        mx = (t[0] / t[2]).astype(np.float32).reshape(bh, bw)
+        my = (t[1] / t[2]).astype(np.float32).reshape(bh, bw)
+        patch = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    a = patch[..., 3:4].astype(np.float32) * (1.0 / 255.0)
+    roi = frame[v0:v1, u0:u1]
+    blended = roi.astype(np.float32) * (1.0 - a) + patch[..., :3].astype(np.float32)
+    roi[:] = np.clip(blended, 0, 255).astype(np.uint8)
+
 
 @dataclass(frozen=True)
 class FrameTruth:
-    """Trees whose centroid is inside one frame: index into the orchard, pixel centroid,
-    equivalent radius in pixels, and whether the whole canopy is inside the image."""
+    """Trees whose crown centroid (on the crown's own plane) is inside one frame: index into
+    the orchard, pixel centroid, equivalent radius in pixels, and whether the whole canopy is
+    inside the image."""
 
     tree: np.ndarray
     uv: np.ndarray
@@ -152,7 +241,8 @@ class TreeProjector:
         if idx.size == 0:
             return empty
         o = self.orchard
-        pts = np.column_stack([o.xy_enu[idx], np.zeros(len(idx))])
+        # each crown is seen on its own plane (parallax: not where its ground point projects)
+        pts = np.column_stack([o.xy_enu[idx], o.crown_z_m[idx]])
         uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
         inside = (
             front
@@ -167,7 +257,7 @@ class TreeProjector:
         V = o.outlines.shape[1]
         ring = o.outlines[idx].reshape(-1, 2)
         ring_uv, ring_front = world_to_pixel(
-            np.column_stack([ring, np.zeros(len(ring))]), C_enu, R_enu_cam, cam
+            np.column_stack([ring, np.repeat(o.crown_z_m[idx], V)]), C_enu, R_enu_cam, cam
         )
         ring_uv = ring_uv.reshape(len(idx), V, 2)
         ring_ok = ring_front.reshape(len(idx), V).all(axis=1)

@@ -48,11 +48,22 @@ class SizeMix(Validated):
     small_range_m: tuple[float, float] = setting((0.8, 1.4), lo=0.1, hi=20.0)
     young_range_m: tuple[float, float] = setting((1.6, 2.4), lo=0.1, hi=20.0)
     large_range_m: tuple[float, float] = setting((2.6, 3.4), lo=0.1, hi=20.0)
+    # total tree heights per class: a bigger crown in its class stands taller (see make_orchard)
+    small_height_m: tuple[float, float] = setting((1.0, 2.0), lo=0.0, hi=60.0)
+    young_height_m: tuple[float, float] = setting((2.0, 3.5), lo=0.0, hi=60.0)
+    large_height_m: tuple[float, float] = setting((2.5, 5.0), lo=0.0, hi=60.0)
 
     def _check(self) -> None:
         if abs(self.small + self.young + self.large - 1.0) > 1e-6:
             raise problem("large", "small + young + large = 1", self.large)
-        for name in ("small_range_m", "young_range_m", "large_range_m"):
+        for name in (
+            "small_range_m",
+            "young_range_m",
+            "large_range_m",
+            "small_height_m",
+            "young_height_m",
+            "large_height_m",
+        ):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise problem(name, "[min, max] with min <= max", [lo, hi])
@@ -78,7 +89,9 @@ class OrchardConfig(Validated):
     sizes: SizeMix = field(default_factory=SizeMix)
     outline_irregularity: float = setting(0.10, lo=0.0, hi=0.4)
     colour_variation: float = setting(0.12, lo=0.0, hi=0.6)
-    height_per_diameter: float = setting(0.9, lo=0.1, hi=5.0, doc="tree height / canopy diameter")
+    crown_depth_fraction: tuple[float, float] = setting(
+        (0.45, 0.7), lo=0.05, hi=1.0, doc="crown depth / tree height (the crown's vertical extent)"
+    )
     weeds_per_ha: float = setting(300.0, lo=0.0, hi=200000.0)
     weed_diameter_m: tuple[float, float] = setting((0.1, 0.4), lo=0.01, hi=2.0)
     cover_crop: bool = False

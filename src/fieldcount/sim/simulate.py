@@ -425,6 +425,7 @@ def _write_truth(
         "row",
         "pos",
         "height_m",
+        "crown_height_m",
         "frames_full",
         "frames_visible",
         "first_frame",
@@ -442,6 +443,7 @@ def _write_truth(
             int(o.row[i]) + 1,
             int(o.pos[i]) + 1,
             round(float(o.height_m[i]), 3),
+            round(float(o.crown_z_m[i]), 3),
             *map(int, tree_frames[i]),
         )
         for i in range(o.n_trees)
