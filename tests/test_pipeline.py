@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 from builders import process_args, read_csv, tlog_until, tlog_without
 from click.testing import CliRunner
@@ -43,9 +44,11 @@ def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
     assert set(s["tracking"]) == {"reidentified", "crown_pieces", "intermittent"}
     assert all(isinstance(v, int) and v >= 0 for v in s["tracking"].values())
     ev = evaluate(tmp_path, out)
-    # a few seconds of one pass: every tree fully seen is found, in its place
+    # a few seconds of one pass: every tree fully seen is found, in its place (the crowns
+    # stand 1-4 m up and a crown seen over part of one pass has a weak parallax: some are
+    # placed on the height the flight's other crowns of their size have)
     assert ev.trees.recall >= 0.95 and ev.trees.precision >= 0.95
-    assert ev.trees.rmse_m < 0.1
+    assert ev.trees.rmse_m < 0.25
     rows = read_csv(tmp_path / "tracks.csv")
     assert {"frame", "time_utc", "track_id", "tree_id", "u", "v", "lat", "lon"} <= set(rows[0])
     # the GeoPackage and the KML read back with pyogrio, the same trees as the GeoJSON
@@ -70,6 +73,28 @@ def test_demo_flight_scores(demo_results):
     assert abs(ev.trees.count_error_pct) <= 4.0  # one tree of 28 at most
     assert ev.trees.rmse_m <= 0.12 and ev.trees.diameter_mae_m <= 0.1
     assert ev.tracks.mota >= 0.95 and ev.tracks.idf1 >= 0.95
+    # crowns stand at 1-4 m: each tree's crown height from its parallax
+    assert ev.trees.heights_scored >= 0.9 * ev.trees.tp
+    assert ev.trees.height_rmse_m <= 0.3
+
+
+def test_demo_flight_heights_and_height_map(demo_results):
+    import rasterio
+
+    res, out, _ = demo_results
+    trees = read_csv(res / "trees.csv")
+    h = np.array([float(t["crown_height_m"]) for t in trees if t["crown_height_m"]])
+    sd = np.array([float(t["crown_height_sd_m"]) for t in trees if t["crown_height_sd_m"]])
+    assert len(h) == len(sd) >= 0.9 * len(trees)
+    assert (sd > 0).all() and (h > 0.4).all()
+    gj = json.loads((res / "trees.geojson").read_text())
+    assert all("crown_height_m" in f["properties"] for f in gj["features"])
+    with rasterio.open(res / "canopy_height.tif") as src:
+        band = src.read(1)
+        assert src.nodata == -9999 and src.descriptions[0] == "crown_height_m"
+        seen = band[band != src.nodata]
+    # the surveyed ground is 0, the crowns at their heights, nothing above the tallest tree
+    assert (seen == 0).mean() > 0.5 and seen.max() == pytest.approx(h.max(), abs=0.01)
 
 
 def test_process_command_contract(tiny_flight, tmp_path):

@@ -480,6 +480,18 @@ class SurveyConfig(Validated):
     merge_radius_m: float | None = setting(None, lo=0.01, hi=50.0, doc="None: from uncertainty")
     min_observations: int = setting(3, lo=1, hi=100000)
     density_cell_m: float = setting(10.0, lo=0.5, hi=10000.0)
+    parallax_height: bool = setting(
+        True, doc="each crown's height from its motion parallax; geotag it on its own plane"
+    )
+    min_height_m: float | None = setting(
+        0.4,
+        lo=0.0,
+        hi=50.0,
+        doc="drop tracks whose crown is surely lower (ground-level green); None: keep all",
+    )
+    max_height_sd_m: float = setting(
+        0.4, lo=0.01, hi=50.0, doc="a crown height with a larger standard deviation is not used"
+    )
 
     def _check(self) -> None:
         if self.small_max_m >= self.young_max_m:
@@ -505,7 +517,9 @@ class ZoneRule(Validated):
     """One row of a management-zone rule table: cells that match get ``rate``.
 
     By density: ``min_per_ha <= density < max_per_ha`` (either bound may be left out). By size
-    class: the cell's dominant class equals ``size_class`` ("none": a cell without trees).
+    class: the cell's dominant class equals ``size_class`` ("none": a cell without trees). By
+    height: ``min_height_m <= the median crown height of the cell's trees < max_height_m``
+    (a cell without a crown height matches no height rule).
     """
 
     name: str = setting()
@@ -513,13 +527,21 @@ class ZoneRule(Validated):
     min_per_ha: float | None = setting(None, lo=0.0, hi=1e7)
     max_per_ha: float | None = setting(None, lo=0.0, hi=1e7)
     size_class: str | None = setting(None, choices=ZONE_CLASSES)
+    min_height_m: float | None = setting(None, lo=0.0, hi=200.0)
+    max_height_m: float | None = setting(None, lo=0.0, hi=200.0)
 
     def _check(self) -> None:
         if not self.name.strip() or len(self.name) > 80:
             raise problem("name", "a name of 1 to 80 characters", self.name)
-        lo, hi = self.min_per_ha, self.max_per_ha
-        if lo is not None and hi is not None and lo >= hi:
-            raise problem("max_per_ha", f"> min_per_ha ({lo})", hi)
+        for a, b in (("min_per_ha", "max_per_ha"), ("min_height_m", "max_height_m")):
+            lo, hi = getattr(self, a), getattr(self, b)
+            if lo is not None and hi is not None and lo >= hi:
+                raise problem(b, f"> {a} ({lo})", hi)
+
+    @property
+    def by_height(self) -> bool:
+        """A rule on the cell's crown height."""
+        return self.min_height_m is not None or self.max_height_m is not None
 
 
 @dataclass(frozen=True)
@@ -527,7 +549,7 @@ class ZoneConfig(Validated):
     """Management zones: the grid cells classed by a rule table (``[[zones.rules]]``), each class
     a zone with a rate. No rules: no zones."""
 
-    by: Literal["density", "size_class"] = setting("density")
+    by: Literal["density", "size_class", "height"] = setting("density")
     unit: str = setting("L/ha", doc="unit of the rate, written beside it")
     default_rate: float = setting(0.0, lo=0.0, hi=1e9, doc="rate where no rule matches")
     rules: tuple[ZoneRule, ...] = setting(())
@@ -554,9 +576,17 @@ class ZoneConfig(Validated):
                 raise problem(f"rules[{i}]", "a table with name and rate", r)
             if self.by == "size_class" and r.size_class is None:
                 raise problem(f"rules[{i}].size_class", "a size class (zones by size_class)", None)
-            if self.by == "density" and r.size_class is not None:
+            if self.by != "size_class" and r.size_class is not None:
                 raise problem(
-                    f"rules[{i}].size_class", "no size class (zones by density)", r.size_class
+                    f"rules[{i}].size_class", f"no size class (zones by {self.by})", r.size_class
+                )
+            if self.by == "height" and not r.by_height:
+                raise problem(f"rules[{i}].min_height_m", "a height bound (zones by height)", None)
+            if self.by != "height" and r.by_height:
+                raise problem(
+                    f"rules[{i}].min_height_m",
+                    f"no height bound (zones by {self.by})",
+                    r.min_height_m if r.min_height_m is not None else r.max_height_m,
                 )
         if len(set(names)) != len(names):
             raise problem("rules", "distinct rule names", names)

@@ -82,6 +82,12 @@ class TreeScores:
     diameter_mae_m: float
     class_accuracy: float
     class_confusion: dict[str, dict[str, int]] = field(default_factory=dict)
+    # crown height (the output's crown_height_m against the truth's) over the matched trees
+    # that have one: RMSE, bias, how many; and the RMSE over trees at least TALL_TREE_M tall
+    height_rmse_m: float = math.nan
+    height_bias_m: float = math.nan
+    heights_scored: int = 0
+    height_rmse_tall_m: float = math.nan
 
 
 def score_trees(
@@ -94,8 +100,12 @@ def score_trees(
     truth_diameter_m: np.ndarray | None = None,
     pred_class: np.ndarray | None = None,
     truth_class: np.ndarray | None = None,
+    pred_height_m: np.ndarray | None = None,
+    truth_height_m: np.ndarray | None = None,
+    truth_tree_height_m: np.ndarray | None = None,
 ) -> TreeScores:
-    """Score output trees against truth (ENU metres, (N, 2) and (M, 2))."""
+    """Score output trees against truth (ENU metres, (N, 2) and (M, 2)); heights are crown
+    heights (m), ``truth_tree_height_m`` the total heights that pick the tall trees."""
     pred_xy = np.asarray(pred_xy, float).reshape(-1, 2)
     truth_xy = np.asarray(truth_xy, float).reshape(-1, 2)
     req = np.ones(len(truth_xy), bool) if required is None else np.asarray(required, bool)
@@ -132,6 +142,7 @@ def score_trees(
         )
         confusion = {t: {p: int(np.sum((tc == t) & (pc == p))) for p in labels} for t in labels}
         acc = float(np.mean(pc == tc))
+    heights = _height_scores(ip_r, it_r, pred_height_m, truth_height_m, truth_tree_height_m)
     return TreeScores(
         radius_m=radius_m,
         n_truth=n_truth,
@@ -151,7 +162,37 @@ def score_trees(
         diameter_mae_m=dmae,
         class_accuracy=acc,
         class_confusion=confusion,
+        **heights,
     )
+
+
+# the issue's "tall" trees for the height RMSE: total height at least this (m)
+TALL_TREE_M = 2.0
+
+
+def _height_scores(
+    ip: np.ndarray,
+    it: np.ndarray,
+    pred_h: np.ndarray | None,
+    truth_h: np.ndarray | None,
+    truth_total: np.ndarray | None,
+) -> dict:
+    if pred_h is None or truth_h is None or not len(ip):
+        return {}
+    e = np.asarray(pred_h, float)[ip] - np.asarray(truth_h, float)[it]
+    ok = np.isfinite(e)
+    if not ok.any():
+        return {}
+    out = {
+        "height_rmse_m": float(np.sqrt(np.mean(e[ok] ** 2))),
+        "height_bias_m": float(np.mean(e[ok])),
+        "heights_scored": int(ok.sum()),
+    }
+    if truth_total is not None:
+        tall = ok & (np.asarray(truth_total, float)[it] >= TALL_TREE_M)
+        if tall.any():
+            out["height_rmse_tall_m"] = float(np.sqrt(np.mean(e[tall] ** 2)))
+    return out
 
 
 @dataclass(frozen=True)
@@ -336,6 +377,12 @@ class Evaluation:
             f"N {f(t.bias_north_m)} m",
             f"  diameter MAE {f(t.diameter_mae_m)} m   size class accuracy {f(t.class_accuracy)}",
         ]
+        if t.heights_scored:
+            lines.append(
+                f"  crown height RMSE {f(t.height_rmse_m)} m (trees >= {TALL_TREE_M:g} m tall: "
+                f"{f(t.height_rmse_tall_m)} m)  bias {f(t.height_bias_m)} m  "
+                f"over {t.heights_scored} trees"
+            )
         if t.class_confusion:
             labels = list(t.class_confusion)
             lines.append(
@@ -426,6 +473,7 @@ def evaluate(
         truth_diameter_m=_floats(tpath, truth, "diameter_m"),
         pred_class=pred["size_class"],
         truth_class=truth["size_class"],
+        **_height_columns(ppath, pred, tpath, truth),
     )
     tracks = None
     tr_path, ft_path = res / "tracks.csv", tru / "frames_truth.csv"
@@ -455,6 +503,19 @@ def evaluate(
         notes.append(f"{ft_path} not found: no tracking scores")
     grid = _score_grid(res, tru, frame, notes)
     return Evaluation(str(res), str(tru), trees, tracks, tuple(notes), grid)
+
+
+def _height_columns(ppath: Path, pred: dict, tpath: Path, truth: dict) -> dict:
+    """The crown heights to score, where both files have them."""
+    if "crown_height_m" not in pred or "crown_height_m" not in truth:
+        return {}
+    out = {
+        "pred_height_m": _floats(ppath, pred, "crown_height_m", allow_empty=True),
+        "truth_height_m": _floats(tpath, truth, "crown_height_m"),
+    }
+    if "height_m" in truth:
+        out["truth_tree_height_m"] = _floats(tpath, truth, "height_m")
+    return out
 
 
 def _score_grid(res: Path, tru: Path, frame: LocalFrame, notes: list[str]) -> GridScores | None:

@@ -367,6 +367,25 @@ def process_flight(
     return dataclasses.replace(res, out_dir=str(final))
 
 
+def _height_summary(inv: Inventory, tv: TrackedVideo) -> dict:
+    """``summary.json`` ``survey.crown_heights``: how many trees have a crown height from their
+    parallax, its median and quartiles, and how many ground corners anchored it."""
+    h = inv.height_m if inv.height_m is not None else np.zeros(0)
+    ok = h[np.isfinite(h)]
+    ref = tv.ground_reference
+    out: dict = {
+        "trees_with_height": int(len(ok)),
+        "ground_corner_tracks": len(ref) if ref is not None else 0,
+    }
+    if len(ok):
+        q = np.percentile(ok, [25, 50, 75])
+        out.update(
+            median_m=round(float(q[1]), 3),
+            quartiles_m=[round(float(q[0]), 3), round(float(q[2]), 3)],
+        )
+    return out
+
+
 def finish_flight(
     prep: PreparedFlight,
     tv: TrackedVideo,
@@ -392,10 +411,15 @@ def finish_flight(
     timings = dict(prep.timings)
     timings["frames_s"] = frames_s
     t = time.perf_counter()
-    inv = build_inventory(tv, st.survey, systematic_sigma_m=systematic_sigma_m(prep, tv, st))
+    inv = build_inventory(
+        tv,
+        st.survey,
+        systematic_sigma_m=systematic_sigma_m(prep, tv, st),
+        height_systematic_sd_m=st.geolocation.height_sigma_m,
+    )
     timings["survey_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track)
+    write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track, plane_of_track=inv.plane_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
     area_m2, coverage = write_coverage(tv, out, st.output.footprint_every)
     export_notes: list[str] = []
@@ -448,6 +472,8 @@ def finish_flight(
             "flat_patches_rejected": inv.flat_rejected,
             "joined_at_one_grid_place": inv.lattice_joined,
             "fragments_dropped": inv.fragments_dropped,
+            "low_green_dropped": inv.low_rejected,
+            "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),
         camera=dataclasses.asdict(cam_cfg),

@@ -102,3 +102,30 @@ def test_no_rules_no_zones_and_bad_rules_refused():
         ZoneConfig(by="size_class", rules=(ZoneRule(name="x", rate=1.0),))
     with pytest.raises(ConfigError):
         ZoneConfig(rules=(ZoneRule(name="a", rate=1.0), ZoneRule(name="a", rate=2.0)))
+
+
+def test_zones_by_crown_height():
+    xy, cls, area = field(seed=3)
+    # a block of tall trees in the east, short ones in the west, some without a height
+    h = np.where(xy[:, 0] > X0 + 50, 4.0, 1.5)
+    h[::7] = np.nan
+    g = density_grid(xy, cls, area, 10.0, h)
+    cfg = ZoneConfig(
+        by="height",
+        rules=(
+            ZoneRule(name="short", rate=1.0, max_height_m=2.5),
+            ZoneRule(name="tall", rate=2.0, min_height_m=2.5),
+        ),
+    )
+    which = cell_rules(g, cfg)
+    has = np.isfinite(g.height_m)
+    assert (which[has & (g.height_m < 2.5)] == 0).all() and (which[g.height_m >= 2.5] == 1).all()
+    assert (which[g.covered & ~has] == -1).all()  # no height: the default rate
+    zones = management_zones(g, cfg, area, xy)
+    assert sum(z.trees for z in zones) == len(xy)
+    with pytest.raises(ConfigError):
+        ZoneConfig(by="height", rules=(ZoneRule(name="x", rate=1.0, max_per_ha=10.0),))
+    with pytest.raises(ConfigError):
+        ZoneConfig(rules=(ZoneRule(name="x", rate=1.0, min_height_m=2.0),))
+    with pytest.raises(ConfigError):
+        ZoneRule(name="x", rate=1.0, min_height_m=3.0, max_height_m=2.0)

@@ -9,6 +9,7 @@ from fieldcount.config import Settings, load_camera
 from fieldcount.export.tables import write_track_summary_csv, write_tracks_csv
 from fieldcount.frames.processor import track_video
 from fieldcount.geo import Camera
+from fieldcount.survey import build_inventory
 from fieldcount.telemetry import read_log
 
 
@@ -20,7 +21,9 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     st = dataclasses.replace(st, tracking=dataclasses.replace(st.tracking, motion="telemetry"))
     tv = track_video(str(out / "flight.mp4"), traj, cam, meta["video"]["start_unix_s"], st)
     assert tv.frames_processed == meta["video"]["frames"] and tv.skipped["no_pose"] == 0
-    n = write_tracks_csv(tv, tmp_path / "tracks.csv")
+    # the observations' geotags on their crowns' planes (the survey's parallax heights)
+    inv = build_inventory(tv, st.survey)
+    n = write_tracks_csv(tv, tmp_path / "tracks.csv", plane_of_track=inv.plane_of_track)
     write_track_summary_csv(tv, tmp_path / "track_summary.csv")
     rows = read_csv(tmp_path / "tracks.csv")
     assert n == len(rows) > 0
@@ -35,7 +38,7 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     truth = read_csv(out / "truth.csv")
     seen = sum(int(t["frames_full"]) >= st.tracking.min_hits for t in truth)
     assert abs(len(tv.confirmed) - seen) <= 1
-    # every observation is geotagged near a truth tree (RTK demo, flat ground)
+    # every observation is geotagged near a truth tree (RTK demo, flat ground, on its crown)
     fr = traj.frame
     obs = fr.to_enu(
         np.array([float(r["lat"]) for r in rows]), np.array([float(r["lon"]) for r in rows])
@@ -44,4 +47,5 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     full = np.array([r["partial"] == "0" for r in rows])
     d = np.min(np.linalg.norm(obs[full, None, :2] - trees[None], axis=2), axis=1)
     # the learned backend places centres on its 0.3 m heatmap cells: median within half a cell
-    assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.3
+    # (one pass of a few seconds: the crowns' heights, and so each geotag, are less sure)
+    assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.45

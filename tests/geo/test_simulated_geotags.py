@@ -11,14 +11,14 @@ from fieldcount.telemetry import read_log
 
 
 def geotag_errors(folder):
-    """Each truth tree's per-frame pixel centroid, geotagged with the reported telemetry,
-    minus the tree's true position (ENU metres, (N, 2))."""
+    """Each truth tree's per-frame pixel centroid, geotagged with the reported telemetry on the
+    crown's own plane (its true crown height above the ground), minus the tree's true position
+    (ENU metres, (N, 2))."""
     tr = read_log(folder / "flight.tlog")
     cam = Camera.from_config(load_camera(folder / "camera.toml"))
-    truth = {
-        r["id"]: np.array([float(r["east_m"]), float(r["north_m"])])
-        for r in read_csv(folder / "truth.csv")
-    }
+    rows_t = read_csv(folder / "truth.csv")
+    truth = {r["id"]: np.array([float(r["east_m"]), float(r["north_m"])]) for r in rows_t}
+    crown_h = {r["id"]: float(r["crown_height_m"]) for r in rows_t}
     rows = [r for r in read_csv(folder / "frames_truth.csv") if r["full"] == "1"]
     frames = sorted({int(r["frame"]) for r in rows})
     t = {int(p["frame"]): float(p["time_utc"]) for p in read_csv(folder / "poses.csv")}
@@ -32,11 +32,12 @@ def geotag_errors(folder):
     for i, k in enumerate(frames):
         if not ps.valid[i]:
             continue
-        rs = by_frame[k]
-        uv = np.array([[float(r["u"]), float(r["v"])] for r in rs])
-        g, ok = pixel_to_ground(uv, C[i], R[i], cam, ground_z=C[i][2] - ps.height_m[i])
-        for r, gi in zip(rs, g[ok], strict=True):
-            errs.append(gi[:2] - truth[r["tree_id"]])
+        ground_z = C[i][2] - ps.height_m[i]
+        for r in by_frame[k]:
+            uv = np.array([[float(r["u"]), float(r["v"])]])
+            g, ok = pixel_to_ground(uv, C[i], R[i], cam, ground_z + crown_h[r["tree_id"]])
+            if ok[0]:
+                errs.append(g[0, :2] - truth[r["tree_id"]])
     return np.array(errs), tr
 
 

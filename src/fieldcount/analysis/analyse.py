@@ -93,9 +93,11 @@ def analyse(
     surveyed_lonlat: shapely.Geometry,
     survey: SurveyConfig | None = None,
     zones: ZoneConfig | None = None,
+    crown_height_m: np.ndarray | None = None,
 ) -> Analytics:
     """The field analytics of one inventory (see module doc); ``surveyed_lonlat`` is the area the
-    frames covered, a (multi)polygon in longitude/latitude."""
+    frames covered, a (multi)polygon in longitude/latitude; ``crown_height_m`` (N,) the trees'
+    crown heights (NaN: unknown; for zones by height)."""
     survey = survey or SurveyConfig()
     zones = zones or ZoneConfig()
     lat = np.asarray(lat, float).reshape(-1)
@@ -122,7 +124,7 @@ def analyse(
         )
     places, prow, ppos = lattice_places(lattice, xy, surveyed if not surveyed.is_empty else None)
     mlon, mlat = fwd.transform(places[:, 0], places[:, 1], direction="INVERSE")
-    grid = density_grid(xy, classes, surveyed, survey.density_cell_m)
+    grid = density_grid(xy, classes, surveyed, survey.density_cell_m, crown_height_m)
     zs = management_zones(grid, zones, surveyed, xy)
     return Analytics(
         crs,

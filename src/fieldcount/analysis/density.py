@@ -30,6 +30,7 @@ class DensityGrid:
     count: np.ndarray
     coverage: np.ndarray
     class_count: dict[str, np.ndarray]
+    height_m: np.ndarray | None = None  # (ny, nx) median crown height of the cell's trees
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -77,8 +78,10 @@ def density_grid(
     size_class: np.ndarray,
     surveyed: shapely.Geometry,
     cell_m: float = 10.0,
+    height_m: np.ndarray | None = None,
 ) -> DensityGrid:
-    """The grid over the surveyed area (a polygon in the same metric frame as ``xy_m`` (N, 2))."""
+    """The grid over the surveyed area (a polygon in the same metric frame as ``xy_m`` (N, 2));
+    with the trees' crown heights (N,) m (NaN: unknown), each cell's median of them."""
     if cell_m <= 0:
         raise ValueError(f"cell_m must be > 0, got {cell_m}")
     xy = np.asarray(xy_m, float).reshape(-1, 2)
@@ -112,4 +115,12 @@ def density_grid(
         per_class[c] = cc
     # a cell with a tree has data even if the footprint polygon only grazes it
     coverage = np.where((count > 0) & (coverage <= 0), 1e-6, coverage)
-    return DensityGrid(float(x0), float(y0), float(cell_m), count, coverage, per_class)
+    heights = None
+    if height_m is not None:
+        h = np.asarray(height_m, float).reshape(-1)
+        heights = np.full((ny, nx), np.nan)
+        m = ok & np.isfinite(h)
+        cell = row[m] * nx + col[m]
+        for c in np.unique(cell):
+            heights.flat[c] = float(np.median(h[m][cell == c]))
+    return DensityGrid(float(x0), float(y0), float(cell_m), count, coverage, per_class, heights)

@@ -3,9 +3,10 @@
 Every covered cell gets one rule: by density (trees per hectare of the ground the frames saw in
 that cell; the coverage is floored at a quarter so that a sliver at the field's edge does not
 read as a forest), or by the cell's dominant size class (the most trees; a tie goes to the
-larger class; "none" for a cell without trees). Cells without a matching rule take the
-default rate. The cells of one rule, each cut to the surveyed area, are dissolved into one zone,
-so the zones partition the surveyed area and every tree lies in exactly one of them.
+larger class; "none" for a cell without trees), or by the median crown height of its trees.
+Cells without a matching rule take the default rate. The cells of one rule, each cut to the
+surveyed area, are dissolved into one zone, so the zones partition the surveyed area and every
+tree lies in exactly one of them.
 """
 
 from __future__ import annotations
@@ -37,9 +38,15 @@ class Zone:
     cells: int
 
 
-def _rule_matches(rule: ZoneRule, density: float, dominant: str) -> bool:
+def _rule_matches(rule: ZoneRule, density: float, dominant: str, height: float) -> bool:
     if rule.size_class is not None:
         return rule.size_class == dominant
+    if rule.by_height:
+        if not np.isfinite(height):
+            return False
+        lo = -np.inf if rule.min_height_m is None else rule.min_height_m
+        hi = np.inf if rule.max_height_m is None else rule.max_height_m
+        return bool(lo <= height < hi)
     lo = -np.inf if rule.min_per_ha is None else rule.min_per_ha
     hi = np.inf if rule.max_per_ha is None else rule.max_per_ha
     return bool(lo <= density < hi)
@@ -58,13 +65,14 @@ def cell_rules(grid: DensityGrid, cfg: ZoneConfig) -> np.ndarray:
     observed_ha = np.maximum(grid.coverage, 0.25) * grid.cell_ha
     density = grid.count / observed_ha
     dominant = _dominant(grid)
+    height = grid.height_m if grid.height_m is not None else np.full(grid.shape, np.nan)
     out = np.full(grid.shape, -2, int)
     for i, j in zip(*np.nonzero(grid.covered), strict=True):
         out[i, j] = next(
             (
                 k
                 for k, r in enumerate(cfg.rules)
-                if _rule_matches(r, float(density[i, j]), str(dominant[i, j]))
+                if _rule_matches(r, float(density[i, j]), str(dominant[i, j]), float(height[i, j]))
             ),
             -1,
         )

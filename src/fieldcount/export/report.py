@@ -330,6 +330,18 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
     if tracks is not None:
         detail_rows.append(["crowns followed across frames (before passes were merged)", tracks])
     surv = summary.get("survey") or {}
+    got = surv.get("crown_heights")
+    heights: dict = got if isinstance(got, dict) else {}
+    height_html = ""
+    if heights.get("trees_with_height"):
+        q = heights.get("quartiles_m") or [None, None]
+        height_html = (
+            "<h2>Crown heights</h2><p id='crown-heights'>From each crown's parallax in the video: "
+            f"median {_text(heights.get('median_m'))} m above the ground (half the trees between "
+            f"{_text(q[0])} and {_text(q[1])} m), for {heights['trees_with_height']} of {total} "
+            "trees; the height of the crown's centre, not the treetop. Ground-level green "
+            f"left out: {_text(surv.get('low_green_dropped', 0))}.</p>"
+        )
     for k, v in surv.items():
         if isinstance(v, int | float) and not isinstance(v, bool):
             detail_rows.append([_words(k), v])
@@ -345,6 +357,7 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
 {a["surveyed_area_ha"]:.2f} ha surveyed, {dens["mean_trees_per_ha"]:.0f} trees/ha.</p>
 {warn_html}
 <h2>Size classes</h2>{_table(["class", "meaning", "trees"], cls_rows)}
+{height_html}
 <h2>Map</h2><img alt="map of the trees" src="{_map_figure(an, results, to_m)}">
 <h2>Planting grid and missing trees</h2>{grid_html}
 <h2>Density</h2><img alt="density map" src="{_density_figure(an)}">

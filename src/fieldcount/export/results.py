@@ -7,6 +7,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 from pathlib import Path
@@ -215,6 +216,15 @@ def _zone_layer(an: Analytics) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return geoms, cols
 
 
+def _floats_or_nan(cells: np.ndarray) -> np.ndarray:
+    """A column of text cells as numbers, NaN for an empty or non-numeric one."""
+    out = np.full(len(cells), np.nan)
+    for i, v in enumerate(cells):
+        with contextlib.suppress(TypeError, ValueError):
+            out[i] = float(v)
+    return out
+
+
 def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
     """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
     from .gis import geojson_layers, write_layers, write_shapefile
@@ -240,6 +250,20 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
             write_density_tif(out / "density.tif", an.grid, an.crs.to_wkt())
         except InputFileError as exc:
             notes.append(f"density.tif skipped: {exc}")
+        if "crown_height_m" in trees:
+            try:
+                from .raster import write_height_tif
+
+                write_height_tif(
+                    out / "canopy_height.tif",
+                    an.tree_xy_m,
+                    trees["diameter_m"],
+                    _floats_or_nan(trees["crown_height_m"]),
+                    an.surveyed_m,
+                    an.crs.to_wkt(),
+                )
+            except InputFileError as exc:
+                notes.append(f"canopy_height.tif skipped: {exc}")
     try:
         import pyogrio  # noqa: F401
 
@@ -317,8 +341,15 @@ def write_results(
     area, their files and the report into ``out``, and their sections into ``summary`` (which
     the caller writes, once); returns the analytics section."""
     st = settings or Settings()
+    heights = _floats_or_nan(trees["crown_height_m"]) if "crown_height_m" in trees else None
     an = analyse(
-        trees["lat"], trees["lon"], trees["diameter_m"], surveyed_lonlat, st.survey, st.zones
+        trees["lat"],
+        trees["lon"],
+        trees["diameter_m"],
+        surveyed_lonlat,
+        st.survey,
+        st.zones,
+        crown_height_m=heights,
     )
     notes = write_analytics(out, trees, an, st)
     section = an.to_dict()

@@ -29,10 +29,13 @@ def write_tracks_csv(
     path: str | Path,
     tree_of_track: dict[int, int] | None = None,
     confirmed_only: bool = True,
+    plane_of_track: dict[int, float] | None = None,
 ) -> int:
     """``tracks.csv`` (DESIGN): ``frame,time_utc,track_id,tree_id,u,v,lat,lon`` plus
     ``partial,diameter_m``; one row per observation of a (confirmed) track. ``tree_of_track``
-    maps tracks to surveyed trees (passes merged); without it a track is its own tree."""
+    maps tracks to surveyed trees (passes merged); without it a track is its own tree.
+    ``plane_of_track`` (m above the geotags' plane, from the survey's parallax) puts each
+    observation's lat/lon on its crown's own plane."""
     ok = {s.track_id for s in tv.confirmed} if confirmed_only else None
     tid_all = tv.track_id
     keep = np.isin(tid_all, list(ok)) if ok is not None else np.ones(len(tid_all), bool)
@@ -43,9 +46,12 @@ def write_tracks_csv(
     def rows():  # streamed in chunks: a long flight's rows never sit in memory at once
         for c0 in range(0, len(idx), 20000):
             sel = idx[c0 : c0 + 20000]
-            g = tv.ground_enu[sel]
-            lat, lon, _ = tv.local_frame.to_geodetic(g)
             fr, tt, tids = tv.frame[sel], tv.t_utc[sel], tid_all[sel]
+            g = tv.ground_enu[sel]
+            if plane_of_track:
+                planes = np.array([plane_of_track.get(int(t), 0.0) for t in tids])
+                g = tv.on_planes(sel, planes)
+            lat, lon, _ = tv.local_frame.to_geodetic(g)
             uv, part, diam = tv.uv[sel], tv.partial[sel], tv.diameter_m[sel]
             for j in range(len(sel)):
                 t = float(tt[j])
@@ -144,12 +150,27 @@ def write_track_summary_csv(tv: TrackedVideo, path: str | Path) -> int:
     return len(rows)
 
 
-TREE_COLUMNS = ["id", "lat", "lon", "diameter_m", "size_class", "observations", "tracks", "ce90_m"]
+TREE_COLUMNS = [
+    "id",
+    "lat",
+    "lon",
+    "diameter_m",
+    "size_class",
+    "observations",
+    "tracks",
+    "ce90_m",
+    "crown_height_m",
+    "crown_height_sd_m",
+]
+
+
+def _cell(values: np.ndarray | None, i: int) -> float | str:
+    c = None if values is None else values[i]
+    return round(float(c), 3) if c is not None and np.isfinite(c) else ""
 
 
 def _ce90_cell(inv: Inventory, i: int) -> float | str:
-    c = None if inv.ce90_m is None else inv.ce90_m[i]
-    return round(float(c), 3) if c is not None and np.isfinite(c) else ""
+    return _cell(inv.ce90_m, i)
 
 
 def _diameter_cell(inv: Inventory, i: int) -> float | None:
@@ -174,6 +195,8 @@ def tree_rows(inv: Inventory) -> list[list]:
             int(inv.observations[i]),
             int(inv.tracks_per_tree[i]),
             _ce90_cell(inv, i),
+            _cell(inv.height_m, i),
+            _cell(inv.height_sd_m, i),
         ]
         for i in range(inv.count)
     ]
@@ -191,6 +214,7 @@ def write_trees(inv: Inventory, out: Path) -> None:
             "size_class": inv.size_class[i],
             "observations": int(inv.observations[i]),
             "ce90_m": _ce90_cell(inv, i) if _ce90_cell(inv, i) != "" else None,
+            "crown_height_m": _cell(inv.height_m, i) if _cell(inv.height_m, i) != "" else None,
         }
         for i in range(inv.count)
     ]

@@ -20,6 +20,7 @@ from ..detect import Detections, detect_canopies
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
+from ..geo.parallax import GroundParallax, GroundReference
 from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
@@ -38,6 +39,11 @@ __all__ = [
     "track_video",
 ]
 
+
+# a tracked image corner this close to a detected crown (its radius times this, plus pixels)
+# is not taken for the ground
+CROWN_MARGIN = 1.3
+CROWN_MARGIN_PX = 4.0
 
 # per-observation columns and their trailing shapes
 OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
@@ -147,6 +153,9 @@ class TrackedVideo:
     timings_ms: dict[str, float] = field(default_factory=dict)
     # re-identified detections, crown pieces, tracks dropped as intermittent (see tracker)
     track_stats: dict[str, int] = field(default_factory=dict)
+    # the ground's own parallax (its image corners' fitted heights): the crowns' heights are
+    # taken against it (see fieldcount.geo.parallax)
+    ground_reference: GroundReference | None = None
     _chunks: list[Observations] = field(default_factory=list, repr=False)
 
     @property
@@ -162,6 +171,36 @@ class TrackedVideo:
         if self.camera is None:
             raise GeometryError("observations without a camera")
         return self.camera
+
+    def cameras_at(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The camera centre (N, 3) ENU m and the ground's height under it (N,) for frame
+        indices (N,) (NaN for a frame without a pose)."""
+        frames = np.asarray(frames)
+        n = len(frames)
+        C, gz = np.full((n, 3), np.nan), np.full(n, np.nan)
+        if not self.frame_poses or not n:
+            return C, gz
+        pf = np.array([p.frame for p in self.frame_poses])
+        order = np.argsort(pf, kind="stable")
+        pf = pf[order]
+        all_c = np.array([p.C_enu for p in self.frame_poses])[order]
+        all_z = np.array([p.ground_z_m for p in self.frame_poses])[order]
+        i = np.clip(np.searchsorted(pf, frames), 0, len(pf) - 1)
+        hit = pf[i] == frames
+        C[hit], gz[hit] = all_c[i[hit]], all_z[i[hit]]
+        return C, gz
+
+    def on_planes(self, rows: np.ndarray, plane_m: np.ndarray) -> np.ndarray:
+        """Geotags (N, 3) of observations ``rows`` (N,) moved from the reference plane onto a
+        plane ``plane_m`` (N,) m above it along each observation's ray (see geo.parallax)."""
+        g = self.ground_enu[rows].copy()
+        C, _ = self.cameras_at(self.frame[rows])
+        H = C[:, 2] - g[:, 2]
+        h = np.nan_to_num(np.asarray(plane_m, float))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            g[:, :2] -= (h / H)[:, None] * (g[:, :2] - C[:, :2])
+        g[:, 2] += h
+        return np.where(np.isfinite(g), g, self.ground_enu[rows])
 
     def add(self, **cols: np.ndarray) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
@@ -231,14 +270,15 @@ class FrameProcessor:
         self.prev_grey: np.ndarray | None = None
         self.img_scale = min(1.0, 480.0 / camera.width)
         self.corners = PointTracker()
-        self.t_mot = self.t_det = self.t_trk = 0.0
+        self.ground = GroundParallax()
+        self.t_mot = self.t_det = self.t_trk = self.t_par = 0.0
 
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
         self.out.skipped[reason] = self.out.skipped.get(reason, 0) + 1
         self.out.skipped_frames.append((k, reason))
         self.prev_pose = None
-        self.corners.points = None
+        self.corners.points = self.corners.ids = None
 
     def process(self, k: int, t_utc: float, frame: np.ndarray, poses: Poses) -> int:
         """One frame with its pose (``Poses`` of length 1); returns the detections tracked."""
@@ -287,9 +327,12 @@ class FrameProcessor:
             ground_xy=ground[:, :2],
         )
         t3 = time.perf_counter()
+        self._ground_corners(k, det, C, R, crown_z)
+        t4 = time.perf_counter()
         self.t_mot += t1 - t0
         self.t_det += t2 - t1
         self.t_trk += t3 - t2
+        self.t_par += t4 - t3
         shade = np.zeros((len(det), 2))
         if det.shading is not None and len(det):
             # the image-axis shading vector on the ground: where the sunlit side of the crown is
@@ -319,12 +362,32 @@ class FrameProcessor:
                 obs.frame_done(result)
         return len(det)
 
+    def _ground_corners(
+        self, k: int, det: Detections, C: np.ndarray, R: np.ndarray, plane_z: float
+    ) -> None:
+        """This frame's tracked image corners off the detected crowns, geotagged on the
+        reference plane, into the ground's parallax sums."""
+        pts, ids = self.corners.points, self.corners.ids
+        if pts is None or ids is None or not len(pts):
+            return
+        s = self.img_scale
+        uv = (pts.reshape(-1, 2).astype(float) + 0.5) / s - 0.5  # back to full-resolution pixels
+        if len(det):
+            # off every crown (with a margin): a corner on a crown has the crown's parallax
+            d2 = ((uv[:, None, :] - det.uv[None, :, :]) ** 2).sum(-1)
+            r2 = (CROWN_MARGIN * det.radius_px[None, :] + CROWN_MARGIN_PX) ** 2
+            off = ~(d2 < r2).any(1)
+            uv, ids = uv[off], ids[off]
+        g, _ = pixel_to_ground(uv, C, R, self.cam, plane_z)
+        self.ground.add(k, ids, g[:, :2], C[:2], float(C[2] - plane_z))
+
     def result(self) -> TrackedVideo:
         """The observations so far with the tracks summarised (call again for a newer one)."""
         out = self.out
         if self.tracker.alias:
             out.set_track_ids(self.tracker.relabel(out.frame, out.track_id, out.diameter_m))
         # the observations are the tracker's log: summarised once, from them
+        out.ground_reference = self.ground.reference()
         out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
         out.confirmed, dropped = counted_tracks(
             out,
@@ -341,6 +404,7 @@ class FrameProcessor:
             "motion": 1000 * self.t_mot / n,
             "detect": 1000 * self.t_det / n,
             "track": 1000 * self.t_trk / n,
+            "parallax": 1000 * self.t_par / n,
         }
         return out
 

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import TrackingConfig
 from ..frames.processor import TrackedVideo, counted_tracks
+from ..geo.parallax import GroundReference
 from ..track.tracker import confirmed_tracks, summarise
 
 __all__ = ["Segment", "plan_segments", "stitch"]
@@ -92,6 +93,9 @@ def _identity(
     return {t: g for t, (_, g) in best.items()}
 
 
+GROUND_FIELDS = ("first_frame", "last_frame", "height_m")
+
+
 def stitch(
     segments: list[Segment], tracked: list[TrackedVideo], cfg: TrackingConfig
 ) -> TrackedVideo:
@@ -109,6 +113,7 @@ def stitch(
     prev: tuple[TrackedVideo, np.ndarray] | None = None
     weights: dict[str, float] = {}
     frames = 0
+    refs: list[GroundReference] = []
     for seg, tv in zip(segments, tracked, strict=True):
         tid = tv.track_id
         ident = _identity(prev[0], prev[1], tv, seg) if prev is not None else {}
@@ -134,7 +139,15 @@ def stitch(
         frames += n
         for k, v in tv.timings_ms.items():
             weights[k] = weights.get(k, 0.0) + v * n
+        if tv.ground_reference is not None:  # the ground's corners that start in the core
+            r = tv.ground_reference
+            m = (r.first_frame >= seg.core_start) & (r.first_frame < seg.core_stop)
+            refs.append(GroundReference(r.first_frame[m], r.last_frame[m], r.height_m[m]))
         prev = (tv, gid)
+    if refs:
+        out.ground_reference = GroundReference(
+            *(np.concatenate([getattr(r, f) for r in refs]) for f in GROUND_FIELDS)
+        )
     out.frames_processed = len(out.frame_poses)
     reasons = Counter(r for _, r in out.skipped_frames)
     out.skipped = {k: int(reasons.get(k, 0)) for k in ("no_pose", "no_ground")} | {

@@ -18,7 +18,14 @@ from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
 from ..frames.processor import TrackedVideo
+from ..geo.parallax import fit_crown_heights, group_median
 from ..sizes import size_classes
+
+# CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
+CE90_PER_SIGMA = 2.1460
+# consecutive frames' geotags share their attitude and GNSS errors: observations of one track
+# count as about one independent sample per this many frames
+FRAMES_PER_INDEPENDENT_SAMPLE = 10
 
 __all__ = [
     "TrackTrees",
@@ -33,7 +40,9 @@ __all__ = [
 @dataclass(frozen=True)
 class TrackTrees:
     """Per confirmed track (K): id, ENU position (K, 2), spread of its ground points, diameter,
-    observations, and the frames it was seen in (for the co-visibility rule)."""
+    observations, and the frames it was seen in (for the co-visibility rule); the crown's
+    height above the ground from its parallax and that height's standard deviation (K,) m
+    (NaN where not determined)."""
 
     track_id: np.ndarray
     xy_enu: np.ndarray
@@ -42,12 +51,23 @@ class TrackTrees:
     observations: np.ndarray
     frames: list[np.ndarray]
     shading_enu: np.ndarray | None = None  # (K, 2): mean sunlit-side vector on the ground
+    height_m: np.ndarray | None = None
+    height_sd_m: np.ndarray | None = None
+    plane_m: np.ndarray | None = None  # (K,) the plane it is placed on, m above the reference
+
+    def heights(self) -> tuple[np.ndarray, np.ndarray]:
+        """(height_m, height_sd_m), each (K,), NaN where not estimated."""
+        nan = np.full(len(self.track_id), np.nan)
+        h = self.height_m if self.height_m is not None else nan
+        sd = self.height_sd_m if self.height_sd_m is not None else nan
+        return h, sd
 
 
 @dataclass(frozen=True)
 class Inventory:
     """The deduplicated trees (T): ENU position (T, 2), lat/lon, diameter, class, observations,
-    the tracks merged into each, and which tree each track became."""
+    the tracks merged into each, and which tree each track became; crown heights above the
+    ground (T,) m with their standard deviations (NaN: not determined)."""
 
     xy_enu: np.ndarray
     lat: np.ndarray
@@ -62,15 +82,26 @@ class Inventory:
     lattice_joined: int = 0  # pairs joined at one planting-grid place (see _lattice_pass)
     fragments_dropped: int = 0
     ce90_m: np.ndarray | None = None  # (T,) horizontal 90 % error radius, metres
+    height_m: np.ndarray | None = None
+    height_sd_m: np.ndarray | None = None
+    low_rejected: int = 0  # tracks dropped as ground-level green (below min_height_m)
+    # each kept track's crown plane, m above the reference plane (its geotags' plane)
+    plane_of_track: dict[int, float] | None = None
 
     @property
     def count(self) -> int:
         return len(self.xy_enu)
 
 
-def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
-    """One ground point per confirmed track (the median of its full-canopy geotags), with its
-    spread, diameter, observations and shading."""
+def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> TrackTrees:
+    """One ground point per confirmed track, with its spread, diameter, observations, shading
+    and (``cfg.parallax_height``) crown height.
+
+    The point is the crown's position on its own plane from the parallax fit
+    (:func:`fieldcount.geo.parallax.fit_crown_heights`) where its height is determined to
+    ``cfg.max_height_sd_m``, the diameter then scaled from the reference plane to the crown's;
+    otherwise the median of its full-canopy geotags and the track's diameter as measured."""
+    cfg = cfg or SurveyConfig()
     conf = {s.track_id: s for s in tv.confirmed}
     tid = tv.track_id
     g = tv.ground_enu
@@ -78,6 +109,7 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
     fr = tv.frame
     shd = tv.shading_enu
     ids, xy, spread, diam, nobs, frames, shading = [], [], [], [], [], [], []
+    used_rows: list[np.ndarray] = []
     # group observations by track once (sorting), not one full mask per track
     order = np.argsort(tid, kind="stable")
     st_tid = tid[order]
@@ -101,15 +133,163 @@ def tracks_to_points(tv: TrackedVideo) -> TrackTrees:
         nobs.append(int(b - a))
         frames.append(np.unique(fr[rows]))
         shading.append(shd[m].mean(axis=0))
+        used_rows.append(m)
+    k = len(ids)
+    xy_a = np.array(xy).reshape(-1, 2)
+    diam_a = np.array(diam, float)
+    height = np.full(k, np.nan)
+    height_sd = np.full(k, np.nan)
+    plane = np.zeros(k)
+    if cfg.parallax_height and k:
+        rows = np.concatenate(used_rows)
+        group = np.repeat(np.arange(k), [len(m) for m in used_rows])
+        C, ground_z = tv.cameras_at(fr[rows])
+        plane_z = g[rows, 2]
+        H = C[:, 2] - plane_z
+        fit = fit_crown_heights(
+            group, g[rows, :2], C[:, :2], H, k, correlated_frames=FRAMES_PER_INDEPENDENT_SAMPLE
+        )
+        sure = np.isfinite(fit.height_m) & (fit.height_sd_m <= cfg.max_height_sd_m)
+        # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
+        # where the fit is weak (a crown seen in a few frames, or at the image's edge)
+        h_use = _shrunk_heights(fit.height_m, fit.height_sd_m, sure, diam_a)
+        q = (g[rows, :2] - C[:, :2]) / np.maximum(H, 1e-6)[:, None]
+        h_use = _borrowed_heights(group, g[rows, :2], q, h_use, fit.xy_enu, fit.height_m, sure)
+        plane = h_use
+        on_plane = g[rows, :2] - h_use[group, None] * q
+        placed = np.stack(
+            [group_median(group, on_plane[:, 0], k), group_median(group, on_plane[:, 1], k)], 1
+        )
+        xy_a = np.where(np.isfinite(placed), placed, xy_a)
+        spread_a = group_median(group, np.linalg.norm(on_plane - xy_a[group], axis=1), k)
+        spread = list(np.where(np.isfinite(spread_a), spread_a, spread))
+        # above the ground: against the ground's own parallax over the same frames (which
+        # cancels the camera's height error), else the reference plane's height above the
+        # ground (the global crown_height_m guess)
+        above = group_median(group, np.nan_to_num(plane_z - ground_z), k)
+        ref = tv.ground_reference
+        if ref is not None and len(ref):
+            first = np.array([f[0] for f in frames])
+            last = np.array([f[-1] for f in frames])
+            ground_h = ref.at(first, last)
+            above = np.where(np.isfinite(ground_h), -ground_h, above)
+        height = np.where(sure, fit.height_m + above, np.nan)
+        height_sd = np.where(sure, fit.height_sd_m, np.nan)
+        # the diameter was measured on the reference plane: a crown nearer the camera is smaller
+        scale = group_median(group, (H - h_use[group]) / np.maximum(H, 1e-6), k)
+        diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
     return TrackTrees(
         np.array(ids, int),
-        np.array(xy).reshape(-1, 2),
+        xy_a,
         np.array(spread),
-        np.array(diam),
+        diam_a,
         np.array(nobs, int),
         frames,
         np.array(shading).reshape(-1, 2),
+        height,
+        height_sd,
+        plane,
     )
+
+
+# the prior of the flight's crown heights needs this many determined tracks
+MIN_HEIGHT_POPULATION = 5
+# the prior's spread is never taken narrower than this (m): crowns of one orchard differ
+MIN_POPULATION_SD_M = 0.3
+# the spread of the prior taken from uncertain fits only (m)
+WEAK_PRIOR_SD_M = 1.0
+
+
+def _shrunk_heights(
+    h: np.ndarray, sd: np.ndarray, sure: np.ndarray, diameter_m: np.ndarray
+) -> np.ndarray:
+    """Each track's height (K,) for placing it: its own fit combined (inverse variance) with a
+    prior from the flight's determined crowns; a track with no fit gets the prior. The prior
+    follows the crown's diameter where the flight's crowns show that a wider crown stands
+    taller (a least-squares line through the determined tracks, its predictions kept within
+    their range), with the robust spread of the residuals (at least ``MIN_POPULATION_SD_M``).
+    Fewer than ``MIN_HEIGHT_POPULATION`` determined crowns: the median of the fitted ones, with
+    a spread of ``WEAK_PRIOR_SD_M``; fewer fitted ones than that: no prior (0 where no fit,
+    the reference plane)."""
+    fitted = np.isfinite(h) & np.isfinite(sd) & (sd > 0)
+    if sure.sum() < MIN_HEIGHT_POPULATION:
+        # too few sure crowns for a prior (a short flight): the uncertain fits' median, taken
+        # loosely, is still nearer the crowns than the reference plane is
+        if fitted.sum() < MIN_HEIGHT_POPULATION:
+            return np.where(sure, h, 0.0)
+        hp0 = float(np.median(h[fitted]))
+        w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
+        w0 = 1.0 / WEAK_PRIOR_SD_M**2
+        return (np.where(fitted, h, 0.0) * w_own + hp0 * w0) / (w_own + w0)
+    d = np.asarray(diameter_m, float)
+    ref = sure & np.isfinite(d)
+    hp = np.full(len(h), float(np.median(h[sure])))
+    if ref.sum() >= MIN_HEIGHT_POPULATION and np.ptp(d[ref]) > 0:
+        slope, icpt = np.polyfit(d[ref], h[ref], 1)
+        if slope > 0:  # only the allometry trees have: a wider crown, a taller tree
+            pred = np.clip(icpt + slope * d, h[sure].min(), h[sure].max())
+            hp = np.where(np.isfinite(d), pred, hp)
+    resid = h[sure] - hp[sure]
+    sp = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), MIN_POPULATION_SD_M)
+    w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
+    w_pop = 1.0 / sp**2
+    return (np.where(fitted, h, 0.0) * w_own + hp * w_pop) / (w_own + w_pop)
+
+
+# a track without a height of its own looks for a determined crown this close (m) to where the
+# flight's prior puts it, and takes that crown's height when its rays pass within RAY_MATCH_M
+BORROW_RADIUS_M = 3.0
+RAY_MATCH_M = 0.4
+
+
+def _borrowed_heights(
+    group: np.ndarray,
+    flat_xy: np.ndarray,
+    q: np.ndarray,
+    h_use: np.ndarray,
+    fit_xy: np.ndarray,
+    fit_h: np.ndarray,
+    sure: np.ndarray,
+) -> np.ndarray:
+    """Placing heights (K,) with each undetermined track given the height of the determined
+    crown its rays agree with best (another pass of that crown, a fragment of it), if any does
+    within ``RAY_MATCH_M``: the flight's prior would put a small tree's second track where the
+    typical crown would stand."""
+    out = h_use.copy()
+    if not sure.any() or sure.all():
+        return out
+    k = len(h_use)
+    starts = np.searchsorted(group, np.arange(k + 1))  # rows are grouped by track, in order
+    idx = np.flatnonzero(sure)
+    kd = cKDTree(fit_xy[idx])
+    for i in np.flatnonzero(~sure):
+        a, b = starts[i], starts[i + 1]
+        if b <= a:
+            continue
+        g, qi = flat_xy[a:b], q[a:b]
+        placed = np.median(g - h_use[i] * qi, axis=0)
+        best, best_res = None, RAY_MATCH_M
+        for j in kd.query_ball_point(placed, BORROW_RADIUS_M):
+            t = idx[j]
+            res = float(np.median(np.linalg.norm(g - fit_xy[t] - fit_h[t] * qi, axis=1)))
+            if res < best_res:
+                best, best_res = t, res
+        if best is not None:
+            out[i] = fit_h[best]
+    return out
+
+
+def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
+    """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
+    standard deviations up (its fit's and ``systematic_sd_m``, the camera height's error that
+    no fit sees, in quadrature), still below ``cfg.min_height_m`` (grass, weeds, a cover
+    crop)."""
+    h, sd = tt.heights()
+    if cfg.min_height_m is None:
+        return np.zeros(len(h), bool)
+    sure = np.isfinite(h) & np.isfinite(sd)
+    up = h + 2.0 * np.hypot(np.nan_to_num(sd), systematic_sd_m)
+    return sure & (np.where(sure, up, np.inf) < cfg.min_height_m)
 
 
 def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
@@ -144,6 +324,9 @@ def _subset(tt: TrackTrees, keep: np.ndarray) -> TrackTrees:
         tt.observations[keep],
         [f for f, k in zip(tt.frames, keep, strict=True) if k],
         tt.shading_enu[keep] if tt.shading_enu is not None else None,
+        tt.height_m[keep] if tt.height_m is not None else None,
+        tt.height_sd_m[keep] if tt.height_sd_m is not None else None,
+        tt.plane_m[keep] if tt.plane_m is not None else None,
     )
 
 
@@ -310,13 +493,6 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
     return new, joined, fragments
 
 
-# CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
-CE90_PER_SIGMA = 2.1460
-# consecutive frames' geotags share their attitude and GNSS errors: observations of one track
-# count as about one independent sample per this many frames
-FRAMES_PER_INDEPENDENT_SAMPLE = 10
-
-
 def position_ce90_m(
     track_xy: np.ndarray, spread_m: np.ndarray, observations: np.ndarray, systematic_sigma_m: float
 ) -> float:
@@ -340,22 +516,31 @@ def build_inventory(
     cfg: SurveyConfig,
     min_observations: int | None = None,
     systematic_sigma_m: float = 0.0,
+    height_systematic_sd_m: float = 0.0,
 ) -> Inventory:
     """The deduplicated trees of a tracked flight; ``systematic_sigma_m`` (per axis, m) is the
     part of every geotag's error that no number of passes averages out (see
-    :func:`position_ce90_m`)."""
-    everything = tracks_to_points(tv)
-    flat = flat_patches(everything)
-    tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
+    :func:`position_ce90_m`); ``height_systematic_sd_m`` (m) the camera height's error, the
+    part of every crown height's error that no fit sees (in the reported deviations and the
+    ground-level filter)."""
+    everything = tracks_to_points(tv, cfg)
+    low = low_crowns(everything, cfg, height_systematic_sd_m)
+    h_all, sd_all = everything.heights()
+    sd_all = np.hypot(sd_all, height_systematic_sd_m)
+    # a crown whose parallax says it stands up is no flat patch, whatever its shading
+    tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= (cfg.min_height_m or 0))
+    flat = flat_patches(everything) & ~low & ~tall
+    tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
     # a flat track at an empty place of the grid the other trees draw may be a crown in a
     # neighbour's shadow: merged again with those kept
     shaded = _shaded_by_neighbours(everything, flat, tt, labels, cfg)
     if shaded.any():
         flat &= ~shaded
-        tt, labels, lattice_merged, fragments = _merge(everything, flat, cfg)
+        tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
     radius = _auto_radius(tt.xy_enu, cfg)
     groups = np.unique(labels)
-    xy, diam, nobs, ntr, ce90 = [], [], [], [], []
+    t_h, t_sd = tt.heights()
+    xy, diam, nobs, ntr, ce90, height, height_sd = [], [], [], [], [], [], []
     tree_of_track: dict[int, int] = {}
     min_obs = cfg.min_observations if min_observations is None else min_observations
     tree_id = 0
@@ -374,6 +559,9 @@ def build_inventory(
         ce90.append(
             position_ce90_m(tt.xy_enu[m], tt.spread_m[m], tt.observations[m], systematic_sigma_m)
         )
+        h, sd = combined_height(t_h[m], t_sd[m])
+        height.append(h)
+        height_sd.append(float(np.hypot(sd, height_systematic_sd_m)))
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
@@ -393,4 +581,25 @@ def build_inventory(
         lattice_merged,
         len(fragments),
         np.array(ce90, float),
+        np.array(height, float),
+        np.array(height_sd, float),
+        int(low.sum()),
+        {
+            int(t): float(p)
+            for t, p in zip(tt.track_id, tt.plane_m if tt.plane_m is not None else [], strict=False)
+            if int(t) in tree_of_track
+        },
     )
+
+
+def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
+    """One tree's crown height from its tracks' (inverse-variance mean) and its standard
+    deviation; (NaN, NaN) when no track determined one. Passes share the camera's systematic
+    errors, so the combined deviation is kept no smaller than half the best track's."""
+    ok = np.isfinite(height_m) & np.isfinite(sd_m) & (sd_m > 0)
+    if not ok.any():
+        return float("nan"), float("nan")
+    w = 1.0 / sd_m[ok] ** 2
+    h = float((height_m[ok] * w).sum() / w.sum())
+    sd = max(float(1.0 / np.sqrt(w.sum())), 0.5 * float(sd_m[ok].min()))
+    return h, sd

@@ -50,11 +50,14 @@ def image_similarity(
     With a ``tracker``, the corners that followed the last step are followed again and new
     corners are found only when too few are left (corner detection is the slow part)."""
     p0 = tracker.points if tracker is not None else None
+    ids = tracker.ids if tracker is not None else None
     if p0 is None or len(p0) < max(min_points, 80):
         p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
+        if tracker is not None and p0 is not None:
+            ids = tracker.new_ids(len(p0))
     if p0 is None or len(p0) < min_points:
         if tracker is not None:
-            tracker.points = None
+            tracker.points = tracker.ids = None
         return None
     p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, winSize=(21, 21), maxLevel=3)
     good = st.ravel() == 1
@@ -65,22 +68,34 @@ def image_similarity(
     )
     if M is None or inl is None or inl.sum() < min_points:
         if tracker is not None:
-            tracker.points = None
+            tracker.points = tracker.ids = None
         return None
     if tracker is not None:  # the inliers, where they are now, start the next step
         h, w = cur.shape[:2]
-        q = p1[good][inl.ravel() == 1].reshape(-1, 1, 2)
+        kept = inl.ravel() == 1
+        q = p1[good][kept].reshape(-1, 1, 2)
         inside = (q[:, 0, 0] >= 8) & (q[:, 0, 0] < w - 8) & (q[:, 0, 1] >= 8) & (q[:, 0, 1] < h - 8)
         tracker.points = q[inside]
+        tracker.ids = None if ids is None else ids[good][kept][inside]
     return M
 
 
 class PointTracker:
     """Corners carried from one image-motion step to the next (``points``: (P, 1, 2) float32
-    in the current image, or None to detect afresh)."""
+    in the current image, or None to detect afresh), each with an id (``ids``: (P,) int) that
+    it keeps for as long as it is followed (the parallax of the ground, see
+    ``fieldcount.geo.parallax.GroundParallax``)."""
 
     def __init__(self) -> None:
         self.points: np.ndarray | None = None
+        self.ids: np.ndarray | None = None
+        self._next_id = 0
+
+    def new_ids(self, n: int) -> np.ndarray:
+        """``n`` ids never given before (P,) int."""
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        return ids
 
 
 def image_warp(

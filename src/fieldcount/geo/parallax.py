@@ -1,0 +1,306 @@
+"""A crown's height and ground position from its motion parallax in frames with known poses.
+
+Each observation of a crown is a ray from the camera centre ``C`` through the crown's pixel,
+geotagged where it meets a horizontal reference plane ``z0`` (the flat geotag ``g``). A crown
+whose centre stands ``h`` above that plane, at ``X`` (ENU, horizontal), is on the ray at height
+``h`` above the plane, so (similar triangles, ``H = C_z - z0``)::
+
+    g = X + h * q,    q = (g - C_xy) / H
+
+``q`` is the ray's horizontal run per metre of drop (0 at nadir, tan of the off-nadir angle at
+the edge). As the drone flies over a crown, ``q`` sweeps from one side to the other and the flat
+geotags slide with it: a straight line in ``q`` whose slope is the height and whose intercept is
+the position. Over a track's frames this is a linear least-squares fit in three unknowns (the
+residual motion of the crown against the ground-plane motion the poses predict, in ground
+units), solved for all tracks at once from per-track sums.
+
+Error budget (see docs/geometry.md): a pose error that is the same over a pass (GNSS offset,
+attitude bias, a sync offset at constant speed) moves ``g`` by the same vector in every frame
+and goes into ``X``, not ``h``; a yaw error moves ``g`` across ``q``, which the fit does not
+see (first order). What reaches ``h`` is what varies with ``q``: attitude noise (per frame,
+correlated over about ``FRAMES_PER_INDEPENDENT_SAMPLE`` frames), the detector's centroid noise,
+and a focal length error ``e`` (relative), which scales ``g - C`` and reads as a height of
+``-e * H``. An error ``dH`` of the camera's reported height above the ground reads as a height
+of ``+dH`` exactly (a consumer GNSS or barometer drifts by metres): so the ground itself is
+fitted too. :class:`GroundParallax` follows the image corners that the camera-motion step
+tracks from frame to frame (off the detected crowns: mostly the ground), fits each corner's
+track the same way, and the crowns' heights are taken against the median of the ground
+corners seen over the same frames (:class:`GroundReference`). Every error common to a frame
+(height, attitude, sync) then cancels; the positions keep the fitted height, which is what puts
+the crown where its rays meet under the reported poses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "CrownHeights",
+    "GroundParallax",
+    "GroundReference",
+    "fit_crown_heights",
+    "group_median",
+]
+
+# observations further than this many robust sigmas from their track's line are outliers (a
+# blurred frame, a crown split badly for a frame)
+OUTLIER_SIGMAS = 3.0
+# never call a residual an outlier below this (m): the detector's own centroid noise
+MIN_OUTLIER_M = 0.05
+ROBUST_PASSES = 2
+# the fit needs the crown seen from different angles: below this spread of q (the ray's
+# horizontal run per metre of drop) the height is not determined
+MIN_Q_SPREAD = 0.03
+
+
+@dataclass(frozen=True)
+class CrownHeights:
+    """Per group (K): position on the crown's own plane (K, 2) ENU m, height above the reference
+    plane (K,) m and its standard deviation (K,) m (NaN where not determined), the observations
+    used (K,) and the spread of their viewing angles (K,) (std of ``q``)."""
+
+    xy_enu: np.ndarray
+    height_m: np.ndarray
+    height_sd_m: np.ndarray
+    used: np.ndarray
+    q_spread: np.ndarray
+
+
+def _sums(group: np.ndarray, k: int, w: np.ndarray, q: np.ndarray, g: np.ndarray):
+    def s(x: np.ndarray) -> np.ndarray:
+        return np.bincount(group, weights=w * x, minlength=k)
+
+    W = np.bincount(group, weights=w, minlength=k)
+    Wd = np.maximum(W, 1e-12)
+    qm = np.stack([s(q[:, 0]), s(q[:, 1])], 1) / Wd[:, None]
+    gm = np.stack([s(g[:, 0]), s(g[:, 1])], 1) / Wd[:, None]
+    dq = q - qm[group]
+    dg = g - gm[group]
+    sqq = s((dq * dq).sum(1))
+    sqg = s((dq * dg).sum(1))
+    return W, qm, gm, sqq, sqg
+
+
+def fit_crown_heights(
+    group: np.ndarray,
+    flat_xy: np.ndarray,
+    camera_xy: np.ndarray,
+    camera_height_m: np.ndarray,
+    n_groups: int | None = None,
+    correlated_frames: float = 1.0,
+) -> CrownHeights:
+    """Fit ``g = X + h q`` per group (a track) by robust least squares.
+
+    ``group`` (N,) int in [0, K): which track each observation is of; ``flat_xy`` (N, 2) its
+    geotag on the reference plane (ENU m); ``camera_xy`` (N, 2) the camera centre's horizontal
+    position and ``camera_height_m`` (N,) its height above the reference plane (m).
+    ``correlated_frames``: consecutive observations share their pose errors, so about one in
+    this many is independent; the standard deviation is inflated to match.
+
+    >>> import numpy as np
+    >>> cam = np.array([[0.0, y] for y in (-8.0, -4.0, 0.0, 4.0, 8.0)])
+    >>> X, h, H = np.array([3.0, 1.0]), 2.5, 30.0  # a crown 2.5 m up, 3 m beside the track
+    >>> g = X + h * (X - cam) / (H - h)  # where its rays meet the plane
+    >>> fit = fit_crown_heights(np.zeros(5, int), g, cam, np.full(5, H))
+    >>> round(float(fit.height_m[0]), 6), np.round(fit.xy_enu[0], 6).tolist()
+    (2.5, [3.0, 1.0])
+    """
+    group = np.asarray(group, np.int64)
+    g = np.asarray(flat_xy, float).reshape(-1, 2)
+    k = int(n_groups if n_groups is not None else (group.max() + 1 if len(group) else 0))
+    H = np.asarray(camera_height_m, float)
+    q = (g - np.asarray(camera_xy, float).reshape(-1, 2)) / np.maximum(H, 1e-6)[:, None]
+    ok = np.isfinite(g).all(1) & np.isfinite(q).all(1) & (H > 0)
+    w = ok.astype(float)
+    g = np.where(ok[:, None], g, 0.0)
+    q = np.where(ok[:, None], q, 0.0)
+    h = np.zeros(k)
+    X = np.zeros((k, 2))
+    for _ in range(ROBUST_PASSES + 1):
+        W, qm, gm, sqq, sqg = _sums(group, k, w, q, g)
+        determined = (W >= 3) & (sqq > 0)
+        h = np.where(determined, sqg / np.where(determined, sqq, 1.0), np.nan)
+        X = gm - np.nan_to_num(h)[:, None] * qm
+        r = np.linalg.norm(g - X[group] - np.nan_to_num(h)[group, None] * q, axis=1)
+        # the robust scale of each group's residuals: the median of its inliers' residuals
+        med = group_median(group, np.where(w > 0, r, np.nan), k)
+        limit = np.maximum(OUTLIER_SIGMAS * 1.4826 * np.nan_to_num(med), MIN_OUTLIER_M)
+        w = (ok & (r <= limit[group])).astype(float)
+    W, qm, gm, sqq, sqg = _sums(group, k, w, q, g)
+    r = g - X[group] - np.nan_to_num(h)[group, None] * q
+    rss = np.bincount(group, weights=w * (r * r).sum(1), minlength=k)
+    dof = np.maximum(2 * W - 3, 1.0)
+    spread = np.sqrt(sqq / np.maximum(W, 1e-12))
+    determined = (W >= 3) & (spread >= MIN_Q_SPREAD)
+    var = rss / dof / np.where(sqq > 0, sqq, np.inf) * max(correlated_frames, 1.0)
+    sd = np.where(determined, np.sqrt(var), np.nan)
+    h = np.where(determined, h, np.nan)
+    return CrownHeights(X, h, sd, W.astype(int), spread)
+
+
+def group_median(group: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
+    """Median of ``x`` (N,) per group (K,), ignoring NaN (NaN for a group with none)."""
+    out = np.full(k, np.nan)
+    keep = np.isfinite(x)
+    if not keep.any():
+        return out
+    gk, xk = group[keep], x[keep]
+    order = np.lexsort((xk, gk))
+    gs, xs = gk[order], xk[order]
+    starts = np.r_[0, np.flatnonzero(np.diff(gs)) + 1]
+    counts = np.diff(np.r_[starts, len(gs)])
+    lo = starts + (counts - 1) // 2
+    hi = starts + counts // 2
+    out[gs[starts]] = 0.5 * (xs[lo] + xs[hi])
+    return out
+
+
+# a ground corner's track is used when followed over this many frames
+MIN_CORNER_FRAMES = 8
+# the ground reference needs this many corner tracks over a crown's frames; otherwise wider
+MIN_REFERENCE_CORNERS = 5
+# and looks at least this many frames either side of a crown's middle frame: single corners'
+# fits are noisy (a second of track), their median over several seconds is not
+MIN_REFERENCE_HALF_FRAMES = 100
+
+
+@dataclass(frozen=True)
+class GroundReference:
+    """Fitted heights of the ground corners' tracks (C): first and last frame (C,) int, height
+    above the reference plane (C,) m. A crown's height above the ground is its own fitted
+    height less :meth:`at` over its frames."""
+
+    first_frame: np.ndarray
+    last_frame: np.ndarray
+    height_m: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.height_m)
+
+    def at(self, first: np.ndarray, last: np.ndarray) -> np.ndarray:
+        """The ground's apparent height (K,) m over each span of frames [first, last] (K,): the
+        median over the corner tracks overlapping it, the span widened (x2, up to 8 times) until
+        ``MIN_REFERENCE_CORNERS`` overlap; NaN where none do."""
+        first = np.asarray(first, float)
+        last = np.asarray(last, float)
+        out = np.full(len(first), np.nan)
+        if not len(self):
+            return out
+        order = np.argsort(self.first_frame, kind="stable")
+        f0, f1, h = self.first_frame[order], self.last_frame[order], self.height_m[order]
+        longest = float((f1 - f0).max())
+        for i in range(len(first)):
+            half = max(0.5 * (last[i] - first[i]), MIN_REFERENCE_HALF_FRAMES)
+            mid = 0.5 * (first[i] + last[i])
+            for _ in range(4):
+                a, b = mid - half, mid + half
+                # candidates start before b and at most `longest` before a
+                j0 = np.searchsorted(f0, a - longest, "left")
+                j1 = np.searchsorted(f0, b, "right")
+                sel = np.flatnonzero(f1[j0:j1] >= a) + j0
+                if len(sel) >= MIN_REFERENCE_CORNERS:
+                    out[i] = float(np.median(h[sel]))
+                    break
+                half *= 2.0
+        return out
+
+
+class GroundParallax:
+    """Running least-squares sums of ``g = X + h q`` per tracked image corner (see the module
+    doc); a corner's fit is kept when its track ends. Memory: the corners in view, and three
+    numbers per finished corner track."""
+
+    # sums per corner: n, qx, qy, gx, gy, q.q, q.g, g.g
+    _NS = 8
+
+    def __init__(self) -> None:
+        self._ids = np.zeros(0, np.int64)
+        self._sums = np.zeros((0, self._NS))
+        self._first = np.zeros(0, np.int64)
+        self._last = np.zeros(0, np.int64)
+        self._done: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+
+    def add(
+        self,
+        frame: int,
+        ids: np.ndarray,
+        flat_xy: np.ndarray,
+        camera_xy: np.ndarray,
+        camera_height_m: float,
+    ) -> None:
+        """One frame's corners: ids (P,) int (the same id for the same corner in every frame),
+        their geotags on the reference plane (P, 2) m, the camera's position (2,) and height
+        above the plane. Corners not given again have ended."""
+        ids = np.asarray(ids, np.int64)
+        g = np.asarray(flat_xy, float).reshape(-1, 2)
+        ok = np.isfinite(g).all(1)
+        ids, g = ids[ok], g[ok]
+        order = np.argsort(ids)
+        ids, g = ids[order], g[order]
+        keep = np.isin(self._ids, ids, assume_unique=True)
+        if not keep.all():
+            self._finish(~keep)
+            self._ids, self._sums = self._ids[keep], self._sums[keep]
+            self._first, self._last = self._first[keep], self._last[keep]
+        new = ~np.isin(ids, self._ids, assume_unique=True)
+        if new.any():
+            self._ids = np.concatenate([self._ids, ids[new]])
+            self._sums = np.vstack([self._sums, np.zeros((int(new.sum()), self._NS))])
+            self._first = np.concatenate([self._first, np.full(int(new.sum()), frame)])
+            self._last = np.concatenate([self._last, np.full(int(new.sum()), frame)])
+            o = np.argsort(self._ids)
+            self._ids, self._sums = self._ids[o], self._sums[o]
+            self._first, self._last = self._first[o], self._last[o]
+        if not len(ids):
+            return
+        at = np.searchsorted(self._ids, ids)
+        q = (g - np.asarray(camera_xy, float)) / max(float(camera_height_m), 1e-6)
+        self._sums[at] += np.column_stack(
+            [
+                np.ones(len(g)),
+                q,
+                g,
+                (q * q).sum(1),
+                (q * g).sum(1),
+                (g * g).sum(1),
+            ]
+        )
+        self._last[at] = frame
+
+    def _finish(self, which: np.ndarray) -> None:
+        s = self._sums[which]
+        n = s[:, 0]
+        long_enough = (self._last[which] - self._first[which] + 1 >= MIN_CORNER_FRAMES) & (
+            n >= MIN_CORNER_FRAMES
+        )
+        if not long_enough.any():
+            return
+        s, n = s[long_enough], n[long_enough]
+        sq, sg = s[:, 1:3], s[:, 3:5]
+        sqq = s[:, 5] - (sq * sq).sum(1) / n
+        sqg = s[:, 6] - (sq * sg).sum(1) / n
+        spread = np.sqrt(np.maximum(sqq, 0) / n)
+        good = spread >= MIN_Q_SPREAD
+        h = sqg[good] / sqq[good]
+        self._done.append(
+            (self._first[which][long_enough][good], self._last[which][long_enough][good], h)
+        )
+
+    def reference(self) -> GroundReference:
+        """The fitted corner tracks so far, the running ones included (they end here)."""
+        done = list(self._done)
+        if len(self._ids):
+            saved = list(self._done)
+            self._finish(np.ones(len(self._ids), bool))
+            done = list(self._done)
+            self._done = saved
+        if not done:
+            z = np.zeros(0)
+            return GroundReference(z.astype(np.int64), z.astype(np.int64), z)
+        return GroundReference(
+            np.concatenate([d[0] for d in done]),
+            np.concatenate([d[1] for d in done]),
+            np.concatenate([d[2] for d in done]),
+        )

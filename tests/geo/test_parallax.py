@@ -1,0 +1,77 @@
+"""The parallax fit: exact on noiseless rays, honest about its uncertainty, robust to outliers."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fieldcount.geo.parallax import fit_crown_heights, group_median
+
+
+def _pass(X, h, H, cam_y, cam_x=0.0):
+    """Flat geotags (on the plane 0) of a crown at X, h seen from cameras at (cam_x, y, H)."""
+    cam = np.column_stack([np.full(len(cam_y), cam_x), cam_y])
+    g = X + h * (X - cam) / (H - h)
+    return g, cam
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    x=st.floats(-15, 15),
+    y=st.floats(-15, 15),
+    h=st.floats(0.0, 12.0),
+    H=st.floats(20.0, 120.0),
+    n=st.integers(5, 40),
+)
+def test_noiseless_rays_give_the_crown_exactly(x, y, h, H, n):
+    X = np.array([x, y])
+    g, cam = _pass(X, h, H, np.linspace(y - 0.4 * H, y + 0.4 * H, n))
+    fit = fit_crown_heights(np.zeros(n, int), g, cam, np.full(n, H))
+    assert abs(fit.height_m[0] - h) < 1e-6 * H
+    np.testing.assert_allclose(fit.xy_enu[0], X, atol=1e-6 * H)
+    assert fit.height_sd_m[0] < 1e-6
+
+
+def test_many_tracks_at_once_and_the_sd_follows_the_noise():
+    rng = np.random.default_rng(3)
+    k, n, H = 200, 30, 35.0
+    truth_h = rng.uniform(0, 5, k)
+    group, gs, cams = [], [], []
+    for i in range(k):
+        X = rng.uniform(-20, 20, 2)
+        g, cam = _pass(X, truth_h[i], H, np.linspace(X[1] - 12, X[1] + 12, n), cam_x=X[0] - 5)
+        gs.append(g + rng.normal(0, 0.03, g.shape))
+        cams.append(cam)
+        group.append(np.full(n, i))
+    fit = fit_crown_heights(
+        np.concatenate(group), np.concatenate(gs), np.concatenate(cams), np.full(k * n, H), k
+    )
+    z = (fit.height_m - truth_h) / fit.height_sd_m
+    # independent noise: the stated sd is the actual one (within sampling)
+    assert 0.75 < np.std(z) < 1.3
+    assert np.sqrt(np.mean((fit.height_m - truth_h) ** 2)) < 0.25
+
+
+def test_an_outlier_frame_does_not_move_the_height():
+    X, h, H, n = np.array([2.0, 3.0]), 3.0, 30.0, 25
+    g, cam = _pass(X, h, H, np.linspace(-10, 14, n))
+    g = g + np.random.default_rng(0).normal(0, 0.01, g.shape)
+    g[7] += [1.5, -2.0]  # a badly split crown in one frame
+    fit = fit_crown_heights(np.zeros(n, int), g, cam, np.full(n, H))
+    assert abs(fit.height_m[0] - h) < 0.1
+    assert fit.used[0] == n - 1
+
+
+def test_a_crown_seen_from_one_angle_has_no_height():
+    X, H, n = np.array([0.0, 0.0]), 30.0, 10
+    g, cam = _pass(X, 2.0, H, np.full(n, -1.0))  # hovering: every ray the same
+    fit = fit_crown_heights(np.zeros(n, int), g, cam, np.full(n, H))
+    assert np.isnan(fit.height_m[0]) and np.isnan(fit.height_sd_m[0])
+    two = fit_crown_heights(np.zeros(2, int), g[:2], cam[:2], np.full(2, H))
+    assert np.isnan(two.height_m[0])
+
+
+def test_group_median():
+    g = np.array([0, 0, 0, 1, 1, 2])
+    x = np.array([3.0, 1.0, 2.0, 5.0, np.nan, 4.0])
+    np.testing.assert_array_equal(group_median(g, x, 4)[:3], [2.0, 5.0, 4.0])
+    assert np.isnan(group_median(g, x, 4)[3])

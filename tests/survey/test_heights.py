@@ -1,0 +1,129 @@
+"""Crown heights in the survey: per track from its parallax, the ground-level filter, trees."""
+
+import numpy as np
+
+from fieldcount.config import SurveyConfig
+from fieldcount.frames.processor import FramePose, TrackedVideo
+from fieldcount.geo.frames import LocalFrame
+from fieldcount.geo.parallax import GroundParallax
+from fieldcount.survey.trees import build_inventory, combined_height, low_crowns, tracks_to_points
+from fieldcount.track.tracker import TrackSummary
+
+H = 30.0
+R_DOWN = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
+
+
+def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
+    """A camera flying north at H over ``objects`` ((x, y, crown height, diameter)); each is a
+    track seen in every frame while within 9 m along track. Observations are flat geotags on
+    the ground plane (what the processor writes), with noise."""
+    rng = np.random.default_rng(seed)
+    tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
+    seen = {}
+    for k in range(frames):
+        C = np.array([0.0, -15.0 + speed_m * k, H])
+        tv.frame_poses.append(FramePose(k, float(k), C, R_DOWN, 0.0))
+        rows = []
+        for t, (x, y, h, d) in enumerate(objects):
+            X = np.array([x, y])
+            if abs(y - C[1]) > 9.0:
+                continue
+            g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, noise_m, 2)
+            rows.append((t, g, d * H / (H - h)))
+            s = seen.setdefault(t, TrackSummary(t, k, k))
+            s.last_frame, s.hits, s.full_hits = k, s.hits + 1, s.full_hits + 1
+            s.diameters_m.append(d * H / (H - h))
+        n = len(rows)
+        tv.add(
+            frame=np.full(n, k),
+            t_utc=np.full(n, float(k)),
+            track_id=np.array([r[0] for r in rows]),
+            uv=np.zeros((n, 2)),
+            partial=np.zeros(n, bool),
+            diameter_m=np.array([r[2] for r in rows]),
+            score=np.ones(n),
+            ground_enu=np.array([[*r[1], 0.0] for r in rows]).reshape(-1, 3),
+            shading_enu=np.zeros((n, 2)),
+        )
+    tv.tracks = seen
+    tv.confirmed = list(seen.values())
+    return tv
+
+
+TREES = [
+    (-6.0, 5.0, 3.0, 3.0),
+    (-2.0, 9.0, 2.5, 2.6),
+    (4.0, 4.0, 3.5, 3.2),
+    (7.0, 12.0, 2.0, 2.0),
+    (2.0, 16.0, 4.0, 3.4),
+    (-7.0, 18.0, 2.8, 2.8),
+]
+GRASS = [(5.0, 9.0, 0.0, 1.2), (-4.0, 14.0, 0.05, 1.0)]
+
+
+def test_each_track_on_its_own_plane():
+    tv = _flight(TREES + GRASS)
+    tt = tracks_to_points(tv, SurveyConfig())
+    h, sd = tt.heights()
+    truth = np.array([o[2] for o in TREES + GRASS])
+    np.testing.assert_allclose(h, truth, atol=0.15)
+    assert (sd < 0.2).all()
+    xy = np.array([o[:2] for o in TREES + GRASS])
+    np.testing.assert_allclose(tt.xy_enu, xy, atol=0.06)
+    np.testing.assert_allclose(tt.diameter_m, [o[3] for o in TREES + GRASS], atol=0.02)
+    # the flat model puts a 3 m crown outward and makes it larger
+    flat = tracks_to_points(tv, SurveyConfig(parallax_height=False))
+    assert np.isnan(flat.heights()[0]).all()
+    assert np.abs(flat.xy_enu - xy).max() > 0.3
+
+
+def test_ground_level_green_is_dropped_and_counted():
+    tv = _flight(TREES + GRASS)
+    inv = build_inventory(tv, SurveyConfig(min_observations=3))
+    assert inv.count == len(TREES) and inv.low_rejected == len(GRASS)
+    np.testing.assert_allclose(np.sort(inv.height_m), np.sort([t[2] for t in TREES]), atol=0.15)
+    kept = build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=None))
+    assert kept.count == len(TREES) + len(GRASS) and kept.low_rejected == 0
+
+
+def test_an_uncertain_height_is_not_dropped():
+    tt = tracks_to_points(_flight(TREES + GRASS, noise_m=0.01), SurveyConfig())
+    assert low_crowns(tt, SurveyConfig()).sum() == len(GRASS)
+    # a camera height that may be 1 m off: nothing is surely below 0.4 m any more
+    assert not low_crowns(tt, SurveyConfig(), systematic_sd_m=1.0).any()
+
+
+def test_combined_height():
+    h, sd = combined_height(np.array([2.0, 3.0, np.nan]), np.array([0.1, 0.1, np.nan]))
+    assert h == 2.5 and 0.05 <= sd <= 0.1
+    assert np.isnan(combined_height(np.array([np.nan]), np.array([np.nan]))[0])
+
+
+def test_ground_reference_cancels_a_camera_height_error():
+    """The camera reports 1.5 m less height than it has: every crown reads 1.5 m low, and so do
+    the ground's corners; against them the crowns come out right."""
+    dH = -1.5
+    tv = _flight(TREES, seed=2)
+    # the same flight as its processor would geotag it with the wrong height
+    rng = np.random.default_rng(5)
+    ground = GroundParallax()
+    corners = np.column_stack([rng.uniform(-12, 12, 400), rng.uniform(-25, 35, 400)])
+    for p in tv.frame_poses:
+        C = p.C_enu
+        vis = np.abs(corners[:, 1] - C[1]) < 6
+        g = C[:2] + (corners[vis] - C[:2]) * (H + dH) / H
+        ground.add(p.frame, np.flatnonzero(vis), g, C[:2], H + dH)
+    t = tv.table()
+    C = np.array([tv.frame_poses[f].C_enu for f in t.frame])
+    g = t.ground_enu.copy()
+    g[:, :2] = C[:, :2] + (g[:, :2] - C[:, :2]) * (H + dH) / H
+    tv._chunks = [type(t)(**{**t.__dict__, "ground_enu": g})]
+    tv.frame_poses = [
+        FramePose(p.frame, p.t_utc, p.C_enu + [0, 0, dH], R_DOWN, 0.0) for p in tv.frame_poses
+    ]
+    off = tracks_to_points(tv, SurveyConfig()).heights()[0]
+    np.testing.assert_allclose(off, np.array([o[2] for o in TREES]) + dH, atol=0.2)
+    tv.ground_reference = ground.reference()
+    assert len(tv.ground_reference) > 100
+    on = tracks_to_points(tv, SurveyConfig()).heights()[0]
+    np.testing.assert_allclose(on, [o[2] for o in TREES], atol=0.2)
