@@ -59,13 +59,16 @@ MIN_Q_SPREAD = 0.03
 class CrownHeights:
     """Per group (K): position on the crown's own plane (K, 2) ENU m, height above the reference
     plane (K,) m and its standard deviation (K,) m (NaN where not determined), the observations
-    used (K,) and the spread of their viewing angles (K,) (std of ``q``)."""
+    used (K,), the spread of their viewing angles (K,) (std of ``q``) and the median distance
+    of the observations from the fitted line (K,) m (how well the rays meet: a rigid crown's
+    meet to the detector's centroid noise)."""
 
     xy_enu: np.ndarray
     height_m: np.ndarray
     height_sd_m: np.ndarray
     used: np.ndarray
     q_spread: np.ndarray
+    residual_m: np.ndarray
 
 
 def _sums(group: np.ndarray, k: int, w: np.ndarray, q: np.ndarray, g: np.ndarray):
@@ -137,7 +140,9 @@ def fit_crown_heights(
     var = rss / dof / np.where(sqq > 0, sqq, np.inf) * max(correlated_frames, 1.0)
     sd = np.where(determined, np.sqrt(var), np.nan)
     h = np.where(determined, h, np.nan)
-    return CrownHeights(X, h, sd, W.astype(int), spread)
+    rn = np.linalg.norm(r, axis=1)
+    resid = group_median(group, np.where(ok, rn, np.nan), k)
+    return CrownHeights(X, h, sd, W.astype(int), spread, resid)
 
 
 def group_median(group: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
@@ -161,6 +166,9 @@ def group_median(group: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
 MIN_CORNER_FRAMES = 8
 # the ground reference needs this many corner tracks over a crown's frames; otherwise wider
 MIN_REFERENCE_CORNERS = 5
+# corners followed over the same frames share those frames' pose errors: about one in this
+# many is an independent sample of the ground's height
+CORNERS_PER_INDEPENDENT = 10
 # and looks at least this many frames either side of a crown's middle frame: single corners'
 # fits are noisy (a second of track), their median over several seconds is not
 MIN_REFERENCE_HALF_FRAMES = 100
@@ -179,15 +187,19 @@ class GroundReference:
     def __len__(self) -> int:
         return len(self.height_m)
 
-    def at(self, first: np.ndarray, last: np.ndarray) -> np.ndarray:
-        """The ground's apparent height (K,) m over each span of frames [first, last] (K,): the
-        median over the corner tracks overlapping it, the span widened (x2, up to 8 times) until
-        ``MIN_REFERENCE_CORNERS`` overlap; NaN where none do."""
+    def at(self, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ground's apparent height (K,) m over each span of frames [first, last] (K,) and
+        its standard deviation (K,) m: the median over the corner tracks overlapping it (at
+        least ``MIN_REFERENCE_HALF_FRAMES`` either side of its middle), the span widened (x2, up
+        to 8 times) until ``MIN_REFERENCE_CORNERS`` overlap; the deviation from their robust
+        spread over the independent ones (corners seen together share their frames' errors:
+        one in ``CORNERS_PER_INDEPENDENT``); NaN where none overlap."""
         first = np.asarray(first, float)
         last = np.asarray(last, float)
         out = np.full(len(first), np.nan)
+        sd = np.full(len(first), np.nan)
         if not len(self):
-            return out
+            return out, sd
         order = np.argsort(self.first_frame, kind="stable")
         f0, f1, h = self.first_frame[order], self.last_frame[order], self.height_m[order]
         longest = float((f1 - f0).max())
@@ -201,10 +213,13 @@ class GroundReference:
                 j1 = np.searchsorted(f0, b, "right")
                 sel = np.flatnonzero(f1[j0:j1] >= a) + j0
                 if len(sel) >= MIN_REFERENCE_CORNERS:
-                    out[i] = float(np.median(h[sel]))
+                    hs = h[sel]
+                    out[i] = float(np.median(hs))
+                    spread = 1.4826 * float(np.median(np.abs(hs - out[i])))
+                    sd[i] = spread / np.sqrt(max(len(hs) / CORNERS_PER_INDEPENDENT, 1.0))
                     break
                 half *= 2.0
-        return out
+        return out, sd
 
 
 class GroundParallax:

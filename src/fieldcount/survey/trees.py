@@ -54,13 +54,22 @@ class TrackTrees:
     height_m: np.ndarray | None = None
     height_sd_m: np.ndarray | None = None
     plane_m: np.ndarray | None = None  # (K,) the plane it is placed on, m above the reference
+    # (K,) bool: the height is against the ground's own corners (its sd includes theirs), not
+    # against the camera's reported height
+    ground_referenced: np.ndarray | None = None
 
-    def heights(self) -> tuple[np.ndarray, np.ndarray]:
-        """(height_m, height_sd_m), each (K,), NaN where not estimated."""
+    def heights(self, systematic_sd_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """(height_m, height_sd_m), each (K,), NaN where not estimated; ``systematic_sd_m`` (the
+        camera height's error) added in quadrature to the heights not against the ground."""
         nan = np.full(len(self.track_id), np.nan)
         h = self.height_m if self.height_m is not None else nan
         sd = self.height_sd_m if self.height_sd_m is not None else nan
-        return h, sd
+        ref = (
+            self.ground_referenced
+            if self.ground_referenced is not None
+            else np.zeros(len(h), bool)
+        )
+        return h, np.where(ref, sd, np.hypot(sd, systematic_sd_m))
 
 
 @dataclass(frozen=True)
@@ -140,6 +149,7 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
     height = np.full(k, np.nan)
     height_sd = np.full(k, np.nan)
     plane = np.zeros(k)
+    referenced = np.zeros(k, bool)
     if cfg.parallax_height and k:
         rows = np.concatenate(used_rows)
         group = np.repeat(np.arange(k), [len(m) for m in used_rows])
@@ -168,13 +178,15 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
         # ground (the global crown_height_m guess)
         above = group_median(group, np.nan_to_num(plane_z - ground_z), k)
         ref = tv.ground_reference
+        ref_sd = np.full(k, np.nan)
         if ref is not None and len(ref):
             first = np.array([f[0] for f in frames])
             last = np.array([f[-1] for f in frames])
-            ground_h = ref.at(first, last)
+            ground_h, ref_sd = ref.at(first, last)
             above = np.where(np.isfinite(ground_h), -ground_h, above)
+        referenced = np.isfinite(ref_sd)
         height = np.where(sure, fit.height_m + above, np.nan)
-        height_sd = np.where(sure, fit.height_sd_m, np.nan)
+        height_sd = np.where(sure, np.hypot(fit.height_sd_m, np.nan_to_num(ref_sd)), np.nan)
         # the diameter was measured on the reference plane: a crown nearer the camera is smaller
         scale = group_median(group, (H - h_use[group]) / np.maximum(H, 1e-6), k)
         diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
@@ -189,6 +201,7 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
         height,
         height_sd,
         plane,
+        referenced,
     )
 
 
@@ -281,14 +294,14 @@ def _borrowed_heights(
 
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
-    standard deviations up (its fit's and ``systematic_sd_m``, the camera height's error that
-    no fit sees, in quadrature), still below ``cfg.min_height_m`` (grass, weeds, a cover
+    standard deviations up (its fit's and, for a height not against the ground's corners,
+    ``systematic_sd_m``, the camera height's error that no fit sees, in quadrature), still below ``cfg.min_height_m`` (grass, weeds, a cover
     crop)."""
-    h, sd = tt.heights()
+    h, sd = tt.heights(systematic_sd_m)
     if cfg.min_height_m is None:
         return np.zeros(len(h), bool)
     sure = np.isfinite(h) & np.isfinite(sd)
-    up = h + 2.0 * np.hypot(np.nan_to_num(sd), systematic_sd_m)
+    up = h + 2.0 * np.nan_to_num(sd)
     return sure & (np.where(sure, up, np.inf) < cfg.min_height_m)
 
 
@@ -327,6 +340,7 @@ def _subset(tt: TrackTrees, keep: np.ndarray) -> TrackTrees:
         tt.height_m[keep] if tt.height_m is not None else None,
         tt.height_sd_m[keep] if tt.height_sd_m is not None else None,
         tt.plane_m[keep] if tt.plane_m is not None else None,
+        tt.ground_referenced[keep] if tt.ground_referenced is not None else None,
     )
 
 
@@ -525,8 +539,7 @@ def build_inventory(
     ground-level filter)."""
     everything = tracks_to_points(tv, cfg)
     low = low_crowns(everything, cfg, height_systematic_sd_m)
-    h_all, sd_all = everything.heights()
-    sd_all = np.hypot(sd_all, height_systematic_sd_m)
+    h_all, sd_all = everything.heights(height_systematic_sd_m)
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
     tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= (cfg.min_height_m or 0))
     flat = flat_patches(everything) & ~low & ~tall
@@ -539,7 +552,7 @@ def build_inventory(
         tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
     radius = _auto_radius(tt.xy_enu, cfg)
     groups = np.unique(labels)
-    t_h, t_sd = tt.heights()
+    t_h, t_sd = tt.heights(height_systematic_sd_m)
     xy, diam, nobs, ntr, ce90, height, height_sd = [], [], [], [], [], [], []
     tree_of_track: dict[int, int] = {}
     min_obs = cfg.min_observations if min_observations is None else min_observations
@@ -561,7 +574,7 @@ def build_inventory(
         )
         h, sd = combined_height(t_h[m], t_sd[m])
         height.append(h)
-        height_sd.append(float(np.hypot(sd, height_systematic_sd_m)))
+        height_sd.append(sd)
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
