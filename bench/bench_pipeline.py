@@ -2,11 +2,17 @@
 
     python bench/bench_pipeline.py speed [--seconds 60]    # 1080p H.264 at ~40 Mbit/s
     python bench/bench_pipeline.py memory                  # peak RSS, 1-minute vs 10-minute flight
+    python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
 
 speed: simulates the calm orchard at 1920x1080 (``--seconds`` of video), re-encodes it with
 Debian's ffmpeg (libx264, 40 Mbit/s, 1 s GOP, like a drone's recorder), then in one process
 times (1) decoding every frame with OpenCV and nothing else, (2) ``process_flight`` on every
 frame, (3) ``process_flight --stride 2``; prints frames per second and the ratios to decode-only.
+
+heights: processes the calm orchard at its own 1280x720 and prints what the parallax heights
+cost a frame: the ground corners' sums in the frame loop (``parallax`` in ``summary.json``), and
+the per-track fit in the survey, timed in the same process with ``survey.parallax_height`` on
+and off; then the heights' scores against the truth.
 
 memory: simulates a 1-minute and a 10-minute flight (640x360, to keep the render short) and
 runs ``fieldcount process`` on each in a child process; prints the child's peak RSS (VmHWM).
@@ -94,7 +100,8 @@ def speed(seconds: float) -> None:
             f"process --stride {stride}: {r.summary['frames']['processed']} frames processed, "
             f"{n} covered in {wall:.1f} s = {fps:.1f} video fps, x{fps / dec:.2f} of decode-only"
             f"; ms/frame detect {ms['detect']:.1f} track {ms['track']:.2f} motion "
-            f"{ms['motion']:.1f}; {r.summary['counts']['trees']} trees"
+            f"{ms['motion']:.1f} parallax {ms['parallax']:.2f}; "
+            f"{r.summary['counts']['trees']} trees"
         )
 
 
@@ -148,12 +155,64 @@ def memory() -> None:
         )
 
 
+def heights(seconds: float) -> None:
+    import dataclasses
+
+    from fieldcount.config import Settings
+    from fieldcount.evaluate import evaluate
+    from fieldcount.survey.trees import tracks_to_points
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_heights_"))
+    sc = load_scenario("calm").replace(flight={"max_video_s": seconds})
+    meta = simulate(sc, tmp / "sim")
+    r = process_flight(
+        tmp / "sim" / "flight.mp4",
+        tmp / "sim" / "flight.tlog",
+        tmp / "sim" / "camera.toml",
+        tmp / "out",
+        video_start=meta["video"]["start_utc"],
+    )
+    tv, st = r.tracked, Settings()
+    n = tv.frames_processed
+    ms = r.summary["timings"]["ms_per_frame"]
+    flat = dataclasses.replace(st.survey, parallax_height=False)
+    times = {}
+    for name, cfg in (("with heights", st.survey), ("flat", flat)):
+        best = float("inf")
+        for _ in range(5):
+            t = time.perf_counter()
+            tracks_to_points(tv, cfg)
+            best = min(best, time.perf_counter() - t)
+        times[name] = best
+    fit_ms = 1000 * (times["with heights"] - times["flat"]) / max(n, 1)
+    print(
+        f"{n} frames 1280x720, {len(tv.confirmed)} tracks, "
+        f"{len(tv.ground_reference or [])} ground corner tracks"
+    )
+    print(
+        f"per frame: ground corners {ms['parallax']:.3f} ms (frame loop), per-track fit "
+        f"{fit_ms:.3f} ms (survey: {1000 * times['with heights']:.0f} ms with heights, "
+        f"{1000 * times['flat']:.0f} ms flat, best of 5): {ms['parallax'] + fit_ms:.3f} ms a frame"
+    )
+    t = evaluate(tmp / "out", tmp / "sim").trees
+    print(
+        f"trees {t.n_pred} of {t.n_truth}, F1 {t.f1:.3f}, position RMSE {t.rmse_m:.3f} m; crown "
+        f"height RMSE {t.height_rmse_m:.3f} m (>= 2 m tall: {t.height_rmse_tall_m:.3f} m), "
+        f"bias {t.height_bias_m:+.3f} m over {t.heights_scored} trees"
+    )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["speed", "memory"])
-    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("what", choices=["speed", "memory", "heights"])
+    ap.add_argument("--seconds", type=float, default=None)
     a = ap.parse_args()
-    speed(a.seconds) if a.what == "speed" else memory()
+    if a.what == "speed":
+        speed(a.seconds or 60.0)
+    elif a.what == "heights":
+        heights(a.seconds or 200.0)
+    else:
+        memory()
 
 
 if __name__ == "__main__":

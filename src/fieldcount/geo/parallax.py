@@ -50,6 +50,8 @@ OUTLIER_SIGMAS = 3.0
 # never call a residual an outlier below this (m): the detector's own centroid noise
 MIN_OUTLIER_M = 0.05
 ROBUST_PASSES = 2
+# then passes with each ray's run taken from the fitted crown (see fit_crown_heights)
+RAY_PASSES = 2
 # the fit needs the crown seen from different angles: below this spread of q (the ray's
 # horizontal run per metre of drop) the height is not determined
 MIN_Q_SPREAD = 0.03
@@ -114,14 +116,23 @@ def fit_crown_heights(
     g = np.asarray(flat_xy, float).reshape(-1, 2)
     k = int(n_groups if n_groups is not None else (group.max() + 1 if len(group) else 0))
     H = np.asarray(camera_height_m, float)
-    q = (g - np.asarray(camera_xy, float).reshape(-1, 2)) / np.maximum(H, 1e-6)[:, None]
+    cam = np.asarray(camera_xy, float).reshape(-1, 2)
+    q = (g - cam) / np.maximum(H, 1e-6)[:, None]
     ok = np.isfinite(g).all(1) & np.isfinite(q).all(1) & (H > 0)
     w = ok.astype(float)
     g = np.where(ok[:, None], g, 0.0)
     q = np.where(ok[:, None], q, 0.0)
+    cam = np.where(ok[:, None], cam, 0.0)
+    Hs = np.where(ok, H, 1.0)
     h = np.zeros(k)
     X = np.zeros((k, 2))
-    for _ in range(ROBUST_PASSES + 1):
+    for i in range(ROBUST_PASSES + 1 + RAY_PASSES):
+        if i > ROBUST_PASSES:
+            # q from the fitted crown, not from the noisy geotag: a frame's pose error moves g
+            # and a q computed from g together, which reads as height (errors in variables)
+            hh = np.nan_to_num(h)[group]
+            q_fit = (X[group] - cam) / np.maximum(Hs - hh, 1e-6)[:, None]
+            q = np.where(np.isfinite(h)[group][:, None] & ok[:, None], q_fit, q)
         W, qm, gm, sqq, sqg = _sums(group, k, w, q, g)
         determined = (W >= 3) & (sqq > 0)
         h = np.where(determined, sqg / np.where(determined, sqq, 1.0), np.nan)
@@ -235,6 +246,9 @@ class GroundParallax:
         self._sums = np.zeros((0, self._NS))
         self._first = np.zeros(0, np.int64)
         self._last = np.zeros(0, np.int64)
+        # each corner's first geotag: its rays' runs are taken to it, not to each frame's own
+        # noisy geotag (which would read a frame's pose error as height: errors in variables)
+        self._anchor = np.zeros((0, 2))
         self._done: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(
@@ -259,19 +273,23 @@ class GroundParallax:
             self._finish(~keep)
             self._ids, self._sums = self._ids[keep], self._sums[keep]
             self._first, self._last = self._first[keep], self._last[keep]
+            self._anchor = self._anchor[keep]
         new = ~np.isin(ids, self._ids, assume_unique=True)
         if new.any():
+            m = int(new.sum())
             self._ids = np.concatenate([self._ids, ids[new]])
-            self._sums = np.vstack([self._sums, np.zeros((int(new.sum()), self._NS))])
-            self._first = np.concatenate([self._first, np.full(int(new.sum()), frame)])
-            self._last = np.concatenate([self._last, np.full(int(new.sum()), frame)])
+            self._sums = np.vstack([self._sums, np.zeros((m, self._NS))])
+            self._first = np.concatenate([self._first, np.full(m, frame)])
+            self._last = np.concatenate([self._last, np.full(m, frame)])
+            self._anchor = np.vstack([self._anchor, g[new]])
             o = np.argsort(self._ids)
             self._ids, self._sums = self._ids[o], self._sums[o]
             self._first, self._last = self._first[o], self._last[o]
+            self._anchor = self._anchor[o]
         if not len(ids):
             return
         at = np.searchsorted(self._ids, ids)
-        q = (g - np.asarray(camera_xy, float)) / max(float(camera_height_m), 1e-6)
+        q = (self._anchor[at] - np.asarray(camera_xy, float)) / max(float(camera_height_m), 1e-6)
         self._sums[at] += np.column_stack(
             [
                 np.ones(len(g)),

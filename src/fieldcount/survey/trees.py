@@ -65,9 +65,7 @@ class TrackTrees:
         h = self.height_m if self.height_m is not None else nan
         sd = self.height_sd_m if self.height_sd_m is not None else nan
         ref = (
-            self.ground_referenced
-            if self.ground_referenced is not None
-            else np.zeros(len(h), bool)
+            self.ground_referenced if self.ground_referenced is not None else np.zeros(len(h), bool)
         )
         return h, np.where(ref, sd, np.hypot(sd, systematic_sd_m))
 
