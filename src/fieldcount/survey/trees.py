@@ -293,8 +293,8 @@ def _borrowed_heights(
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
     standard deviations up (its fit's and, for a height not against the ground's corners,
-    ``systematic_sd_m``, the camera height's error that no fit sees, in quadrature), still below ``cfg.min_height_m`` (grass, weeds, a cover
-    crop)."""
+    ``systematic_sd_m``, the camera height's error that no fit sees, in quadrature), still
+    below ``cfg.min_height_m`` (grass, weeds, a cover crop)."""
     h, sd = tt.heights(systematic_sd_m)
     if cfg.min_height_m is None:
         return np.zeros(len(h), bool)
