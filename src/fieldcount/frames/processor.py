@@ -41,8 +41,9 @@ __all__ = [
 
 
 # a tracked image corner this close to a detected crown (its radius times this, plus pixels)
-# is not taken for the ground
-CROWN_MARGIN = 1.3
+# is not taken for the ground: a crown's lobes reach past its equivalent radius (on the
+# simulated calm flight the ground reference read 5 cm high with 1.3, 2 cm with 1.7)
+CROWN_MARGIN = 1.7
 CROWN_MARGIN_PX = 4.0
 
 # per-observation columns and their trailing shapes
@@ -270,7 +271,7 @@ class FrameProcessor:
         self.prev_grey: np.ndarray | None = None
         self.img_scale = min(1.0, 480.0 / camera.width)
         self.corners = PointTracker()
-        self.ground = GroundParallax()
+        self.ground = GroundParallax(fps)
         self.t_mot = self.t_det = self.t_trk = self.t_par = 0.0
 
     def skip(self, k: int, reason: str) -> None:

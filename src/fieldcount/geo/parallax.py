@@ -180,9 +180,12 @@ MIN_REFERENCE_CORNERS = 5
 # corners followed over the same frames share those frames' pose errors: about one in this
 # many is an independent sample of the ground's height
 CORNERS_PER_INDEPENDENT = 10
-# and looks at least this many frames either side of a crown's middle frame: single corners'
-# fits are noisy (a second of track), their median over several seconds is not
-MIN_REFERENCE_HALF_FRAMES = 100
+# and looks at least this long either side of a crown's middle frame (s): a single corner's fit
+# is noisy (a second of track, the frames' attitude noise), the median of a few hundred is
+# not, and the camera's height error drifts slowly (a barometer's or GNSS altitude's random
+# walk: tens of centimetres a minute). Chosen on the simulated calm and windy flights (height
+# RMSE, windy: 0.51 m at +-4 s, 0.39 at +-8 s, 0.34 at +-16 s, 0.36 at +-32 s)
+MIN_REFERENCE_HALF_S = 15.0
 
 
 @dataclass(frozen=True)
@@ -194,6 +197,7 @@ class GroundReference:
     first_frame: np.ndarray
     last_frame: np.ndarray
     height_m: np.ndarray
+    fps: float = 25.0  # the video's frame rate (frames per second), for the window
 
     def __len__(self) -> int:
         return len(self.height_m)
@@ -201,7 +205,7 @@ class GroundReference:
     def at(self, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The ground's apparent height (K,) m over each span of frames [first, last] (K,) and
         its standard deviation (K,) m: the median over the corner tracks overlapping it (at
-        least ``MIN_REFERENCE_HALF_FRAMES`` either side of its middle), the span widened (x2, up
+        least ``MIN_REFERENCE_HALF_S`` either side of its middle), the span widened (x2, up
         to 8 times) until ``MIN_REFERENCE_CORNERS`` overlap; the deviation from their robust
         spread over the independent ones (corners seen together share their frames' errors:
         one in ``CORNERS_PER_INDEPENDENT``); NaN where none overlap."""
@@ -215,7 +219,7 @@ class GroundReference:
         f0, f1, h = self.first_frame[order], self.last_frame[order], self.height_m[order]
         longest = float((f1 - f0).max())
         for i in range(len(first)):
-            half = max(0.5 * (last[i] - first[i]), MIN_REFERENCE_HALF_FRAMES)
+            half = max(0.5 * (last[i] - first[i]), MIN_REFERENCE_HALF_S * self.fps)
             mid = 0.5 * (first[i] + last[i])
             for _ in range(4):
                 a, b = mid - half, mid + half
@@ -241,7 +245,8 @@ class GroundParallax:
     # sums per corner: n, qx, qy, gx, gy, q.q, q.g, g.g
     _NS = 8
 
-    def __init__(self) -> None:
+    def __init__(self, fps: float = 25.0) -> None:
+        self.fps = fps
         self._ids = np.zeros(0, np.int64)
         self._sums = np.zeros((0, self._NS))
         self._first = np.zeros(0, np.int64)
@@ -331,9 +336,10 @@ class GroundParallax:
             self._done = saved
         if not done:
             z = np.zeros(0)
-            return GroundReference(z.astype(np.int64), z.astype(np.int64), z)
+            return GroundReference(z.astype(np.int64), z.astype(np.int64), z, self.fps)
         return GroundReference(
             np.concatenate([d[0] for d in done]),
             np.concatenate([d[1] for d in done]),
             np.concatenate([d[2] for d in done]),
+            self.fps,
         )

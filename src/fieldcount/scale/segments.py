@@ -142,12 +142,11 @@ def stitch(
         if tv.ground_reference is not None:  # the ground's corners that start in the core
             r = tv.ground_reference
             m = (r.first_frame >= seg.core_start) & (r.first_frame < seg.core_stop)
-            refs.append(GroundReference(r.first_frame[m], r.last_frame[m], r.height_m[m]))
+            refs.append(GroundReference(r.first_frame[m], r.last_frame[m], r.height_m[m], r.fps))
         prev = (tv, gid)
     if refs:
-        out.ground_reference = GroundReference(
-            *(np.concatenate([getattr(r, f) for r in refs]) for f in GROUND_FIELDS)
-        )
+        f0, f1, h = (np.concatenate([getattr(r, f) for r in refs]) for f in GROUND_FIELDS)
+        out.ground_reference = GroundReference(f0, f1, h, refs[0].fps)
     out.frames_processed = len(out.frame_poses)
     reasons = Counter(r for _, r in out.skipped_frames)
     out.skipped = {k: int(reasons.get(k, 0)) for k in ("no_pose", "no_ground")} | {
