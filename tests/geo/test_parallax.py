@@ -75,3 +75,29 @@ def test_group_median():
     x = np.array([3.0, 1.0, 2.0, 5.0, np.nan, 4.0])
     np.testing.assert_array_equal(group_median(g, x, 4)[:3], [2.0, 5.0, 4.0])
     assert np.isnan(group_median(g, x, 4)[3])
+
+
+def test_ground_corners_read_the_camera_height_error():
+    """Corners on the ground, geotagged with a camera that reports 2 m less height than it has:
+    each corner's fit reads -2 m, and the reference over a crown's frames says so, with a small
+    deviation; noise in the frames' poses does not bias it (errors in variables)."""
+    from fieldcount.geo.parallax import GroundParallax
+
+    rng = np.random.default_rng(4)
+    H, dH = 30.0, -2.0
+    pts = np.column_stack([rng.uniform(-15, 15, 800), rng.uniform(-20, 120, 800)])
+    ground = GroundParallax(fps=25.0)
+    for k in range(400):
+        C = np.array([0.0, 0.25 * k])
+        vis = np.flatnonzero(np.abs(pts[:, 1] - C[1]) < 8)
+        shift = rng.normal(0, 0.05, 2)  # this frame's attitude noise, common to its corners
+        g = C + (pts[vis] - C) * (H + dH) / H + shift
+        ground.add(k, vis, g, C, H + dH)
+    ref = ground.reference()
+    assert len(ref) > 200
+    assert abs(np.median(ref.height_m) - dH) < 0.1
+    h, sd = ref.at(np.array([100, 300]), np.array([160, 360]))
+    np.testing.assert_allclose(h, dH, atol=0.15)
+    assert (sd > 0).all() and (sd < 0.2).all()
+    empty = GroundParallax().reference()
+    assert len(empty) == 0 and np.isnan(empty.at(np.array([0]), np.array([5]))[0]).all()

@@ -242,8 +242,8 @@ class GroundParallax:
     doc); a corner's fit is kept when its track ends. Memory: the corners in view, and three
     numbers per finished corner track."""
 
-    # sums per corner: n, qx, qy, gx, gy, q.q, q.g, g.g
-    _NS = 8
+    # sums per corner: n, qx, qy, gx, gy, q.q, q.g, g.g, H
+    _NS = 9
 
     def __init__(self, fps: float = 25.0) -> None:
         self.fps = fps
@@ -303,6 +303,7 @@ class GroundParallax:
                 (q * q).sum(1),
                 (q * g).sum(1),
                 (g * g).sum(1),
+                np.full(len(g), float(camera_height_m)),
             ]
         )
         self._last[at] = frame
@@ -321,7 +322,11 @@ class GroundParallax:
         sqg = s[:, 6] - (sq * sg).sum(1) / n
         spread = np.sqrt(np.maximum(sqq, 0) / n)
         good = spread >= MIN_Q_SPREAD
-        h = sqg[good] / sqq[good]
+        h_anchor = sqg[good] / sqq[good]
+        # runs to the first geotag, which stands on the reference plane, not on the corner's
+        # own: the slope is h H / (H - h); undone here (H the mean camera height)
+        H = s[good, 8] / n[good]
+        h = h_anchor * H / (H + h_anchor)
         self._done.append(
             (self._first[which][long_enough][good], self._last[which][long_enough][good], h)
         )
