@@ -89,8 +89,26 @@ def test_ground_level_green_is_dropped_and_counted():
 def test_an_uncertain_height_is_not_dropped():
     tt = tracks_to_points(_flight(TREES + GRASS, noise_m=0.01), SurveyConfig())
     assert low_crowns(tt, SurveyConfig()).sum() == len(GRASS)
-    # a camera height that may be 1 m off: nothing is surely below 0.4 m any more
-    assert not low_crowns(tt, SurveyConfig(), systematic_sd_m=1.0).any()
+    # a camera height that may be 1 m off: alone, nothing is surely below 0.4 m any more
+    alone = tracks_to_points(_flight(GRASS, noise_m=0.01), SurveyConfig(), systematic_sd_m=1.0)
+    assert not low_crowns(alone, SurveyConfig(), systematic_sd_m=1.0).any()
+    # nor among trees of 2-4 m: 1 m patches 2 m below the smallest crown, +-1 m, are not 20
+    # times likelier the ground's
+    among = tracks_to_points(_flight(TREES + GRASS), SurveyConfig(), systematic_sd_m=1.0)
+    assert not low_crowns(among, SurveyConfig(), systematic_sd_m=1.0).any()
+
+
+def test_a_wide_green_patch_on_the_ground_is_no_tree_even_when_its_fit_is_weak():
+    """A 3 m patch seen briefly (a weak fit, sd ~0.5 m) at ground level among 2-4 m crowns: far
+    likelier the ground than a crown of its size; a small young tree at 0.6 m is kept."""
+    patch = (3.0, 8.0, 0.0, 3.0)
+    young = (-3.0, 11.0, 0.6, 0.9)
+    tv = _flight(TREES + [patch, young], noise_m=0.12, seed=3)
+    tt = tracks_to_points(tv, SurveyConfig())
+    h, sd = tt.heights()
+    assert np.isnan(h[len(TREES)]) or sd[len(TREES)] > 0.2  # not sure on its own
+    low = low_crowns(tt, SurveyConfig())
+    assert low[len(TREES)] and not low[len(TREES) + 1] and not low[: len(TREES)].any()
 
 
 def test_combined_height():

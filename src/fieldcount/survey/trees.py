@@ -57,6 +57,9 @@ class TrackTrees:
     # (K,) bool: the height is against the ground's own corners (its sd includes theirs), not
     # against the camera's reported height
     ground_referenced: np.ndarray | None = None
+    # (K,) bool: its parallax is far likelier that of the ground than that of a tree of its size
+    # in this flight (see _ground_like)
+    ground_like: np.ndarray | None = None
 
     def heights(self, systematic_sd_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(height_m, height_sd_m), each (K,), NaN where not estimated; ``systematic_sd_m`` (the
@@ -100,14 +103,18 @@ class Inventory:
         return len(self.xy_enu)
 
 
-def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> TrackTrees:
+def tracks_to_points(
+    tv: TrackedVideo, cfg: SurveyConfig | None = None, systematic_sd_m: float = 0.0
+) -> TrackTrees:
     """One ground point per confirmed track, with its spread, diameter, observations, shading
     and (``cfg.parallax_height``) crown height.
 
     The point is the crown's position on its own plane from the parallax fit
     (:func:`fieldcount.geo.parallax.fit_crown_heights`) where its height is determined to
     ``cfg.max_height_sd_m``, the diameter then scaled from the reference plane to the crown's;
-    otherwise the median of its full-canopy geotags and the track's diameter as measured."""
+    otherwise the median of its full-canopy geotags and the track's diameter as measured.
+    ``systematic_sd_m``: the camera height's error, for heights not against the ground's
+    corners (see :func:`low_crowns`)."""
     cfg = cfg or SurveyConfig()
     conf = {s.track_id: s for s in tv.confirmed}
     tid = tv.track_id
@@ -148,6 +155,7 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
     height_sd = np.full(k, np.nan)
     plane = np.zeros(k)
     referenced = np.zeros(k, bool)
+    ground_like = np.zeros(k, bool)
     if cfg.parallax_height and k:
         rows = np.concatenate(used_rows)
         group = np.repeat(np.arange(k), [len(m) for m in used_rows])
@@ -185,6 +193,11 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
         referenced = np.isfinite(ref_sd)
         height = np.where(sure, fit.height_m + above, np.nan)
         height_sd = np.where(sure, np.hypot(fit.height_sd_m, np.nan_to_num(ref_sd)), np.nan)
+        if cfg.min_height_m is not None:
+            fit_sd = np.hypot(fit.height_sd_m, np.where(referenced, ref_sd, systematic_sd_m))
+            ground_like = _ground_like(
+                fit.height_m + above, fit_sd, height, sure, diam_a, cfg.min_height_m
+            )
         # the diameter was measured on the reference plane: a crown nearer the camera is smaller
         scale = group_median(group, (H - h_use[group]) / np.maximum(H, 1e-6), k)
         diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
@@ -200,6 +213,7 @@ def tracks_to_points(tv: TrackedVideo, cfg: SurveyConfig | None = None) -> Track
         height_sd,
         plane,
         referenced,
+        ground_like,
     )
 
 
@@ -245,6 +259,52 @@ def _shrunk_heights(
     w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
     w_pop = 1.0 / sp**2
     return (np.where(fitted, h, 0.0) * w_own + hp * w_pop) / (w_own + w_pop)
+
+
+# ground-level green stands 0 to min_height_m: its heights spread about this much (m)
+GROUND_SPREAD_M = 0.15
+# a track is ground-level when its parallax is this many times likelier the ground's than a
+# tree's of its size (strong evidence: a young tree among tall ones is kept)
+GROUND_ODDS = 20.0
+
+
+def _ground_like(
+    h: np.ndarray,
+    sd: np.ndarray,
+    tree_h: np.ndarray,
+    sure: np.ndarray,
+    diameter_m: np.ndarray,
+    min_height_m: float,
+) -> np.ndarray:
+    """Tracks (K,) whose fitted height ``h`` +- ``sd`` (above the ground, NaN: none) below
+    ``min_height_m`` is ``GROUND_ODDS`` times likelier for ground-level green (normal about 0,
+    ``GROUND_SPREAD_M``) than for a tree of its diameter in this flight: the prior of the sure
+    crowns that stand above ``min_height_m`` (their heights ``tree_h`` against their diameters,
+    a line where the wider stand taller, with its robust spread). A green patch three metres
+    wide that stays on the ground is no tree, even where its own fit alone cannot say it."""
+    fitted = np.isfinite(h) & np.isfinite(sd) & (sd > 0)
+    trees = sure & np.isfinite(tree_h) & (tree_h >= min_height_m)
+    out = np.zeros(len(h), bool)
+    if trees.sum() < MIN_HEIGHT_POPULATION or not fitted.any():
+        return out
+    d = np.asarray(diameter_m, float)
+    hp = np.full(len(h), float(np.median(tree_h[trees])))
+    ref = trees & np.isfinite(d)
+    if ref.sum() >= MIN_HEIGHT_POPULATION and np.ptp(d[ref]) > 0:
+        slope, icpt = np.polyfit(d[ref], tree_h[ref], 1)
+        if slope > 0:
+            pred = np.clip(icpt + slope * d, tree_h[trees].min(), tree_h[trees].max())
+            hp = np.where(np.isfinite(d), pred, hp)
+    resid = tree_h[trees] - hp[trees]
+    sp = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), MIN_POPULATION_SD_M)
+
+    def log_normal(x: np.ndarray, mu: np.ndarray | float, s: np.ndarray) -> np.ndarray:
+        return -0.5 * ((x - mu) / s) ** 2 - np.log(s)
+
+    hh, ss = np.where(fitted, h, 0.0), np.where(fitted, sd, 1.0)
+    lg = log_normal(hh, 0.0, np.hypot(ss, GROUND_SPREAD_M))
+    lt = log_normal(hh, hp, np.hypot(ss, sp))
+    return fitted & (hh < min_height_m) & (lg - lt > np.log(GROUND_ODDS))
 
 
 # a track without a height of its own looks for a determined crown this close (m) to where the
@@ -294,13 +354,17 @@ def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) 
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
     standard deviations up (its fit's and, for a height not against the ground's corners,
     ``systematic_sd_m``, the camera height's error that no fit sees, in quadrature), still
-    below ``cfg.min_height_m`` (grass, weeds, a cover crop)."""
+    below ``cfg.min_height_m`` (grass, weeds, a cover crop); or a track whose parallax, however
+    uncertain, is far likelier the ground's than a tree's of its size (``ground_like``)."""
     h, sd = tt.heights(systematic_sd_m)
     if cfg.min_height_m is None:
         return np.zeros(len(h), bool)
     sure = np.isfinite(h) & np.isfinite(sd)
     up = h + 2.0 * np.nan_to_num(sd)
-    return sure & (np.where(sure, up, np.inf) < cfg.min_height_m)
+    low = sure & (np.where(sure, up, np.inf) < cfg.min_height_m)
+    if tt.ground_like is not None:
+        low |= tt.ground_like
+    return low
 
 
 def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
@@ -339,6 +403,7 @@ def _subset(tt: TrackTrees, keep: np.ndarray) -> TrackTrees:
         tt.height_sd_m[keep] if tt.height_sd_m is not None else None,
         tt.plane_m[keep] if tt.plane_m is not None else None,
         tt.ground_referenced[keep] if tt.ground_referenced is not None else None,
+        tt.ground_like[keep] if tt.ground_like is not None else None,
     )
 
 
@@ -535,7 +600,7 @@ def build_inventory(
     :func:`position_ce90_m`); ``height_systematic_sd_m`` (m) the camera height's error, the
     part of every crown height's error that no fit sees (in the reported deviations and the
     ground-level filter)."""
-    everything = tracks_to_points(tv, cfg)
+    everything = tracks_to_points(tv, cfg, height_systematic_sd_m)
     low = low_crowns(everything, cfg, height_systematic_sd_m)
     h_all, sd_all = everything.heights(height_systematic_sd_m)
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
