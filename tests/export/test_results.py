@@ -252,3 +252,20 @@ def test_health_follows_the_planting_grid_into_the_report(results, monkeypatch):
     assert any("planting grid" in p for p in s["health"]["problems"])
     assert "far fewer trees than the planting grid implies" in (res / "report.html").read_text()
     assert s["area_covered_ha"] == section["surveyed_area_ha"]
+
+
+def test_zones_by_crown_height_from_the_report_command(results):
+    import csv
+
+    res, _ = results
+    zones = resource_path("configs", "zones", "spray_by_height.toml")
+    r = CliRunner().invoke(cli, ["report", str(res), "--zones", str(zones)])
+    assert r.exit_code == 0, r.output
+    s = json.loads((res / "summary.json").read_text())
+    names = {z["zone"] if "zone" in z else z["name"] for z in s["analytics"]["zones"]}
+    rules = {z.name for z in load_zones(zones).rules}
+    assert names & rules  # the demo's 1-3 m crowns fall in at least one height class
+    trees = list(csv.DictReader(open(res / "trees.csv")))
+    assert all(t["crown_height_m"] != "" for t in trees)  # the report keeps the heights
+    assert sum(z["trees"] for z in s["analytics"]["zones"]) == s["counts"]["trees"]
+    assert "crown-heights" in (res / "report.html").read_text()
