@@ -265,7 +265,8 @@ def test_zones_by_crown_height_from_the_report_command(results):
     names = {z["zone"] if "zone" in z else z["name"] for z in s["analytics"]["zones"]}
     rules = {z.name for z in load_zones(zones).rules}
     assert names & rules  # the demo's 1-3 m crowns fall in at least one height class
-    trees = list(csv.DictReader(open(res / "trees.csv")))
+    with open(res / "trees.csv", newline="") as fh:
+        trees = list(csv.DictReader(fh))
     assert all(t["crown_height_m"] != "" for t in trees)  # the report keeps the heights
     assert sum(z["trees"] for z in s["analytics"]["zones"]) == s["counts"]["trees"]
     assert "crown-heights" in (res / "report.html").read_text()
