@@ -225,6 +225,27 @@ MIN_POPULATION_SD_M = 0.3
 WEAK_PRIOR_SD_M = 1.0
 
 
+def _height_prior(
+    h: np.ndarray, members: np.ndarray, diameter_m: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """The flight's crown-height prior for every track (K,) m and its spread (m), from the
+    heights ``h`` of the ``members`` (K,) bool (at least ``MIN_HEIGHT_POPULATION``): a
+    least-squares line in the diameter where the wider crowns stand taller (the allometry of
+    one orchard; its predictions kept within the members' range), else their median; the
+    spread is the residuals' robust one, at least ``MIN_POPULATION_SD_M``."""
+    d = np.asarray(diameter_m, float)
+    hp = np.full(len(h), float(np.median(h[members])))
+    ref = members & np.isfinite(d)
+    if ref.sum() >= MIN_HEIGHT_POPULATION and np.ptp(d[ref]) > 0:
+        slope, icpt = np.polyfit(d[ref], h[ref], 1)
+        if slope > 0:  # only the allometry trees have: a wider crown, a taller tree
+            pred = np.clip(icpt + slope * d, h[members].min(), h[members].max())
+            hp = np.where(np.isfinite(d), pred, hp)
+    resid = h[members] - hp[members]
+    sp = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), MIN_POPULATION_SD_M)
+    return hp, sp
+
+
 def _shrunk_heights(
     h: np.ndarray, sd: np.ndarray, sure: np.ndarray, diameter_m: np.ndarray
 ) -> np.ndarray:
@@ -246,16 +267,7 @@ def _shrunk_heights(
         w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
         w0 = 1.0 / WEAK_PRIOR_SD_M**2
         return (np.where(fitted, h, 0.0) * w_own + hp0 * w0) / (w_own + w0)
-    d = np.asarray(diameter_m, float)
-    ref = sure & np.isfinite(d)
-    hp = np.full(len(h), float(np.median(h[sure])))
-    if ref.sum() >= MIN_HEIGHT_POPULATION and np.ptp(d[ref]) > 0:
-        slope, icpt = np.polyfit(d[ref], h[ref], 1)
-        if slope > 0:  # only the allometry trees have: a wider crown, a taller tree
-            pred = np.clip(icpt + slope * d, h[sure].min(), h[sure].max())
-            hp = np.where(np.isfinite(d), pred, hp)
-    resid = h[sure] - hp[sure]
-    sp = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), MIN_POPULATION_SD_M)
+    hp, sp = _height_prior(h, sure, diameter_m)
     w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
     w_pop = 1.0 / sp**2
     return (np.where(fitted, h, 0.0) * w_own + hp * w_pop) / (w_own + w_pop)
@@ -287,16 +299,7 @@ def _ground_like(
     out = np.zeros(len(h), bool)
     if trees.sum() < MIN_HEIGHT_POPULATION or not fitted.any():
         return out
-    d = np.asarray(diameter_m, float)
-    hp = np.full(len(h), float(np.median(tree_h[trees])))
-    ref = trees & np.isfinite(d)
-    if ref.sum() >= MIN_HEIGHT_POPULATION and np.ptp(d[ref]) > 0:
-        slope, icpt = np.polyfit(d[ref], tree_h[ref], 1)
-        if slope > 0:
-            pred = np.clip(icpt + slope * d, tree_h[trees].min(), tree_h[trees].max())
-            hp = np.where(np.isfinite(d), pred, hp)
-    resid = tree_h[trees] - hp[trees]
-    sp = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), MIN_POPULATION_SD_M)
+    hp, sp = _height_prior(tree_h, trees, diameter_m)
 
     def log_normal(x: np.ndarray, mu: np.ndarray | float, s: np.ndarray) -> np.ndarray:
         return -0.5 * ((x - mu) / s) ** 2 - np.log(s)
