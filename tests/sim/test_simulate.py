@@ -193,3 +193,30 @@ def test_heights_follow_the_size_classes():
         m = o.size_class == cls
         if m.any():
             assert (o.height_m[m] >= lo - 1e-9).all() and (o.height_m[m] <= hi + 1e-9).all()
+
+
+def test_crowns_stand_at_their_height_through_a_distorting_lens(tmp_path):
+    """The crowns' own warp follows the lens (the remap path): each truth centroid of a barrel-
+    distorted flight lands on green."""
+    cam = tmp_path / "cam.toml"
+    cam.write_text(
+        '[camera]\nname = "barrel"\nwidth = 1280\nheight = 720\nhfov_deg = 68.9\n'
+        'mount = "nadir"\ndistortion = [-0.12, 0.03, 0.0, 0.0]\n'
+    )
+    out = tmp_path / "sim"
+    simulate(tiny_scenario(camera=str(cam), flight={"max_video_s": 3.0}), out)
+    frames = decode(out / "flight.mp4")
+    rows = read_csv(out / "frames_truth.csv")
+    assert len(rows) > 50
+    soil = np.mean([exg(f).mean() for f in frames[::10]])
+    hits = sum(
+        exg(
+            frames[int(r["frame"])][
+                max(round(float(r["v"])) - 1, 0) : round(float(r["v"])) + 2,
+                max(round(float(r["u"])) - 1, 0) : round(float(r["u"])) + 2,
+            ]
+        ).mean()
+        > soil + 0.12
+        for r in rows
+    )
+    assert hits == len(rows)
