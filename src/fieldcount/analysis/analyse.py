@@ -39,6 +39,7 @@ class Analytics:
     surveyed_m: shapely.Geometry
     grid: DensityGrid
     zones: list[Zone]
+    crown_height_m: np.ndarray | None = None  # (N,) m, NaN: unknown
 
     def to_dict(self) -> dict:
         """The ``analytics`` section of ``summary.json``."""
@@ -139,4 +140,5 @@ def analyse(
         surveyed,
         grid,
         zs,
+        None if crown_height_m is None else np.asarray(crown_height_m, float).reshape(-1),
     )

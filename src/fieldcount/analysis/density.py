@@ -16,6 +16,7 @@ import shapely
 
 __all__ = ["DensityGrid", "density_grid"]
 
+from ..geo.parallax import group_median
 from ..sizes import SIZE_CLASSES
 
 
@@ -118,9 +119,7 @@ def density_grid(
     heights = None
     if height_m is not None:
         h = np.asarray(height_m, float).reshape(-1)
-        heights = np.full((ny, nx), np.nan)
-        m = ok & np.isfinite(h)
-        cell = row[m] * nx + col[m]
-        for c in np.unique(cell):
-            heights.flat[c] = float(np.median(h[m][cell == c]))
+        heights = group_median(
+            np.where(ok, row * nx + col, 0), np.where(ok, h, np.nan), ny * nx
+        ).reshape(ny, nx)
     return DensityGrid(float(x0), float(y0), float(cell_m), count, coverage, per_class, heights)

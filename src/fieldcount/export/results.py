@@ -250,7 +250,7 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
             write_density_tif(out / "density.tif", an.grid, an.crs.to_wkt())
         except InputFileError as exc:
             notes.append(f"density.tif skipped: {exc}")
-        if "crown_height_m" in trees:
+        if an.crown_height_m is not None:
             try:
                 from .raster import write_height_tif
 
@@ -258,7 +258,7 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
                     out / "canopy_height.tif",
                     an.tree_xy_m,
                     trees["diameter_m"],
-                    _floats_or_nan(trees["crown_height_m"]),
+                    an.crown_height_m,
                     an.surveyed_m,
                     an.crs.to_wkt(),
                 )

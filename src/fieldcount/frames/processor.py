@@ -20,7 +20,7 @@ from ..detect import Detections, detect_canopies
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
-from ..geo.parallax import GroundParallax, GroundReference
+from ..geo.parallax import GroundParallax, GroundReference, onto_plane
 from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
@@ -42,7 +42,7 @@ __all__ = [
 
 # a tracked image corner this close to a detected crown (its radius times this, plus pixels)
 # is not taken for the ground: a crown's lobes reach past its equivalent radius (on the
-# simulated calm flight the ground reference read 5 cm high with 1.3, 2 cm with 1.7)
+# simulated calm flight, +-4 s reference: crown heights 0.075 m low with 1.3, 0.048 m with 1.7)
 CROWN_MARGIN = 1.7
 CROWN_MARGIN_PX = 4.0
 
@@ -158,6 +158,10 @@ class TrackedVideo:
     # taken against it (see fieldcount.geo.parallax)
     ground_reference: GroundReference | None = None
     _chunks: list[Observations] = field(default_factory=list, repr=False)
+    _poses: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
+        default=None, repr=False
+    )
+    _poses_key: tuple[int, int] = field(default=(0, -1), repr=False)
 
     @property
     def local_frame(self) -> LocalFrame:
@@ -173,6 +177,23 @@ class TrackedVideo:
             raise GeometryError("observations without a camera")
         return self.camera
 
+    def pose_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The processed frames' poses as arrays in frame order: frame (F,) int, camera centre
+        (F, 3) ENU m, camera axes (F, 3, 3), ground height (F,); built again only when poses
+        were added or the list replaced."""
+        n = len(self.frame_poses)
+        key = (id(self.frame_poses), n)
+        if self._poses is None or self._poses_key != key:
+            self._poses_key = key
+            ps = sorted(self.frame_poses, key=lambda p: p.frame)
+            self._poses = (
+                np.array([p.frame for p in ps], np.int64),
+                np.array([p.C_enu for p in ps]).reshape(n, 3),
+                np.array([p.R_cam_to_enu for p in ps]).reshape(n, 3, 3),
+                np.array([p.ground_z_m for p in ps], float),
+            )
+        return self._poses
+
     def cameras_at(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The camera centre (N, 3) ENU m and the ground's height under it (N,) for frame
         indices (N,) (NaN for a frame without a pose)."""
@@ -181,11 +202,7 @@ class TrackedVideo:
         C, gz = np.full((n, 3), np.nan), np.full(n, np.nan)
         if not self.frame_poses or not n:
             return C, gz
-        pf = np.array([p.frame for p in self.frame_poses])
-        order = np.argsort(pf, kind="stable")
-        pf = pf[order]
-        all_c = np.array([p.C_enu for p in self.frame_poses])[order]
-        all_z = np.array([p.ground_z_m for p in self.frame_poses])[order]
+        pf, all_c, _, all_z = self.pose_table()
         i = np.clip(np.searchsorted(pf, frames), 0, len(pf) - 1)
         hit = pf[i] == frames
         C[hit], gz[hit] = all_c[i[hit]], all_z[i[hit]]
@@ -196,10 +213,9 @@ class TrackedVideo:
         plane ``plane_m`` (N,) m above it along each observation's ray (see geo.parallax)."""
         g = self.ground_enu[rows].copy()
         C, _ = self.cameras_at(self.frame[rows])
-        H = C[:, 2] - g[:, 2]
         h = np.nan_to_num(np.asarray(plane_m, float))
         with np.errstate(invalid="ignore", divide="ignore"):
-            g[:, :2] -= (h / H)[:, None] * (g[:, :2] - C[:, :2])
+            g[:, :2] = onto_plane(g[:, :2], C[:, :2], C[:, 2] - g[:, 2], h)
         g[:, 2] += h
         return np.where(np.isfinite(g), g, self.ground_enu[rows])
 
@@ -420,11 +436,7 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
     cam = tv.camera
     if cam is None or not tv.frame_poses or not k:
         return hits_in, frames_in
-    pf = np.array([p.frame for p in tv.frame_poses])
-    order = np.argsort(pf, kind="stable")
-    pf = pf[order]
-    C = np.array([tv.frame_poses[i].C_enu for i in order])
-    R = np.array([tv.frame_poses[i].R_cam_to_enu for i in order])
+    pf, C, R, _ = tv.pose_table()
     tid, fr, g = tv.track_id, tv.frame, tv.ground_enu
     det_in = in_view(tv.uv, cam.width, cam.height)
     full = ~tv.partial & np.isfinite(g[:, 0])

@@ -42,6 +42,7 @@ __all__ = [
     "GroundReference",
     "fit_crown_heights",
     "group_median",
+    "onto_plane",
 ]
 
 # observations further than this many robust sigmas from their track's line are outliers (a
@@ -61,16 +62,13 @@ MIN_Q_SPREAD = 0.03
 class CrownHeights:
     """Per group (K): position on the crown's own plane (K, 2) ENU m, height above the reference
     plane (K,) m and its standard deviation (K,) m (NaN where not determined), the observations
-    used (K,), the spread of their viewing angles (K,) (std of ``q``) and the median distance
-    of the observations from the fitted line (K,) m (how well the rays meet: a rigid crown's
-    meet to the detector's centroid noise)."""
+    used (K,) and the spread of their viewing angles (K,) (std of ``q``)."""
 
     xy_enu: np.ndarray
     height_m: np.ndarray
     height_sd_m: np.ndarray
     used: np.ndarray
     q_spread: np.ndarray
-    residual_m: np.ndarray
 
 
 def _sums(group: np.ndarray, k: int, w: np.ndarray, q: np.ndarray, g: np.ndarray):
@@ -151,9 +149,20 @@ def fit_crown_heights(
     var = rss / dof / np.where(sqq > 0, sqq, np.inf) * max(correlated_frames, 1.0)
     sd = np.where(determined, np.sqrt(var), np.nan)
     h = np.where(determined, h, np.nan)
-    rn = np.linalg.norm(r, axis=1)
-    resid = group_median(group, np.where(ok, rn, np.nan), k)
-    return CrownHeights(X, h, sd, W.astype(int), spread, resid)
+    return CrownHeights(X, h, sd, W.astype(int), spread)
+
+
+def onto_plane(
+    flat_xy: np.ndarray, camera_xy: np.ndarray, camera_height_m: np.ndarray, plane_m: np.ndarray
+) -> np.ndarray:
+    """Flat geotags (N, 2) moved along their rays onto a plane ``plane_m`` (N,) m above the
+    reference plane: ``g - h q`` with ``q = (g - C_xy) / H`` (the camera ``H`` (N,) m above
+    the reference plane)."""
+    g = np.asarray(flat_xy, float).reshape(-1, 2)
+    q = (g - np.asarray(camera_xy, float).reshape(-1, 2)) / np.maximum(
+        np.asarray(camera_height_m, float), 1e-6
+    )[:, None]
+    return g - np.asarray(plane_m, float)[:, None] * q
 
 
 def group_median(group: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
@@ -242,8 +251,8 @@ class GroundParallax:
     doc); a corner's fit is kept when its track ends. Memory: the corners in view, and three
     numbers per finished corner track."""
 
-    # sums per corner: n, qx, qy, gx, gy, q.q, q.g, g.g, H
-    _NS = 9
+    # sums per corner: n, qx, qy, gx, gy, q.q, q.g, H
+    _NS = 8
 
     def __init__(self, fps: float = 25.0) -> None:
         self.fps = fps
@@ -275,7 +284,8 @@ class GroundParallax:
         ids, g = ids[order], g[order]
         keep = np.isin(self._ids, ids, assume_unique=True)
         if not keep.all():
-            self._finish(~keep)
+            if (done := self._fit(~keep)) is not None:
+                self._done.append(done)
             self._ids, self._sums = self._ids[keep], self._sums[keep]
             self._first, self._last = self._first[keep], self._last[keep]
             self._anchor = self._anchor[keep]
@@ -302,43 +312,37 @@ class GroundParallax:
                 g,
                 (q * q).sum(1),
                 (q * g).sum(1),
-                (g * g).sum(1),
                 np.full(len(g), float(camera_height_m)),
             ]
         )
         self._last[at] = frame
 
-    def _finish(self, which: np.ndarray) -> None:
+    def _fit(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """(first frame, last frame, height) of the corners ``which`` long and wide enough."""
         s = self._sums[which]
         n = s[:, 0]
         long_enough = (self._last[which] - self._first[which] + 1 >= MIN_CORNER_FRAMES) & (
             n >= MIN_CORNER_FRAMES
         )
-        if not long_enough.any():
-            return
         s, n = s[long_enough], n[long_enough]
         sq, sg = s[:, 1:3], s[:, 3:5]
-        sqq = s[:, 5] - (sq * sq).sum(1) / n
-        sqg = s[:, 6] - (sq * sg).sum(1) / n
-        spread = np.sqrt(np.maximum(sqq, 0) / n)
-        good = spread >= MIN_Q_SPREAD
+        sqq = s[:, 5] - (sq * sq).sum(1) / np.maximum(n, 1)
+        sqg = s[:, 6] - (sq * sg).sum(1) / np.maximum(n, 1)
+        good = np.sqrt(np.maximum(sqq, 0) / np.maximum(n, 1)) >= MIN_Q_SPREAD
+        if not good.any():
+            return None
         h_anchor = sqg[good] / sqq[good]
         # runs to the first geotag, which stands on the reference plane, not on the corner's
         # own: the slope is h H / (H - h); undone here (H the mean camera height)
-        H = s[good, 8] / n[good]
+        H = s[good, 7] / n[good]
         h = h_anchor * H / (H + h_anchor)
-        self._done.append(
-            (self._first[which][long_enough][good], self._last[which][long_enough][good], h)
-        )
+        return self._first[which][long_enough][good], self._last[which][long_enough][good], h
 
     def reference(self) -> GroundReference:
-        """The fitted corner tracks so far, the running ones included (they end here)."""
+        """The fitted corner tracks so far, the running ones included (as if they ended here)."""
         done = list(self._done)
-        if len(self._ids):
-            saved = list(self._done)
-            self._finish(np.ones(len(self._ids), bool))
-            done = list(self._done)
-            self._done = saved
+        if len(self._ids) and (running := self._fit(np.ones(len(self._ids), bool))) is not None:
+            done.append(running)
         if not done:
             z = np.zeros(0)
             return GroundReference(z.astype(np.int64), z.astype(np.int64), z, self.fps)

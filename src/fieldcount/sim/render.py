@@ -38,7 +38,6 @@ class FrameRenderer:
     _ideal: np.ndarray | None = field(init=False, repr=False)
     _crown_kd: cKDTree | None = field(init=False, repr=False)
     _crown_reach_m: float = field(init=False, repr=False)
-    _order: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         cam = self.camera
@@ -64,7 +63,6 @@ class FrameRenderer:
             )
         crowns = self.texture.crowns
         self._crown_kd, self._crown_reach_m = None, 0.0
-        self._order = np.zeros(0, int)
         if crowns:
             centres = np.array([_sprite_centre(c) for c in crowns])
             self._crown_kd = cKDTree(centres)
@@ -132,20 +130,28 @@ class FrameRenderer:
         if self._crown_kd is None:
             return
         cam = self.camera
-        corners, ok = pixel_to_ground(_corners(cam), C_enu, R_enu_cam, cam)
-        if not ok.all():
+        disc = footprint_disc(C_enu, R_enu_cam, cam)
+        if disc is None:
             return
-        centre = corners[:, :2].mean(axis=0)
-        radius = float(np.max(np.linalg.norm(corners[:, :2] - centre, axis=1)))
+        centre, radius = disc
         near = self._crown_kd.query_ball_point(centre, radius + self._crown_reach_m)
         crowns = self.texture.crowns
         for k in sorted(near, key=lambda i: crowns[i].z_m):
             _composite(frame, crowns[k], C_enu, R_enu_cam, cam, level, self._ideal)
 
 
-def _corners(cam: Camera) -> np.ndarray:
+def footprint_disc(
+    C_enu: np.ndarray, R_enu_cam: np.ndarray, cam: Camera
+) -> tuple[np.ndarray, float] | None:
+    """A disc (centre (2,) ENU m, radius m) holding the ground the frame sees (its corners'
+    footprint), or None when a corner's ray misses the ground."""
     w, h = cam.width - 1.0, cam.height - 1.0
-    return np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
+    ground, ok = pixel_to_ground(corners, C_enu, R_enu_cam, cam)
+    if not ok.all():
+        return None
+    centre = ground[:, :2].mean(axis=0)
+    return centre, float(np.max(np.linalg.norm(ground[:, :2] - centre, axis=1)))
 
 
 def _sprite_centre(c: CrownSprite) -> np.ndarray:
@@ -165,11 +171,12 @@ def _composite(
     """Warp one crown from its plane into ``frame`` and blend it over (premultiplied alpha)."""
     lv = min(level, len(crown.levels) - 1)
     src = crown.levels[lv]
-    M = ground_to_pixel_homography(C_enu, R_enu_cam, cam, crown.z_m) @ crown.sprite_to_enu(lv)
+    S = crown.sprite_to_enu(lv)
+    M = ground_to_pixel_homography(C_enu, R_enu_cam, cam, crown.z_m) @ S
     sh, sw = src.shape[:2]
     box = np.array([[0, 0, 1], [sw, 0, 1], [sw, sh, 1], [0, sh, 1]], float) - [0.5, 0.5, 0]
     # the sprite's corners in the image (the distorted image where the lens has distortion)
-    enu = box @ crown.sprite_to_enu(lv).T
+    enu = box @ S.T
     pts = np.column_stack([enu[:, :2], np.full(4, crown.z_m)])
     uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
     if not front.all():
@@ -223,8 +230,6 @@ class TreeProjector:
             if orchard.n_trees
             else 0.0
         )
-        w, h = camera.width - 1.0, camera.height - 1.0
-        self._corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
 
     def __call__(self, C_enu: np.ndarray, R_enu_cam: np.ndarray) -> FrameTruth:
         """The crowns in view of a camera at ``C_enu`` with axes ``R_enu_cam``."""
@@ -232,12 +237,11 @@ class TreeProjector:
         if self._kd is None:
             return empty
         cam = self.camera
-        corners, ok = pixel_to_ground(self._corners, C_enu, R_enu_cam, cam)
-        if not ok.all():
+        disc = footprint_disc(C_enu, R_enu_cam, cam)
+        if disc is None:
             return empty
-        centre = corners[:, :2].mean(axis=0)
-        radius = float(np.max(np.linalg.norm(corners[:, :2] - centre, axis=1))) + self._rmax + 0.5
-        idx = np.asarray(self._kd.query_ball_point(centre, radius), dtype=int)
+        centre, radius = disc
+        idx = np.asarray(self._kd.query_ball_point(centre, radius + self._rmax + 0.5), dtype=int)
         if idx.size == 0:
             return empty
         o = self.orchard

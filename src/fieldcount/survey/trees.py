@@ -18,7 +18,7 @@ from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
 from ..frames.processor import TrackedVideo
-from ..geo.parallax import fit_crown_heights, group_median
+from ..geo.parallax import CrownHeights, fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
 
 # CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
@@ -169,10 +169,9 @@ def tracks_to_points(
         # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
         # where the fit is weak (a crown seen in a few frames, or at the image's edge)
         h_use = _shrunk_heights(fit.height_m, fit.height_sd_m, sure, diam_a)
-        q = (g[rows, :2] - C[:, :2]) / np.maximum(H, 1e-6)[:, None]
-        h_use = _borrowed_heights(group, g[rows, :2], q, h_use, fit.xy_enu, fit.height_m, sure)
+        h_use = _borrowed_heights(group, g[rows, :2], C[:, :2], H, h_use, fit, sure)
         plane = h_use
-        on_plane = g[rows, :2] - h_use[group, None] * q
+        on_plane = onto_plane(g[rows, :2], C[:, :2], H, h_use[group])
         placed = np.stack(
             [group_median(group, on_plane[:, 0], k), group_median(group, on_plane[:, 1], k)], 1
         )
@@ -319,10 +318,10 @@ RAY_MATCH_M = 0.4
 def _borrowed_heights(
     group: np.ndarray,
     flat_xy: np.ndarray,
-    q: np.ndarray,
+    camera_xy: np.ndarray,
+    camera_height_m: np.ndarray,
     h_use: np.ndarray,
-    fit_xy: np.ndarray,
-    fit_h: np.ndarray,
+    fit: CrownHeights,
     sure: np.ndarray,
 ) -> np.ndarray:
     """Placing heights (K,) with each undetermined track given the height of the determined
@@ -335,21 +334,22 @@ def _borrowed_heights(
     k = len(h_use)
     starts = np.searchsorted(group, np.arange(k + 1))  # rows are grouped by track, in order
     idx = np.flatnonzero(sure)
-    kd = cKDTree(fit_xy[idx])
+    kd = cKDTree(fit.xy_enu[idx])
     for i in np.flatnonzero(~sure):
         a, b = starts[i], starts[i + 1]
         if b <= a:
             continue
-        g, qi = flat_xy[a:b], q[a:b]
-        placed = np.median(g - h_use[i] * qi, axis=0)
+        g, c, H = flat_xy[a:b], camera_xy[a:b], camera_height_m[a:b]
+        placed = np.median(onto_plane(g, c, H, np.full(b - a, h_use[i])), axis=0)
         best, best_res = None, RAY_MATCH_M
         for j in kd.query_ball_point(placed, BORROW_RADIUS_M):
             t = idx[j]
-            res = float(np.median(np.linalg.norm(g - fit_xy[t] - fit_h[t] * qi, axis=1)))
+            on = onto_plane(g, c, H, np.full(b - a, fit.height_m[t]))
+            res = float(np.median(np.linalg.norm(on - fit.xy_enu[t], axis=1)))
             if res < best_res:
                 best, best_res = t, res
         if best is not None:
-            out[i] = fit_h[best]
+            out[i] = fit.height_m[best]
     return out
 
 
@@ -644,6 +644,7 @@ def build_inventory(
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
+    planes = tt.plane_m if tt.plane_m is not None else np.zeros(len(tt.track_id))
     lat, lon, _ = tv.local_frame.to_geodetic(np.column_stack([xy_a, np.zeros(len(xy_a))]))
     diam_a = np.array(diam)
     return Inventory(
@@ -665,7 +666,7 @@ def build_inventory(
         int(low.sum()),
         {
             int(t): float(p)
-            for t, p in zip(tt.track_id, tt.plane_m if tt.plane_m is not None else [], strict=False)
+            for t, p in zip(tt.track_id, planes, strict=True)
             if int(t) in tree_of_track
         },
     )
