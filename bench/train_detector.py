@@ -1,7 +1,7 @@
 """Train the ``learned`` crown detector and export it to ONNX for OpenCV's DNN module.
 
     pip install -e '.[train]'          # CPU torch and onnx: for training only
-    python bench/train_detector.py [--minutes 40] [--sim DIR ...] [--out PATH]
+    python bench/train_detector.py [--minutes 40] [--arch base|lite] [--sim DIR ...] [--out PATH]
 
 Data (see ``realdata.py`` for the split by area): only the **dev** parts of the real sets
 (tonga west half, the left half of each NEON image, the oil palm tiles left of x = 4608)
@@ -245,20 +245,31 @@ def cbr(i: int, o: int, s: int = 1, d: int = 1) -> nn.Sequential:
     )
 
 
+# encoder widths at 1/2, 1/4, 1/8, 1/16, decoder widths at 1/8, 1/4, 1/2, and whether the 1/2
+# level has a second convolution. "base" is the model shipped first (about 500 M multiply-adds
+# for a 288x160 input, 13.7 ms on one core through OpenCV's DNN); "lite" has 46 % of its
+# weights and runs in 7.9 ms (the throughput issue: the network is the pipeline's largest cost)
+ARCHS: dict[str, tuple[tuple[int, int, int, int], tuple[int, int, int], bool]] = {
+    "base": ((16, 32, 64, 96), (64, 32, 24), True),
+    "lite": ((16, 32, 48, 64), (48, 32, 16), False),
+}
+
+
 class CrownNet(nn.Module):
     """A small U-Net: input (B, 3, H, W) RGB in [0, 1] at NET_GSD_M (H, W multiples of 16);
     output (B, 2, H/2, W/2): centre logit, log diameter in net pixels."""
 
-    def __init__(self) -> None:
+    def __init__(self, arch: str = "base") -> None:
         super().__init__()
-        self.e1 = nn.Sequential(cbr(3, 16, 2), cbr(16, 16))  # 1/2
-        self.e2 = nn.Sequential(cbr(16, 32, 2), cbr(32, 32))  # 1/4
-        self.e3 = nn.Sequential(cbr(32, 64, 2), cbr(64, 64))  # 1/8
-        self.e4 = nn.Sequential(cbr(64, 96, 2), cbr(96, 96, d=2), cbr(96, 96, d=4))  # 1/16
-        self.d3 = cbr(96 + 64, 64)
-        self.d2 = cbr(64 + 32, 32)
-        self.d1 = cbr(32 + 16, 24)
-        self.head = nn.Sequential(nn.Conv2d(24, 24, 3, padding=1), nn.ReLU(), nn.Conv2d(24, 2, 1))
+        (c1, c2, c3, c4), (u3, u2, u1), double = ARCHS[arch]
+        self.e1 = nn.Sequential(cbr(3, c1, 2), *([cbr(c1, c1)] if double else []))  # 1/2
+        self.e2 = nn.Sequential(cbr(c1, c2, 2), cbr(c2, c2))  # 1/4
+        self.e3 = nn.Sequential(cbr(c2, c3, 2), cbr(c3, c3))  # 1/8
+        self.e4 = nn.Sequential(cbr(c3, c4, 2), cbr(c4, c4, d=2), cbr(c4, c4, d=4))  # 1/16
+        self.d3 = cbr(c4 + c3, u3)
+        self.d2 = cbr(u3 + c2, u2)
+        self.d1 = cbr(u2 + c1, u1)
+        self.head = nn.Sequential(nn.Conv2d(u1, u1, 3, padding=1), nn.ReLU(), nn.Conv2d(u1, 2, 1))
         nn.init.constant_(self.head[-1].bias, 0.0)
         with torch.no_grad():
             self.head[-1].bias[0] = -2.2  # a prior of ~0.1 on the heatmap: stable focal loss
@@ -296,7 +307,11 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--arch", choices=sorted(ARCHS), default="base")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     a = ap.parse_args()
+    if a.threads > 0:
+        torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
     rng = np.random.default_rng(a.seed)
     t0 = time.perf_counter()
@@ -309,7 +324,7 @@ def main() -> None:
     for n in names:
         print(f"{n}: {len(pools[n])} images, {sum(len(i.xy) for i in pools[n])} crowns")
     print(f"data ready in {time.perf_counter() - t0:.0f} s", flush=True)
-    model = CrownNet()
+    model = CrownNet(a.arch)
     opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4)
     budget = a.minutes * 60.0
     t_train = time.perf_counter()

@@ -1,5 +1,7 @@
 """Video frames as a stream: seeking, prefetching, damaged stretches."""
 
+import shutil
+import subprocess
 import threading
 
 import numpy as np
@@ -51,3 +53,45 @@ def test_not_a_video(tmp_path):
     p.write_bytes(b"definitely not a video" * 100)
     with pytest.raises(VideoError, match="x.mp4"):
         probe_video(p)
+
+
+def test_variable_frame_rate_gets_its_presentation_times(tmp_path):
+    """A recorder that drops frames (here one slot in every ten is left empty) writes a
+    variable-frame-rate file: each frame keeps its own time, not index / fps."""
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        pytest.skip("needs Debian's ffmpeg (.ci/run installs it)")
+    path = tmp_path / "vfr.mp4"
+    subprocess.run(
+        [
+            ffmpeg,
+            "-v",
+            "error",
+            "-y",
+            "-f",
+            "lavfi",
+            "-i",
+            "testsrc=size=160x120:rate=25",
+            "-frames:v",
+            "60",
+            "-vf",
+            "setpts='PTS+0.04*floor(N/10)/TB'",
+            "-fps_mode",
+            "vfr",
+            "-c:v",
+            "libx264",
+            "-g",
+            "10",
+            str(path),
+        ],
+        check=True,
+    )
+    v = VideoFile(path)
+    got = np.array([t for _, t, _ in v.frames()])
+    n = np.arange(len(got))
+    assert len(got) == 60
+    np.testing.assert_allclose(got, 0.04 * (n + n // 10), atol=1e-6)
+    assert not np.allclose(got, n / v.info.fps, atol=0.01)  # index / fps would be wrong
+    # a seek lands on the asked frame with its own time
+    k, t, _ = next(iter(v.frames(start=35, stop=36)))
+    assert k == 35 and t == pytest.approx(0.04 * (35 + 3), abs=1e-6)

@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..config import DetectionConfig
 from ..errors import ModelError
+from ..video.resample import shrink
 from .detections import Detections
 
 __all__ = [
@@ -165,8 +166,12 @@ def detect_learned(
     H, W = frame.shape[:2]
     s = min(gsd_m / NET_GSD_M, MAX_UPSAMPLE)
     Wn, Hn = max(1, round(W * s)), max(1, round(H * s))
-    interp = cv2.INTER_AREA if s < 1.0 else cv2.INTER_LINEAR
-    img = cv2.resize(frame, (Wn, Hn), interpolation=interp) if (Wn, Hn) != (W, H) else frame
+    if s < 1.0:
+        img = shrink(frame, (Wn, Hn))
+    elif (Wn, Hn) != (W, H):
+        img = cv2.resize(frame, (Wn, Hn), interpolation=cv2.INTER_LINEAR)
+    else:
+        img = frame
     xs_l, ys_l, sc_l, d_l = [], [], [], []
     step = TILE_PX - TILE_OVERLAP_PX
     half = TILE_OVERLAP_PX / 2

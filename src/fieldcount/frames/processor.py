@@ -25,6 +25,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
+from ..video.resample import shrink
 from ..video.source import VideoFile
 
 __all__ = [
@@ -45,6 +46,10 @@ __all__ = [
 # simulated calm flight, +-4 s reference: crown heights 0.075 m low with 1.3, 0.048 m with 1.7)
 CROWN_MARGIN = 1.7
 CROWN_MARGIN_PX = 4.0
+
+# the image motion is measured on a grey copy this wide: enough for the affine fit, and its
+# cost the same at 720p and 4K
+MOTION_WIDTH_PX = 480.0
 
 # per-observation columns and their trailing shapes
 OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
@@ -285,7 +290,11 @@ class FrameProcessor:
         self.observers = tuple(observers)
         self.prev_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.prev_grey: np.ndarray | None = None
-        self.img_scale = min(1.0, 480.0 / camera.width)
+        self.img_scale = min(1.0, MOTION_WIDTH_PX / camera.width)
+        self.grey_size = (
+            round(camera.width * self.img_scale),
+            round(camera.height * self.img_scale),
+        )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
         self.t_mot = self.t_det = self.t_trk = self.t_par = 0.0
@@ -317,10 +326,7 @@ class FrameProcessor:
         warp = None
         motion = st.tracking.motion
         if motion in ("image", "both"):
-            g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-            g = cv2.resize(
-                g, None, fx=self.img_scale, fy=self.img_scale, interpolation=cv2.INTER_AREA
-            )
+            g = shrink(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), self.grey_size)
             if self.prev_grey is not None:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
             self.prev_grey = g

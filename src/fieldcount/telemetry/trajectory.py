@@ -88,6 +88,14 @@ def _gap_ok(t_samples: np.ndarray, t: np.ndarray, max_gap_s: float) -> np.ndarra
     return inside & ((gap <= max_gap_s) | exact)
 
 
+def _around(t_samples: np.ndarray, t: np.ndarray) -> tuple[int, int]:
+    """The slice [a, b) of sorted ``t_samples`` that brackets every time of ``t`` (N >= 1),
+    with a sample to spare either side (interpolating on it equals interpolating on all)."""
+    a = max(int(np.searchsorted(t_samples, t.min(), side="right")) - 2, 0)
+    b = min(int(np.searchsorted(t_samples, t.max(), side="left")) + 2, len(t_samples))
+    return a, max(b, a + 1)
+
+
 @dataclass(frozen=True)
 class Trajectory:
     """Telemetry streams of one vehicle, times in UTC seconds (vehicle clock), sorted.
@@ -167,17 +175,22 @@ class Trajectory:
         R = np.full((n, 3, 3), np.nan)
         if valid.any():
             tv = t[valid]
+            # only the samples around the asked times: np.interp copies a strided column
+            # whole, which for one frame in an hour's log cost more than the frame's work
+            a, b = _around(self.t_pos, tv)
+            tp = self.t_pos[a:b]
             pos[valid] = np.column_stack(
-                [np.interp(tv, self.t_pos, self.pos_enu[:, i]) for i in range(3)]
+                [np.interp(tv, tp, self.pos_enu[a:b, i]) for i in range(3)]
             )
             vel[valid] = np.column_stack(
-                [np.interp(tv, self.t_pos, self.vel_enu[:, i]) for i in range(3)]
+                [np.interp(tv, tp, self.vel_enu[a:b, i]) for i in range(3)]
             )
-            height[valid] = np.interp(tv, self.t_pos, self.height_m)
+            height[valid] = np.interp(tv, tp, self.height_m[a:b])
             R[valid] = self._slerp(self.t_att, self.quat_enu_body, tv).as_matrix()
         h_acc = np.full(n, np.nan)
         if len(self.t_gnss):
-            h_acc = np.interp(t, self.t_gnss, self.h_acc_m)
+            a, b = _around(self.t_gnss, t)
+            h_acc = np.interp(t, self.t_gnss[a:b], self.h_acc_m[a:b])
         gimbal = None
         if len(self.t_gimbal):
             gimbal = self._gimbal_at(t, R, max(max_gap_s, 2.0))
@@ -213,8 +226,7 @@ class Trajectory:
         # only the samples around the asked times: a frame's pose needs two of the log's
         # thousands (building the interpolator over all of them cost milliseconds a frame)
         if len(t):
-            lo = max(int(np.searchsorted(t_samples, t.min(), side="right")) - 2, 0)
-            hi = min(int(np.searchsorted(t_samples, t.max(), side="left")) + 2, len(t_samples))
+            lo, hi = _around(t_samples, t)
             t_samples, quats = t_samples[lo:hi], quats[lo:hi]
         # duplicate sample times break Slerp: keep the last of each
         keep = np.ones(len(t_samples), bool)

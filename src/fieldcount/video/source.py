@@ -1,11 +1,14 @@
 """Video files as a stream of frames with their times (bounded memory for any length).
 
-Frame k of a constant-frame-rate file is at ``k / fps`` seconds from the first frame; with a
-sync (``video_start_utc``) that becomes UTC on the vehicle clock.
+A frame's time is its presentation timestamp in seconds from the stream's start, so a
+variable-frame-rate file (phones, some drone recorders, a dropped-frame recording) gets its
+true frame times, not ``k / fps``; with a sync (``video_start_utc``) that becomes UTC on the
+vehicle clock. A stream without usable timestamps falls back to ``k / fps``.
 """
 
 from __future__ import annotations
 
+import math
 import os
 import queue
 import threading
@@ -86,11 +89,11 @@ class VideoFile:
         max_bad_run: int = 250,
         prefetch: int = 3,
     ) -> Iterator[tuple[int, float, np.ndarray]]:
-        """Frames ``start, start + stride, ...`` below ``stop``: (index, seconds from the first
-        frame, BGR uint8 image). A frame that fails to decode is skipped and listed in
-        ``undecodable``; past a damaged stretch the reader seeks on to the next frame that
-        decodes, and gives up after ``max_bad_run`` bad frames in a row (the end of a truncated
-        file). With ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the
+        """Frames ``start, start + stride, ...`` below ``stop``: (index in decoding order,
+        presentation time in seconds from the stream's start, BGR uint8 image). A frame that
+        fails to decode is skipped and listed in ``undecodable``; past a damaged stretch the
+        reader seeks on to the next frame that decodes, and gives up after ``max_bad_run`` bad
+        frames in a row (the end of a truncated file). With ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the
         decoder releases the GIL, so decoding overlaps the caller's work on another core)."""
         self.undecodable = []
         gen = self._decode(start, stop, stride, max_bad_run)
@@ -148,6 +151,7 @@ class VideoFile:
                 cap.set(cv2.CAP_PROP_POS_FRAMES, start)
             k = start
             bad_run = 0
+            t_prev = -math.inf
             while end is None or k < end:
                 ok = cap.grab()
                 if not ok:
@@ -158,11 +162,13 @@ class VideoFile:
                     k += 1
                     cap.set(cv2.CAP_PROP_POS_FRAMES, k)  # resynchronise past the damage
                     continue
+                t_s = self._time_of(cap, k, t_prev)
+                t_prev = t_s
                 if (k - start) % stride == 0:
                     ok, frame = cap.retrieve()
                     if ok and frame is not None:
                         bad_run = 0
-                        yield k, k / self.info.fps, frame
+                        yield k, t_s, frame
                     else:
                         bad_run += 1
                         self.undecodable.append(k)
@@ -171,3 +177,11 @@ class VideoFile:
                 k += 1
         finally:
             cap.release()
+
+    def _time_of(self, cap: cv2.VideoCapture, k: int, t_prev: float) -> float:
+        """The grabbed frame's presentation time (s from the stream's start); where the
+        stream has none that rises, one nominal frame after the last (or ``k / fps``)."""
+        t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+        if math.isfinite(t) and t > t_prev and (t > 0 or k == 0):
+            return t
+        return t_prev + 1.0 / self.info.fps if math.isfinite(t_prev) else k / self.info.fps
