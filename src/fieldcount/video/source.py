@@ -93,8 +93,9 @@ class VideoFile:
         presentation time in seconds from the stream's start, BGR uint8 image). A frame that
         fails to decode is skipped and listed in ``undecodable``; past a damaged stretch the
         reader seeks on to the next frame that decodes, and gives up after ``max_bad_run`` bad
-        frames in a row (the end of a truncated file). With ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the
-        decoder releases the GIL, so decoding overlaps the caller's work on another core)."""
+        frames in a row (the end of a truncated file). With ``prefetch`` > 0 a reader thread
+        decodes up to that many frames ahead (the decoder releases the GIL, so decoding
+        overlaps the caller's work on another core)."""
         self.undecodable = []
         gen = self._decode(start, stop, stride, max_bad_run)
         if prefetch <= 0:
