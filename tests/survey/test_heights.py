@@ -7,7 +7,7 @@ from fieldcount.frames.processor import FramePose, TrackedVideo
 from fieldcount.geo.frames import LocalFrame
 from fieldcount.geo.parallax import GroundParallax
 from fieldcount.survey.trees import build_inventory, combined_height, low_crowns, tracks_to_points
-from fieldcount.track.tracker import TrackSummary
+from fieldcount.track.tracker import summarise
 
 H = 30.0
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
@@ -19,7 +19,6 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
     the ground plane (what the processor writes), with noise."""
     rng = np.random.default_rng(seed)
     tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
-    seen = {}
     for k in range(frames):
         C = np.array([0.0, -15.0 + speed_m * k, H])
         tv.frame_poses.append(FramePose(k, float(k), C, R_DOWN, 0.0))
@@ -30,9 +29,6 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
                 continue
             g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, noise_m, 2)
             rows.append((t, g, d * H / (H - h)))
-            s = seen.setdefault(t, TrackSummary(t, k, k))
-            s.last_frame, s.hits, s.full_hits = k, s.hits + 1, s.full_hits + 1
-            s.diameters_m.append(d * H / (H - h))
         n = len(rows)
         tv.add(
             frame=np.full(n, k),
@@ -45,8 +41,8 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
             ground_enu=np.array([[*r[1], 0.0] for r in rows]).reshape(-1, 3),
             shading_enu=np.zeros((n, 2)),
         )
-    tv.tracks = seen
-    tv.confirmed = list(seen.values())
+    tv.tracks = summarise(tv.frame, tv.track_id, tv.partial, tv.diameter_m, tv.score)
+    tv.confirmed = list(tv.tracks.values())
     return tv
 
 

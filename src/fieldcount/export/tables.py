@@ -125,7 +125,7 @@ def write_track_summary_csv(tv: TrackedVideo, path: str | Path) -> int:
                 s.hits,
                 s.full_hits,
                 round(s.diameter_m, 3) if np.isfinite(s.diameter_m) else "",
-                round(float(np.mean(s.scores)), 3) if s.scores else "",
+                round(s.score_mean, 3) if np.isfinite(s.score_mean) else "",
                 f,
                 round(min(h / f, 1.0), 3) if f else "",
                 int(s.track_id in conf),

@@ -51,6 +51,9 @@ CROWN_MARGIN_PX = 4.0
 # cost the same at 720p and 4K
 MOTION_WIDTH_PX = 480.0
 
+# per-frame observation chunks are joined this many at a time while a flight is processed
+JOIN_CHUNKS = 256
+
 # per-observation columns and their trailing shapes
 OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
     "frame": ((), np.int64),
@@ -97,7 +100,7 @@ class Observations(ColumnTable):
         return cls(**{k: np.zeros((0, *shape), dtype) for k, (shape, dtype) in OBS_COLUMNS.items()})
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FramePose:
     """Where the camera was for one processed frame: the joint between a frame's pose and
     everything that looks back at the frames (footprints, coverage, views of a crown)."""
@@ -163,6 +166,7 @@ class TrackedVideo:
     # taken against it (see fieldcount.geo.parallax)
     ground_reference: GroundReference | None = None
     _chunks: list[Observations] = field(default_factory=list, repr=False)
+    _joined: int = field(default=0, repr=False)  # the leading chunks already joined
     _poses: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, repr=False
     )
@@ -226,16 +230,21 @@ class TrackedVideo:
 
     def add(self, **cols: np.ndarray) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
-        self._chunks.append(Observations.of(**cols))
+        self.add_table(Observations.of(**cols))
 
     def add_table(self, obs: Observations) -> None:
-        """Append observations as they are."""
+        """Append observations as they are; every ``JOIN_CHUNKS`` chunks are joined into one
+        (a frame's nine small arrays cost more than its rows: a long flight's memory)."""
         self._chunks.append(obs)
+        if len(self._chunks) >= self._joined + JOIN_CHUNKS:
+            self._chunks[self._joined :] = [Observations.concat(self._chunks[self._joined :])]
+            self._joined += 1
 
     def table(self) -> Observations:
         """Every observation so far (the per-frame chunks joined once, and kept joined)."""
         if len(self._chunks) > 1:
             self._chunks = [Observations.concat(self._chunks)]
+            self._joined = 1
         return self._chunks[0] if self._chunks else Observations.empty()
 
     def set_track_ids(self, track_id: np.ndarray) -> None:
@@ -244,6 +253,7 @@ class TrackedVideo:
         if len(track_id) != len(t):
             raise ValueError(f"{len(track_id)} track ids for {len(t)} observations")
         self._chunks = [dataclasses.replace(t, track_id=np.asarray(track_id, np.int64))]
+        self._joined = 1
 
     def column(self, name: str) -> np.ndarray:
         """One column of every observation (see ``Observations``)."""
@@ -282,7 +292,7 @@ class FrameProcessor:
     ):
         self.st = settings or Settings()
         self.cam = camera
-        self.tracker = Tracker(self.st.tracking, (camera.width, camera.height), fps)
+        self.tracker = Tracker(self.st.tracking, (camera.width, camera.height), fps, keep_log=False)
         self.out = TrackedVideo(
             frames_total=frames_total, frame_of_reference=frame_of_reference, camera=camera
         )

@@ -28,7 +28,7 @@ planting distance away.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -65,21 +65,19 @@ class FrameAssignment:
     track_id: np.ndarray
 
 
-@dataclass
+@dataclass(slots=True)
 class TrackSummary:
-    """Per-track record kept by the tracker (plain Python: a few hundred live tracks)."""
+    """Per-track record: its frames, hits, the median diameter of its full-canopy
+    observations (m) and the detector's mean score (NaN: none); numbers only, so that a long
+    flight's thousands of tracks cost no memory per observation."""
 
     track_id: int
     first_frame: int
     last_frame: int
     hits: int = 0
     full_hits: int = 0
-    diameters_m: list[float] = field(default_factory=list)  # full-canopy observations only
-    scores: list[float] = field(default_factory=list)
-
-    @property
-    def diameter_m(self) -> float:
-        return float(np.median(self.diameters_m)) if self.diameters_m else float("nan")
+    diameter_m: float = float("nan")
+    score_mean: float = float("nan")
 
 
 def in_view(p: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -103,8 +101,12 @@ class Tracker:
         fps: float,
         max_out_of_view: int | None = None,
         rules: GroundRules | None = None,
+        keep_log: bool = True,
     ):
         self.cfg = cfg
+        # the observation log behind ``summaries``; a caller that keeps the observations
+        # itself (the frame processor) turns it off rather than hold every one twice
+        self.keep_log = keep_log
         self.W, self.H = image_size
         self.dt = 1.0 / fps
         self.kf = KalmanBank(q=cfg.process_noise_px**2, r=cfg.measurement_sigma_px**2)
@@ -233,6 +235,8 @@ class Tracker:
         score: np.ndarray | None,
     ) -> None:
         """One log row per detection; summaries are built from it when asked for."""
+        if not self.keep_log:
+            return
         n = len(assign)
         self._log.append(
             (
@@ -388,7 +392,8 @@ class Tracker:
 
     @property
     def summaries(self) -> dict[int, TrackSummary]:
-        """Every track ever started, summarised from the observation log."""
+        """Every track ever started, summarised from the observation log (empty when the
+        tracker keeps none)."""
         if not self._log:
             return {}
         fr, tid, part, diam, score = (np.concatenate(c) for c in zip(*self._log, strict=True))
@@ -421,14 +426,16 @@ def summarise(
     for a, b in zip(starts, np.r_[starts[1:], len(tid)], strict=True):
         full = ~part[a:b]
         d = diam[a:b][full]
+        d = d[np.isfinite(d)]
+        sc = score[a:b][np.isfinite(score[a:b])]
         out[int(tid[a])] = TrackSummary(
             int(tid[a]),
             int(fr[a:b].min()),
             int(fr[a:b].max()),
             hits=b - a,
             full_hits=int(full.sum()),
-            diameters_m=d[np.isfinite(d)].tolist(),
-            scores=score[a:b][np.isfinite(score[a:b])].tolist(),
+            diameter_m=float(np.median(d)) if len(d) else float("nan"),
+            score_mean=float(sc.mean()) if len(sc) else float("nan"),
         )
     return out
 
