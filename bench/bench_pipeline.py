@@ -1,21 +1,25 @@
 """The whole pipeline against decode-only reading of the same file, and its peak memory.
 
-    python bench/bench_pipeline.py speed [--seconds 60]    # 1080p H.264 at ~40 Mbit/s
-    python bench/bench_pipeline.py memory                  # peak RSS, 1-minute vs 10-minute flight
+    python bench/bench_pipeline.py speed [--seconds 40] [--scenario calm] [--size 1080p|4k]
+    python bench/bench_pipeline.py memory [--minutes 10]   # peak RSS, 1-, 10- and 60-minute flights
     python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
 
-speed: simulates the calm orchard at 1920x1080 (``--seconds`` of video), re-encodes it with
-Debian's ffmpeg (libx264, 40 Mbit/s, 1 s GOP, like a drone's recorder), then in one process
-times (1) decoding every frame with OpenCV and nothing else, (2) ``process_flight`` on every
-frame, (3) ``process_flight --stride 2``; prints frames per second and the ratios to decode-only.
+speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160 (``--seconds`` of video),
+re-encodes each with Debian's ffmpeg (libx264, 40 and 100 Mbit/s, 1 s GOP, like a drone's
+recorder), then in one child process per flight times (1) decoding every frame with the
+pipeline's reader (OpenCV, default threads) and nothing else, (2) ``process_flight`` on every
+frame; prints frames per second, the ratio to decode-only, the frame loop's cost a frame by
+stage (``decode_wait``: the frame loop waiting for the decoder thread) and the child's peak
+RSS (VmHWM).
 
 heights: processes the calm orchard at its own 1280x720 and prints what the parallax heights
 cost a frame: the ground corners' sums in the frame loop (``parallax`` in ``summary.json``), and
 the per-track fit in the survey, timed in the same process with ``survey.parallax_height`` on
 and off; then the heights' scores against the truth.
 
-memory: simulates a 1-minute and a 10-minute flight (640x360, to keep the render short) and
-runs ``fieldcount process`` on each in a child process; prints the child's peak RSS (VmHWM).
+memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; the longer
+ones over a larger orchard) and runs ``fieldcount process`` on each in a child process; prints
+the child's peak RSS (VmHWM).
 """
 
 from __future__ import annotations
@@ -65,55 +69,93 @@ def h264(src: Path, dst: Path, mbit: float = 40.0) -> None:
     )
 
 
-def speed(seconds: float) -> None:
+SIZES = {"1080p": (1920, 1080, 40.0), "4k": (3840, 2160, 100.0)}  # width, height, Mbit/s
+
+
+def speed(seconds: float, scenarios: list[str], sizes: list[str]) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
-    sc = load_scenario("calm").replace(
-        video={"width": 1920, "height": 1080}, flight={"max_video_s": seconds}
-    )
-    t = time.perf_counter()
-    meta = simulate(sc, tmp / "sim")
-    print(
-        f"simulated {meta['video']['frames']} frames 1920x1080 in {time.perf_counter() - t:.0f} s"
-    )
-    video = tmp / "sim" / "flight_h264.mp4"
-    h264(tmp / "sim" / "flight.mp4", video)
-    mbps = video.stat().st_size * 8 / meta["video"]["duration_s"] / 1e6
-    print(f"H.264 {mbps:.1f} Mbit/s, {video.stat().st_size / 1e6:.0f} MB")
+    for name in scenarios:
+        for size in sizes:
+            w, h, mbit = SIZES[size]
+            sim = tmp / f"{name}_{size}"
+            sc = load_scenario(name).replace(
+                video={"width": w, "height": h}, flight={"max_video_s": seconds}
+            )
+            t = time.perf_counter()
+            meta = simulate(sc, sim)
+            sim_s = time.perf_counter() - t
+            video = sim / "flight_h264.mp4"
+            h264(sim / "flight.mp4", video, mbit)
+            (sim / "flight.mp4").unlink()  # the simulator's own file: several GB at 4K
+            mbps = video.stat().st_size * 8 / meta["video"]["duration_s"] / 1e6
+            # decode-only and process in one child process, its peak memory its own
+            r = subprocess.run(
+                [sys.executable, __file__, "_one", str(sim)],
+                check=True,
+                capture_output=True,
+                text=True,
+            )
+            f = json.loads(r.stdout.strip().splitlines()[-1])
+            ms = f["ms_per_frame"]
+            print(
+                f"{name} {w}x{h} H.264 {mbps:.0f} Mbit/s, {f['frames']} frames (simulated in "
+                f"{sim_s:.0f} s): decode only {f['decode_fps']:.1f} fps, process "
+                f"{f['process_fps']:.1f} fps = x{f['process_fps'] / f['decode_fps']:.2f}; "
+                f"{f['trees']} trees; peak RSS {f['peak_mb']:.0f} MB"
+            )
+            print(
+                "   ms a frame: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in ms.items())
+                + f"; outside the frame loop {f['rest_s']:.1f} s"
+            )
+            shutil.rmtree(sim)
+
+
+def _one(sim: Path) -> None:
+    """Child of ``speed``: decode-only, then ``process_flight``, on one flight; one JSON line."""
+    meta = json.loads((sim / "scenario.json").read_text())
+    video = sim / "flight_h264.mp4"
     t = time.perf_counter()
     n = sum(1 for _ in VideoFile(video).frames())
     dec = n / (time.perf_counter() - t)
-    print(f"decode only: {n} frames, {dec:.1f} fps")
-    for stride in (1, 2):
-        t = time.perf_counter()
-        r = process_flight(
-            video,
-            tmp / "sim" / "flight.tlog",
-            tmp / "sim" / "camera.toml",
-            tmp / f"out{stride}",
-            video_start=meta["video"]["start_utc"],
-            stride=stride,
+    t = time.perf_counter()
+    r = process_flight(
+        video,
+        sim / "flight.tlog",
+        sim / "camera.toml",
+        sim / "out",
+        video_start=meta["video"]["start_utc"],
+    )
+    wall = time.perf_counter() - t
+    status = Path("/proc/self/status").read_text().splitlines()
+    peak = next(int(x.split()[1]) for x in status if x.startswith("VmHWM"))
+    tm = r.summary["timings"]
+    print(
+        json.dumps(
+            {
+                "frames": n,
+                "decode_fps": dec,
+                "process_fps": n / wall,
+                "ms_per_frame": tm["ms_per_frame"],
+                "rest_s": wall - tm["frames_s"],
+                "trees": r.summary["counts"]["trees"],
+                "peak_mb": peak / 1024,
+            }
         )
-        wall = time.perf_counter() - t
-        fps = n / wall  # video frames covered per second of wall time
-        ms = r.summary["timings"]["ms_per_frame"]
-        print(
-            f"process --stride {stride}: {r.summary['frames']['processed']} frames processed, "
-            f"{n} covered in {wall:.1f} s = {fps:.1f} video fps, x{fps / dec:.2f} of decode-only"
-            f"; ms/frame detect {ms['detect']:.1f} track {ms['track']:.2f} motion "
-            f"{ms['motion']:.1f} parallax {ms['parallax']:.2f}; "
-            f"{r.summary['counts']['trees']} trees"
-        )
+    )
 
 
-def memory() -> None:
+def memory(minutes: list[float]) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_memory_"))
     small = {"video": {"width": 640, "height": 360}}
-    flights = {
-        "1 min": load_scenario("calm").replace(**small, flight={"max_video_s": 60.0}),
-        "10 min": load_scenario("calm").replace(
-            **small, orchard={"rows": 48, "trees_per_row": 40}, flight={"max_video_s": 600.0}
-        ),
-    }
+    flights = {}
+    for m in minutes:
+        # a longer flight over a larger orchard (4.8 rows of 40 trees a minute), so that the
+        # trees, tracks and area grow with the flight as on a real survey day
+        orchard = {"rows": max(12, round(4.8 * m)), "trees_per_row": 40} if m > 1 else {}
+        flights[f"{m:g} min"] = load_scenario("calm").replace(
+            **small, orchard=orchard, flight={"max_video_s": 60.0 * m}
+        )
     for name, sc in flights.items():
         out = tmp / name.replace(" ", "")
         t = time.perf_counter()
@@ -204,15 +246,21 @@ def heights(seconds: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["speed", "memory", "heights"])
+    ap.add_argument("what", choices=["speed", "memory", "heights", "_one"])
+    ap.add_argument("sim", nargs="?", type=Path, help="(_one: the flight's folder)")
     ap.add_argument("--seconds", type=float, default=None)
+    ap.add_argument("--scenario", action="append", default=None, help="speed: calm, dense")
+    ap.add_argument("--minutes", type=float, action="append", default=None, help="memory")
+    ap.add_argument("--size", action="append", default=None, choices=sorted(SIZES))
     a = ap.parse_args()
     if a.what == "speed":
-        speed(a.seconds or 60.0)
+        speed(a.seconds or 40.0, a.scenario or ["calm", "dense"], a.size or ["1080p", "4k"])
+    elif a.what == "_one":
+        _one(a.sim)
     elif a.what == "heights":
         heights(a.seconds or 200.0)
     else:
-        memory()
+        memory(a.minutes or [1.0, 10.0, 60.0])
 
 
 if __name__ == "__main__":

@@ -455,7 +455,7 @@ def finish_flight(
         },
         frames={
             "processed": tv.frames_processed,
-            "detections": len(tv.frame),
+            "detections": len(tv),
             "skipped": tv.skipped,
             "range": [start, stop],
             "stride": stride,

@@ -1,7 +1,11 @@
 """Crown heights in the survey: per track from its parallax, the ground-level filter, trees."""
 
+import dataclasses
+
 import numpy as np
 
+import fieldcount.frames.processor as proc
+import fieldcount.survey.trees as trees
 from fieldcount.config import SurveyConfig
 from fieldcount.frames.processor import FramePose, TrackedVideo
 from fieldcount.geo.frames import LocalFrame
@@ -141,3 +145,21 @@ def test_ground_reference_cancels_a_camera_height_error():
     assert len(tv.ground_reference) > 100
     on = tracks_to_points(tv, SurveyConfig()).heights()[0]
     np.testing.assert_allclose(on, [o[2] for o in TREES], atol=0.2)
+
+
+def test_read_a_window_at_a_time_gives_the_same_trees(monkeypatch):
+    """A long flight's tracks are read a window of frames at a time, twice: the same points,
+    heights and planes as all at once (an undetermined track still borrows a determined
+    crown's height from another window)."""
+    tv = _flight(TREES + GRASS, frames=160)
+    whole = tracks_to_points(tv, SurveyConfig())
+    monkeypatch.setattr(proc, "WINDOW_FRAMES", 3)  # tracks start on nearly every frame here
+    monkeypatch.setattr(trees, "KEEP_WINDOWS_ROWS", 0)
+    parts = tracks_to_points(tv, SurveyConfig())
+    assert len(list(tv.track_windows(*proc.track_spans(tv)))) > 1
+    for f in dataclasses.fields(whole):
+        a, b = getattr(whole, f.name), getattr(parts, f.name)
+        if isinstance(a, list):
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), f.name
+        else:
+            np.testing.assert_array_equal(a, b, err_msg=f.name)

@@ -36,24 +36,22 @@ def write_tracks_csv(
     maps tracks to surveyed trees (passes merged); without it a track is its own tree.
     ``plane_of_track`` (m above the geotags' plane, from the survey's parallax) puts each
     observation's lat/lon on its crown's own plane."""
-    ok = {s.track_id for s in tv.confirmed} if confirmed_only else None
-    tid_all = tv.track_id
-    keep = np.isin(tid_all, list(ok)) if ok is not None else np.ones(len(tid_all), bool)
-    idx = np.flatnonzero(keep)
+    ok = np.array(sorted(s.track_id for s in tv.confirmed)) if confirmed_only else None
     times: dict[float, str] = {}  # one string per frame time, not per observation
     count = [0]
 
-    def rows():  # streamed in chunks: a long flight's rows never sit in memory at once
-        for c0 in range(0, len(idx), 20000):
-            sel = idx[c0 : c0 + 20000]
-            fr, tt, tids = tv.frame[sel], tv.t_utc[sel], tid_all[sel]
-            g = tv.ground_enu[sel]
+    def rows():  # streamed a stored chunk at a time: a long flight's rows never sit in memory
+        for c in tv.chunks():
+            obs = c.take(np.isin(c.track_id, ok)) if ok is not None else c
+            if not len(obs):
+                continue
+            fr, tt, tids = obs.frame, obs.t_utc, obs.track_id
+            g = obs.ground_enu
             if plane_of_track:
-                planes = np.array([plane_of_track.get(int(t), 0.0) for t in tids])
-                g = tv.on_planes(sel, planes)
+                g = tv.on_planes(obs, np.array([plane_of_track.get(int(t), 0.0) for t in tids]))
             lat, lon, _ = tv.local_frame.to_geodetic(g)
-            uv, part, diam = tv.uv[sel], tv.partial[sel], tv.diameter_m[sel]
-            for j in range(len(sel)):
+            uv, part, diam = obs.uv, obs.partial, obs.diameter_m
+            for j in range(len(obs)):
                 t = float(tt[j])
                 ts = times.get(t)
                 if ts is None:

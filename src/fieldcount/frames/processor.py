@@ -7,9 +7,11 @@ motion from telemetry, the images, or both.
 from __future__ import annotations
 
 import dataclasses
+import tempfile
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Protocol
 
 import cv2
@@ -37,6 +39,8 @@ __all__ = [
     "FrameProcessor",
     "seen_in_view",
     "counted_tracks",
+    "summarise_video",
+    "track_spans",
     "track_video",
 ]
 
@@ -53,6 +57,9 @@ MOTION_WIDTH_PX = 480.0
 
 # per-frame observation chunks are joined this many at a time while a flight is processed
 JOIN_CHUNKS = 256
+# the per-track consumers of a flight's observations read the tracks that start within this
+# many frames of each other at once (about a minute of video)
+WINDOW_FRAMES = 1500
 
 # per-observation columns and their trailing shapes
 OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
@@ -93,6 +100,12 @@ class Observations(ColumnTable):
                 a = np.broadcast_to(a, (n, *shape)).copy()
             out[k] = a
         return cls(**out)
+
+    def take_frames(self, first_frame: int, last_frame: int) -> Observations:
+        """The rows of frames ``first_frame`` to ``last_frame`` (rows in frame order)."""
+        a = int(np.searchsorted(self.frame, first_frame, side="left"))
+        b = int(np.searchsorted(self.frame, last_frame, side="right"))
+        return self.take(np.arange(a, b))
 
     @classmethod
     def empty(cls) -> Observations:
@@ -167,6 +180,9 @@ class TrackedVideo:
     ground_reference: GroundReference | None = None
     _chunks: list[Observations] = field(default_factory=list, repr=False)
     _joined: int = field(default=0, repr=False)  # the leading chunks already joined
+    _spill_dir: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
+    # chunks on disk: first frame, last frame, rows, file
+    _spilled: list[tuple[int, int, int, Path]] = field(default_factory=list, repr=False)
     _poses: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
         default=None, repr=False
     )
@@ -217,31 +233,98 @@ class TrackedVideo:
         C[hit], gz[hit] = all_c[i[hit]], all_z[i[hit]]
         return C, gz
 
-    def on_planes(self, rows: np.ndarray, plane_m: np.ndarray) -> np.ndarray:
-        """Geotags (N, 3) of observations ``rows`` (N,) moved from the reference plane onto a
-        plane ``plane_m`` (N,) m above it along each observation's ray (see geo.parallax)."""
-        g = self.ground_enu[rows].copy()
-        C, _ = self.cameras_at(self.frame[rows])
+    def on_planes(self, obs: Observations, plane_m: np.ndarray) -> np.ndarray:
+        """Geotags (N, 3) of observations ``obs`` (N rows of this flight's) moved from the
+        reference plane onto a plane ``plane_m`` (N,) m above it along each observation's ray
+        (see geo.parallax)."""
+        g = obs.ground_enu.copy()
+        C, _ = self.cameras_at(obs.frame)
         h = np.nan_to_num(np.asarray(plane_m, float))
         with np.errstate(invalid="ignore", divide="ignore"):
             g[:, :2] = onto_plane(g[:, :2], C[:, :2], C[:, 2] - g[:, 2], h)
         g[:, 2] += h
-        return np.where(np.isfinite(g), g, self.ground_enu[rows])
+        return np.where(np.isfinite(g), g, obs.ground_enu)
 
     def add(self, **cols: np.ndarray) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
         self.add_table(Observations.of(**cols))
 
     def add_table(self, obs: Observations) -> None:
-        """Append observations as they are; every ``JOIN_CHUNKS`` chunks are joined into one
-        (a frame's nine small arrays cost more than its rows: a long flight's memory)."""
+        """Append observations as they are (in frame order); every ``JOIN_CHUNKS`` chunks are
+        joined into one (a frame's nine small arrays cost more than its rows), and with
+        :meth:`spill_to` that one is written to disk and dropped from memory."""
         self._chunks.append(obs)
         if len(self._chunks) >= self._joined + JOIN_CHUNKS:
             self._chunks[self._joined :] = [Observations.concat(self._chunks[self._joined :])]
-            self._joined += 1
+            if self._spill_dir is not None:
+                self._spill(self._chunks.pop())
+            else:
+                self._joined += 1
+
+    def spill_to(self, directory: str | Path | None = None) -> None:
+        """Keep the observations on disk from now on (a temporary folder in ``directory``,
+        removed with this object): memory then does not grow with the flight's length; the
+        per-track consumers read them a window of frames at a time (:meth:`track_windows`)."""
+        if self._spill_dir is None:
+            tmp = tempfile.TemporaryDirectory(prefix="fieldcount-obs-", dir=directory)
+            self._spill_dir = tmp
+            for c in self._chunks:
+                self._spill(c)
+            self._chunks, self._joined = [], 0
+
+    def _spill(self, obs: Observations) -> None:
+        if not len(obs):
+            return
+        assert self._spill_dir is not None
+        path = Path(self._spill_dir.name) / f"{len(self._spilled):06d}.npz"
+        np.savez(path, **{k: getattr(obs, k) for k in OBS_COLUMNS})
+        self._spilled.append((int(obs.frame[0]), int(obs.frame[-1]), len(obs), path))
+
+    @staticmethod
+    def _load(path: Path) -> Observations:
+        with np.load(path) as z:
+            return Observations(**{k: z[k] for k in OBS_COLUMNS})
+
+    def chunks(self) -> Iterator[Observations]:
+        """The observations in frame order, one stored chunk at a time."""
+        for *_, path in self._spilled:
+            yield self._load(path)
+        yield from self._chunks
+
+    def frames_rows(self, first_frame: int, last_frame: int) -> Observations:
+        """The observations of frames ``first_frame`` to ``last_frame`` (both included)."""
+        parts = [
+            self._load(path).take_frames(first_frame, last_frame)
+            for f0, f1, _, path in self._spilled
+            if f1 >= first_frame and f0 <= last_frame
+        ]
+        parts += [c.take_frames(first_frame, last_frame) for c in self._chunks if len(c)]
+        parts = [q for q in parts if len(q)]
+        return Observations.concat(parts) if parts else Observations.empty()
+
+    def track_windows(
+        self, track_id: np.ndarray, first_frame: np.ndarray, last_frame: np.ndarray
+    ) -> Iterator[tuple[np.ndarray, Observations]]:
+        """Tracks (K,) with their frame spans, in groups: (indices into the K tracks, every
+        observation of those tracks, in frame order). Each group's tracks start within
+        ``WINDOW_FRAMES`` frames of each other, so a group's rows are bounded by the flight's
+        density, not its length (tracks are short: one pass over a crown)."""
+        order = np.argsort(first_frame, kind="stable")
+        i = 0
+        while i < len(order):
+            j = int(np.searchsorted(first_frame[order], first_frame[order[i]] + WINDOW_FRAMES))
+            j = max(j, i + 1)
+            pick = order[i:j]
+            obs = self.frames_rows(int(first_frame[pick].min()), int(last_frame[pick].max()))
+            yield pick, obs.take(np.isin(obs.track_id, track_id[pick]))
+            i = j
 
     def table(self) -> Observations:
-        """Every observation so far (the per-frame chunks joined once, and kept joined)."""
+        """Every observation so far (in memory: the chunks joined once, and kept joined; on
+        disk: read whole, for the consumers that need every row at once)."""
+        if self._spilled:
+            parts = list(self.chunks())
+            return Observations.concat(parts) if parts else Observations.empty()
         if len(self._chunks) > 1:
             self._chunks = [Observations.concat(self._chunks)]
             self._joined = 1
@@ -249,18 +332,43 @@ class TrackedVideo:
 
     def set_track_ids(self, track_id: np.ndarray) -> None:
         """Replace every observation's ``track_id`` (N,) (tracks found to be one)."""
-        t = self.table()
-        if len(track_id) != len(t):
-            raise ValueError(f"{len(track_id)} track ids for {len(t)} observations")
-        self._chunks = [dataclasses.replace(t, track_id=np.asarray(track_id, np.int64))]
-        self._joined = 1
+        if len(track_id) != len(self):
+            raise ValueError(f"{len(track_id)} track ids for {len(self)} observations")
+        track_id = np.asarray(track_id, np.int64)
+        a = 0
+
+        def replace(c: Observations) -> Observations:
+            nonlocal a
+            c = dataclasses.replace(c, track_id=track_id[a : a + len(c)])
+            a += len(c)
+            return c
+
+        self.map_chunks(replace)
+
+    def map_chunks(self, fn: Callable[[Observations], Observations]) -> None:
+        """Replace every stored chunk by ``fn(chunk)`` (same rows, in order; on disk too)."""
+        for i, (f0, f1, n, path) in enumerate(self._spilled):
+            c = fn(self._load(path))
+            if len(c) != n:
+                raise ValueError(f"{len(c)} rows for a chunk of {n}")
+            np.savez(path, **{k: getattr(c, k) for k in OBS_COLUMNS})
+            self._spilled[i] = (f0, f1, n, path)
+        self._chunks = [fn(c) for c in self._chunks]
+
+    def __getstate__(self) -> dict:
+        # a spilled flight travels whole (a Dask segment's result): its files stay behind
+        state = dict(self.__dict__)
+        if self._spilled:
+            state["_chunks"], state["_joined"] = [self.table()], 1
+        state["_spill_dir"], state["_spilled"] = None, []
+        return state
 
     def column(self, name: str) -> np.ndarray:
         """One column of every observation (see ``Observations``)."""
         return getattr(self.table(), name)
 
     def __len__(self) -> int:
-        return sum(len(c) for c in self._chunks)
+        return sum(c[2] for c in self._spilled) + sum(len(c) for c in self._chunks)
 
     frame = property(lambda self: self.column("frame"))
     t_utc = property(lambda self: self.column("t_utc"))
@@ -307,7 +415,10 @@ class FrameProcessor:
         )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
-        self.t_mot = self.t_det = self.t_trk = self.t_par = 0.0
+        # seconds spent: image motion, detection, geotags (the detections' ground points and
+        # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
+        # for the decoder (added by the caller that reads the frames)
+        self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
 
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
@@ -348,6 +459,7 @@ class FrameProcessor:
             return gsd_at_pixels(uv, C, R, cam, crown_z)
 
         det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
+        t_detected = time.perf_counter()
         ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
         fa = self.tracker.step(
@@ -362,10 +474,6 @@ class FrameProcessor:
         t3 = time.perf_counter()
         self._ground_corners(k, det, C, R, crown_z)
         t4 = time.perf_counter()
-        self.t_mot += t1 - t0
-        self.t_det += t2 - t1
-        self.t_trk += t3 - t2
-        self.t_par += t4 - t3
         shade = np.zeros((len(det), 2))
         if det.shading is not None and len(det):
             # the image-axis shading vector on the ground: where the sunlit side of the crown is
@@ -386,6 +494,12 @@ class FrameProcessor:
             shading_enu=shade,
         )
         out.frames_processed += 1
+        t5 = time.perf_counter()
+        self.t_mot += t1 - t0
+        self.t_det += t_detected - t1
+        self.t_geo += (t2 - t_detected) + (t5 - t4)
+        self.t_trk += t3 - t2
+        self.t_par += t4 - t3
         pose = FramePose(k, t_utc, C, R, ground_z)
         out.frame_poses.append(pose)
         self.prev_pose = (C, R)
@@ -417,11 +531,16 @@ class FrameProcessor:
     def result(self) -> TrackedVideo:
         """The observations so far with the tracks summarised (call again for a newer one)."""
         out = self.out
-        if self.tracker.alias:
-            out.set_track_ids(self.tracker.relabel(out.frame, out.track_id, out.diameter_m))
+        if self.tracker.alias:  # frame by frame: a chunk holds whole frames
+            tracker = self.tracker
+            out.map_chunks(
+                lambda c: dataclasses.replace(
+                    c, track_id=tracker.relabel(c.frame, c.track_id, c.diameter_m)
+                )
+            )
         # the observations are the tracker's log: summarised once, from them
         out.ground_reference = self.ground.reference()
-        out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
+        out.tracks = summarise_video(out)
         out.confirmed, dropped = counted_tracks(
             out,
             confirmed_tracks(out.tracks, self.st.tracking.min_hits),
@@ -434,12 +553,48 @@ class FrameProcessor:
         }
         n = max(out.frames_processed, 1)
         out.timings_ms = {
+            "decode_wait": 1000 * self.t_wait / n,
             "motion": 1000 * self.t_mot / n,
             "detect": 1000 * self.t_det / n,
+            "geotag": 1000 * self.t_geo / n,
             "track": 1000 * self.t_trk / n,
             "parallax": 1000 * self.t_par / n,
         }
         return out
+
+
+def track_spans(tv: TrackedVideo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every track's id, first and last frame (K,) int each, ids ascending, in one pass over
+    the observations (pieces of crowns, -1, are no track)."""
+    ids, first, last = [], [], []
+    for c in tv.chunks():
+        ok = c.track_id >= 0
+        if not ok.any():
+            continue
+        u, inv = np.unique(c.track_id[ok], return_inverse=True)
+        f = c.frame[ok]
+        lo, hi = np.full(len(u), np.iinfo(np.int64).max), np.full(len(u), -1)
+        np.minimum.at(lo, inv, f)
+        np.maximum.at(hi, inv, f)
+        ids.append(u)
+        first.append(lo)
+        last.append(hi)
+    if not ids:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0, np.int64)
+    u, inv = np.unique(np.concatenate(ids), return_inverse=True)
+    lo, hi = np.full(len(u), np.iinfo(np.int64).max), np.full(len(u), -1)
+    np.minimum.at(lo, inv, np.concatenate(first))
+    np.maximum.at(hi, inv, np.concatenate(last))
+    return u, lo, hi
+
+
+def summarise_video(tv: TrackedVideo) -> dict[int, TrackSummary]:
+    """Every track's summary (see ``summarise``), ids ascending, read a window at a time."""
+    ids, first, last = track_spans(tv)
+    out: dict[int, TrackSummary] = {}
+    for _, obs in tv.track_windows(ids, first, last):
+        out.update(summarise(obs.frame, obs.track_id, obs.partial, obs.diameter_m, obs.score))
+    return dict(sorted(out.items()))
 
 
 def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarray, np.ndarray]:
@@ -453,25 +608,28 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
     if cam is None or not tv.frame_poses or not k:
         return hits_in, frames_in
     pf, C, R, _ = tv.pose_table()
-    tid, fr, g = tv.track_id, tv.frame, tv.ground_enu
-    det_in = in_view(tv.uv, cam.width, cam.height)
-    full = ~tv.partial & np.isfinite(g[:, 0])
-    srt = np.argsort(tid, kind="stable")
-    st_tid = tid[srt]
-    for j, s in enumerate(tracks):
-        rows = srt[
-            np.searchsorted(st_tid, s.track_id) : np.searchsorted(st_tid, s.track_id, "right")
-        ]
-        hits_in[j] = len(np.unique(fr[rows[det_in[rows]]]))
-        rf = rows[full[rows]]
-        if not len(rf):
-            continue
-        X = np.median(g[rf], axis=0)
-        a, b = np.searchsorted(pf, s.first_frame), np.searchsorted(pf, s.last_frame, "right")
-        pc = np.einsum("ni,nij->nj", X - C[a:b], R[a:b])  # world_to_camera, pose by pose
-        front = pc[:, 2] > 1e-9
-        if front.any():
-            frames_in[j] = int(in_view(cam.project(pc[front]), cam.width, cam.height).sum())
+    ids = np.array([s.track_id for s in tracks], np.int64)
+    first = np.array([s.first_frame for s in tracks], np.int64)
+    last = np.array([s.last_frame for s in tracks], np.int64)
+    for pick, obs in tv.track_windows(ids, first, last):
+        tid, fr, g = obs.track_id, obs.frame, obs.ground_enu
+        det_in = in_view(obs.uv, cam.width, cam.height)
+        full = ~obs.partial & np.isfinite(g[:, 0])
+        srt = np.argsort(tid, kind="stable")
+        st_tid = tid[srt]
+        for j in pick:
+            t = ids[j]
+            rows = srt[np.searchsorted(st_tid, t) : np.searchsorted(st_tid, t, "right")]
+            hits_in[j] = len(np.unique(fr[rows[det_in[rows]]]))
+            rf = rows[full[rows]]
+            if not len(rf):
+                continue
+            X = np.median(g[rf], axis=0)
+            a, b = np.searchsorted(pf, first[j]), np.searchsorted(pf, last[j], "right")
+            pc = np.einsum("ni,nij->nj", X - C[a:b], R[a:b])  # world_to_camera, pose by pose
+            front = pc[:, 2] > 1e-9
+            if front.any():
+                frames_in[j] = int(in_view(cam.project(pc[front]), cam.width, cam.height).sum())
     return hits_in, frames_in
 
 
@@ -519,12 +677,26 @@ def track_video(
         else camera.scaled(info.width, info.height)
     )
     fp = FrameProcessor(cam, info.fps / stride, traj.frame, st, info.frame_count, observers)
+    fp.out.spill_to()  # a flight's observations on disk: memory flat in its length
     n_expected = len(range(start, stop if stop is not None else info.frame_count, stride))
-    for done, (k, t_s, frame) in enumerate(vf.frames(start=start, stop=stop, stride=stride), 1):
-        t_utc = video_start_utc + t_s
-        if progress is not None:
-            progress(done, n_expected)
-        fp.process(k, t_utc, frame, traj.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s))
+    frames = vf.frames(start=start, stop=stop, stride=stride)
+    done = 0
+    try:
+        while True:
+            t_ask = time.perf_counter()
+            item = next(frames, None)
+            fp.t_wait += time.perf_counter() - t_ask  # the decoder behind the frame work
+            if item is None:
+                break
+            k, t_s, frame = item
+            done += 1
+            t_utc = video_start_utc + t_s
+            if progress is not None:
+                progress(done, n_expected)
+            poses = traj.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s)
+            fp.process(k, t_utc, frame, poses)
+    finally:
+        frames.close()
     for k in vf.undecodable:
         if (k - start) % stride == 0:
             fp.skip(k, "undecodable")

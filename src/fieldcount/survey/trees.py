@@ -10,15 +10,15 @@ are two detections of one crown that was split for a few frames).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
-from ..frames.processor import TrackedVideo
-from ..geo.parallax import CrownHeights, fit_crown_heights, group_median, onto_plane
+from ..frames.processor import Observations, TrackedVideo
+from ..geo.parallax import fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
 
 # CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
@@ -116,103 +116,175 @@ def tracks_to_points(
     ``systematic_sd_m``: the camera height's error, for heights not against the ground's
     corners (see :func:`low_crowns`)."""
     cfg = cfg or SurveyConfig()
-    conf = {s.track_id: s for s in tv.confirmed}
-    tid = tv.track_id
-    g = tv.ground_enu
-    full = ~tv.partial
-    fr = tv.frame
-    shd = tv.shading_enu
-    ids, xy, spread, diam, nobs, frames, shading = [], [], [], [], [], [], []
-    used_rows: list[np.ndarray] = []
-    # group observations by track once (sorting), not one full mask per track
+    conf = sorted(tv.confirmed, key=lambda s: s.track_id)
+    n = len(conf)
+    ids = np.array([s.track_id for s in conf], np.int64)
+    first = np.array([s.first_frame for s in conf], np.int64)
+    last = np.array([s.last_frame for s in conf], np.int64)
+    has = np.zeros(n, bool)  # a track with no full-canopy geotag gives no point
+    xy_a, spread_a = np.full((n, 2), np.nan), np.full(n, np.nan)
+    nobs, shading = np.zeros(n, int), np.zeros((n, 2))
+    frames: list[np.ndarray] = [np.zeros(0, np.int64)] * n
+    fit_xy, fit_h, fit_sd = np.full((n, 2), np.nan), np.full(n, np.nan), np.full(n, np.nan)
+
+    def read_windows() -> Iterator[_Window]:  # a window of frames at a time, with their rows
+        for pick, obs in tv.track_windows(ids, first, last):
+            yield _window_rows(tv, obs, ids, np.sort(pick))
+
+    # a short flight's windows are kept for the second pass, a long one's read again
+    kept = list(read_windows()) if len(tv) <= KEEP_WINDOWS_ROWS else None
+
+    def each_window() -> Iterable[_Window]:
+        return kept if kept is not None else read_windows()
+
+    # pass 1: each track's median geotag, spread, frames, shading and its own parallax fit
+    for w in each_window():
+        j = w.tracks
+        has[j] = True
+        xy_a[j], spread_a[j], nobs[j], shading[j] = w.median_xy, w.spread_m, w.n_obs, w.shading
+        for i, f in zip(j, w.frames, strict=True):
+            frames[i] = f
+        if cfg.parallax_height and len(j):
+            fit = fit_crown_heights(
+                w.group, w.flat_xy, w.camera_xy, w.H, len(j),
+                correlated_frames=FRAMES_PER_INDEPENDENT_SAMPLE,
+            )  # fmt: skip
+            fit_xy[j], fit_h[j], fit_sd[j] = fit.xy_enu, fit.height_m, fit.height_sd_m
+    diam_a = np.array([s.diameter_m for s in conf], float)
+    height = np.full(n, np.nan)
+    height_sd = np.full(n, np.nan)
+    plane = np.zeros(n)
+    referenced = np.zeros(n, bool)
+    ground_like = np.zeros(n, bool)
+    if cfg.parallax_height and has.any():
+        sure = has & np.isfinite(fit_h) & (fit_sd <= cfg.max_height_sd_m)
+        # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
+        # where the fit is weak (a crown seen in a few frames, or at the image's edge)
+        h_use = np.zeros(n)
+        h_use[has] = _shrunk_heights(fit_h[has], fit_sd[has], sure[has], diam_a[has])
+        borrow = _Determined(fit_xy, fit_h, sure)
+        above, scale = np.full(n, np.nan), np.full(n, np.nan)
+        # pass 2: the placing heights (an undetermined track may take a determined crown's,
+        # from any pass of the flight), each track moved onto its plane
+        for w in each_window():
+            j = w.tracks
+            h_use[j] = borrow.heights(w, h_use)
+            on_plane = onto_plane(w.flat_xy, w.camera_xy, w.H, h_use[j][w.group])
+            k = len(j)
+            placed = np.stack(
+                [
+                    group_median(w.group, on_plane[:, 0], k),
+                    group_median(w.group, on_plane[:, 1], k),
+                ],
+                1,
+            )
+            xy_a[j] = np.where(np.isfinite(placed), placed, xy_a[j])
+            sp = group_median(w.group, np.linalg.norm(on_plane - xy_a[j][w.group], axis=1), k)
+            spread_a[j] = np.where(np.isfinite(sp), sp, spread_a[j])
+            above[j] = group_median(w.group, np.nan_to_num(w.plane_z - w.ground_z), k)
+            # the diameter was measured on the reference plane: a crown nearer the camera is
+            # smaller
+            scale[j] = group_median(w.group, (w.H - h_use[j][w.group]) / np.maximum(w.H, 1e-6), k)
+        plane = h_use
+        # above the ground: against the ground's own parallax over the same frames (which
+        # cancels the camera's height error), else the reference plane's height above the
+        # ground (the global crown_height_m guess)
+        ref = tv.ground_reference
+        ref_sd = np.full(n, np.nan)
+        if ref is not None and len(ref):
+            f0 = np.array([f[0] if len(f) else -1 for f in frames])
+            f1 = np.array([f[-1] if len(f) else -1 for f in frames])
+            ground_h, ref_sd = ref.at(f0, f1)
+            above = np.where(np.isfinite(ground_h), -ground_h, above)
+        referenced = np.isfinite(ref_sd)
+        height = np.where(sure, fit_h + above, np.nan)
+        height_sd = np.where(sure, np.hypot(fit_sd, np.nan_to_num(ref_sd)), np.nan)
+        if cfg.min_height_m is not None:
+            fit_sd_all = np.hypot(fit_sd, np.where(referenced, ref_sd, systematic_sd_m))
+            ground_like = _ground_like(
+                fit_h + above, fit_sd_all, height, sure, diam_a, cfg.min_height_m
+            )
+        diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
+    return TrackTrees(
+        ids[has],
+        xy_a[has],
+        spread_a[has],
+        diam_a[has],
+        nobs[has],
+        [f for f, h in zip(frames, has, strict=True) if h],
+        shading[has],
+        height[has],
+        height_sd[has],
+        plane[has],
+        referenced[has],
+        ground_like[has],
+    )
+
+
+# a flight with fewer observations than this is read into its windows once and kept (both
+# passes use them); a longer one reads them again for the second pass
+KEEP_WINDOWS_ROWS = 400_000
+
+
+@dataclass(frozen=True)
+class _Window:
+    """One window's tracks (K,) (indices into the confirmed tracks, ascending) and their
+    full-canopy geotag rows (N,), grouped by track in that order (``group`` (N,) in [0, K))."""
+
+    tracks: np.ndarray
+    median_xy: np.ndarray  # (K, 2) median geotag on the reference plane, ENU m
+    spread_m: np.ndarray  # (K,) median distance of the geotags from it
+    n_obs: np.ndarray  # (K,) observations, partial ones included
+    shading: np.ndarray  # (K, 2) mean sunlit-side direction
+    frames: list[np.ndarray]  # (K) each track's frames, ascending
+    group: np.ndarray
+    flat_xy: np.ndarray  # (N, 2) geotags on the reference plane
+    camera_xy: np.ndarray  # (N, 2) camera centre
+    H: np.ndarray  # (N,) camera height above the reference plane
+    plane_z: np.ndarray  # (N,) the reference plane's ENU height
+    ground_z: np.ndarray  # (N,) the ground's ENU height under the camera
+
+
+def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.ndarray) -> _Window:
+    """The rows of tracks ``ids[pick]`` among ``obs`` (every observation of them)."""
+    tid, g, fr = obs.track_id, obs.ground_enu, obs.frame
+    ok = ~obs.partial & np.isfinite(g[:, 0])
     order = np.argsort(tid, kind="stable")
-    st_tid = tid[order]
-    starts = np.r_[0, np.flatnonzero(np.diff(st_tid)) + 1] if len(st_tid) else np.zeros(0, int)
-    ends = np.r_[starts[1:], len(st_tid)] if len(st_tid) else np.zeros(0, int)
-    for a, b in zip(starts, ends, strict=True):
-        t = int(st_tid[a])
-        s = conf.get(t)
-        if s is None:
-            continue
+    st = tid[order]
+    lo = np.searchsorted(st, ids[pick], "left")
+    hi = np.searchsorted(st, ids[pick], "right")
+    keep, used, med, spread, nobs, shade, frames = [], [], [], [], [], [], []
+    for i, a, b in zip(pick, lo, hi, strict=True):
         rows = order[a:b]
-        m = rows[full[rows] & np.isfinite(g[rows, 0])]
+        m = rows[ok[rows]]
         if not len(m):
             continue
         pts = g[m, :2]
         c = np.median(pts, axis=0)
-        ids.append(t)
-        xy.append(c)
+        keep.append(i)
+        used.append(m)
+        med.append(c)
         spread.append(float(np.median(np.linalg.norm(pts - c, axis=1))))
-        diam.append(s.diameter_m)
         nobs.append(int(b - a))
+        shade.append(obs.shading_enu[m].mean(axis=0))
         frames.append(np.unique(fr[rows]))
-        shading.append(shd[m].mean(axis=0))
-        used_rows.append(m)
-    k = len(ids)
-    xy_a = np.array(xy).reshape(-1, 2)
-    diam_a = np.array(diam, float)
-    height = np.full(k, np.nan)
-    height_sd = np.full(k, np.nan)
-    plane = np.zeros(k)
-    referenced = np.zeros(k, bool)
-    ground_like = np.zeros(k, bool)
-    if cfg.parallax_height and k:
-        rows = np.concatenate(used_rows)
-        group = np.repeat(np.arange(k), [len(m) for m in used_rows])
-        C, ground_z = tv.cameras_at(fr[rows])
-        plane_z = g[rows, 2]
-        H = C[:, 2] - plane_z
-        fit = fit_crown_heights(
-            group, g[rows, :2], C[:, :2], H, k, correlated_frames=FRAMES_PER_INDEPENDENT_SAMPLE
-        )
-        sure = np.isfinite(fit.height_m) & (fit.height_sd_m <= cfg.max_height_sd_m)
-        # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
-        # where the fit is weak (a crown seen in a few frames, or at the image's edge)
-        h_use = _shrunk_heights(fit.height_m, fit.height_sd_m, sure, diam_a)
-        h_use = _borrowed_heights(group, g[rows, :2], C[:, :2], H, h_use, fit, sure)
-        plane = h_use
-        on_plane = onto_plane(g[rows, :2], C[:, :2], H, h_use[group])
-        placed = np.stack(
-            [group_median(group, on_plane[:, 0], k), group_median(group, on_plane[:, 1], k)], 1
-        )
-        xy_a = np.where(np.isfinite(placed), placed, xy_a)
-        spread_a = group_median(group, np.linalg.norm(on_plane - xy_a[group], axis=1), k)
-        spread = list(np.where(np.isfinite(spread_a), spread_a, spread))
-        # above the ground: against the ground's own parallax over the same frames (which
-        # cancels the camera's height error), else the reference plane's height above the
-        # ground (the global crown_height_m guess)
-        above = group_median(group, np.nan_to_num(plane_z - ground_z), k)
-        ref = tv.ground_reference
-        ref_sd = np.full(k, np.nan)
-        if ref is not None and len(ref):
-            first = np.array([f[0] for f in frames])
-            last = np.array([f[-1] for f in frames])
-            ground_h, ref_sd = ref.at(first, last)
-            above = np.where(np.isfinite(ground_h), -ground_h, above)
-        referenced = np.isfinite(ref_sd)
-        height = np.where(sure, fit.height_m + above, np.nan)
-        height_sd = np.where(sure, np.hypot(fit.height_sd_m, np.nan_to_num(ref_sd)), np.nan)
-        if cfg.min_height_m is not None:
-            fit_sd = np.hypot(fit.height_sd_m, np.where(referenced, ref_sd, systematic_sd_m))
-            ground_like = _ground_like(
-                fit.height_m + above, fit_sd, height, sure, diam_a, cfg.min_height_m
-            )
-        # the diameter was measured on the reference plane: a crown nearer the camera is smaller
-        scale = group_median(group, (H - h_use[group]) / np.maximum(H, 1e-6), k)
-        diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
-    return TrackTrees(
-        np.array(ids, int),
-        xy_a,
-        np.array(spread),
-        diam_a,
+    rows = np.concatenate(used) if used else np.zeros(0, int)
+    group = np.repeat(np.arange(len(keep)), [len(m) for m in used]).astype(np.int64)
+    C, ground_z = tv.cameras_at(fr[rows])
+    plane_z = g[rows, 2]
+    return _Window(
+        np.array(keep, np.int64),
+        np.array(med).reshape(-1, 2),
+        np.array(spread, float),
         np.array(nobs, int),
+        np.array(shade).reshape(-1, 2),
         frames,
-        np.array(shading).reshape(-1, 2),
-        height,
-        height_sd,
-        plane,
-        referenced,
-        ground_like,
+        group,
+        g[rows, :2],
+        C[:, :2],
+        C[:, 2] - plane_z,
+        plane_z,
+        ground_z,
     )
 
 
@@ -315,42 +387,41 @@ BORROW_RADIUS_M = 3.0
 RAY_MATCH_M = 0.4
 
 
-def _borrowed_heights(
-    group: np.ndarray,
-    flat_xy: np.ndarray,
-    camera_xy: np.ndarray,
-    camera_height_m: np.ndarray,
-    h_use: np.ndarray,
-    fit: CrownHeights,
-    sure: np.ndarray,
-) -> np.ndarray:
-    """Placing heights (K,) with each undetermined track given the height of the determined
-    crown its rays agree with best (another pass of that crown, a fragment of it), if any does
-    within ``RAY_MATCH_M``: the flight's prior would put a small tree's second track where the
+class _Determined:
+    """The flight's determined crowns (positions on their planes (K, 2) ENU m, heights (K,)
+    m, ``sure`` (K,)), for each undetermined track to take the height of the one its rays
+    agree with best (another pass of that crown, a fragment of it), if any does within
+    ``RAY_MATCH_M``: the flight's prior would put a small tree's second track where the
     typical crown would stand."""
-    out = h_use.copy()
-    if not sure.any() or sure.all():
+
+    def __init__(self, xy_enu: np.ndarray, height_m: np.ndarray, sure: np.ndarray):
+        self.xy, self.h, self.sure = xy_enu, height_m, sure
+        self.idx = np.flatnonzero(sure)
+        self.kd = cKDTree(xy_enu[self.idx]) if len(self.idx) else None
+
+    def heights(self, w: _Window, h_use: np.ndarray) -> np.ndarray:
+        """Placing heights (K_w,) of a window's tracks, from their own ``h_use`` (K,)."""
+        j = w.tracks
+        out = h_use[j].copy()
+        if self.kd is None:
+            return out
+        starts = np.searchsorted(w.group, np.arange(len(j) + 1))
+        for i in np.flatnonzero(~self.sure[j]):
+            a, b = starts[i], starts[i + 1]
+            if b <= a:
+                continue
+            g, c, H = w.flat_xy[a:b], w.camera_xy[a:b], w.H[a:b]
+            placed = np.median(onto_plane(g, c, H, np.full(b - a, out[i])), axis=0)
+            best, best_res = None, RAY_MATCH_M
+            for q in self.kd.query_ball_point(placed, BORROW_RADIUS_M):
+                t = self.idx[q]
+                on = onto_plane(g, c, H, np.full(b - a, self.h[t]))
+                res = float(np.median(np.linalg.norm(on - self.xy[t], axis=1)))
+                if res < best_res:
+                    best, best_res = t, res
+            if best is not None:
+                out[i] = self.h[best]
         return out
-    k = len(h_use)
-    starts = np.searchsorted(group, np.arange(k + 1))  # rows are grouped by track, in order
-    idx = np.flatnonzero(sure)
-    kd = cKDTree(fit.xy_enu[idx])
-    for i in np.flatnonzero(~sure):
-        a, b = starts[i], starts[i + 1]
-        if b <= a:
-            continue
-        g, c, H = flat_xy[a:b], camera_xy[a:b], camera_height_m[a:b]
-        placed = np.median(onto_plane(g, c, H, np.full(b - a, h_use[i])), axis=0)
-        best, best_res = None, RAY_MATCH_M
-        for j in kd.query_ball_point(placed, BORROW_RADIUS_M):
-            t = idx[j]
-            on = onto_plane(g, c, H, np.full(b - a, fit.height_m[t]))
-            res = float(np.median(np.linalg.norm(on - fit.xy_enu[t], axis=1)))
-            if res < best_res:
-                best, best_res = t, res
-        if best is not None:
-            out[i] = fit.height_m[best]
-    return out
 
 
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:

@@ -12,7 +12,7 @@ import math
 import os
 import queue
 import threading
-from collections.abc import Generator, Iterator
+from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -88,7 +88,7 @@ class VideoFile:
         stride: int = 1,
         max_bad_run: int = 250,
         prefetch: int = 3,
-    ) -> Iterator[tuple[int, float, np.ndarray]]:
+    ) -> Generator[tuple[int, float, np.ndarray], None, None]:
         """Frames ``start, start + stride, ...`` below ``stop``: (index in decoding order,
         presentation time in seconds from the stream's start, BGR uint8 image). A frame that
         fails to decode is skipped and listed in ``undecodable``; past a damaged stretch the

@@ -1,0 +1,114 @@
+"""A flight's observations on disk: the same rows as in memory, read back by frames and by
+track windows, rewritten in place, and whole when the flight travels (pickle)."""
+
+import pickle
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import fieldcount.frames.processor as proc
+from fieldcount.frames.processor import TrackedVideo, summarise_video, track_spans
+from fieldcount.track.tracker import summarise
+
+
+def _fill(tv: TrackedVideo, frames: int, rng: np.random.Generator) -> None:
+    """Tracks that live 3-40 frames, a few at a time, with pieces (-1) now and then."""
+    live: dict[int, int] = {}
+    next_id = 0
+    for k in range(frames):
+        while len(live) < 4:
+            live[next_id] = int(rng.integers(3, 40))
+            next_id += 1
+        ids = np.array(list(live), np.int64)
+        if rng.random() < 0.2:
+            ids = np.r_[ids, -1]
+        n = len(ids)
+        tv.add(
+            frame=np.full(n, k),
+            t_utc=np.full(n, 100.0 + k / 25),
+            track_id=ids,
+            uv=rng.random((n, 2)) * 100,
+            partial=rng.random(n) < 0.1,
+            diameter_m=rng.random(n) * 3,
+            score=rng.random(n),
+            ground_enu=rng.random((n, 3)),
+            shading_enu=rng.random((n, 2)),
+        )
+        for t in list(live):
+            live[t] -= 1
+            if live[t] <= 0:
+                del live[t]
+
+
+@pytest.fixture
+def small_chunks(monkeypatch):
+    monkeypatch.setattr(proc, "JOIN_CHUNKS", 16)
+    monkeypatch.setattr(proc, "WINDOW_FRAMES", 30)
+
+
+def _pair(frames: int, seed: int = 0) -> tuple[TrackedVideo, TrackedVideo]:
+    mem, disk = TrackedVideo(), TrackedVideo()
+    disk.spill_to()
+    _fill(mem, frames, np.random.default_rng(seed))
+    _fill(disk, frames, np.random.default_rng(seed))
+    return mem, disk
+
+
+def _same(a, b) -> None:
+    for k in proc.OBS_COLUMNS:
+        np.testing.assert_array_equal(getattr(a, k), getattr(b, k), err_msg=k)
+
+
+def test_spilled_rows_equal_the_ones_in_memory(small_chunks):
+    mem, disk = _pair(200)
+    assert disk._spilled and len(disk._chunks) < proc.JOIN_CHUNKS  # most rows are on disk
+    assert len(disk) == len(mem)
+    _same(disk.table(), mem.table())
+    _same(disk.frames_rows(37, 120), mem.table().take_frames(37, 120))
+    assert set(np.unique(disk.frames_rows(37, 120).frame)) == set(range(37, 121))
+
+
+def test_track_windows_give_every_track_all_its_rows_once(small_chunks):
+    mem, disk = _pair(300, seed=3)
+    ids, first, last = track_spans(disk)
+    t = mem.table()
+    tracked = t.track_id[t.track_id >= 0]
+    assert ids.tolist() == np.unique(tracked).tolist()
+    seen = []
+    for pick, obs in disk.track_windows(ids, first, last):
+        assert set(np.unique(obs.track_id)) <= set(ids[pick])
+        for j in pick:
+            rows = obs.track_id == ids[j]
+            assert rows.sum() == (t.track_id == ids[j]).sum()  # all of the track's rows
+            assert obs.frame[rows].min() == first[j] and obs.frame[rows].max() == last[j]
+        seen.extend(pick.tolist())
+    assert sorted(seen) == list(range(len(ids)))  # each track in exactly one window
+    assert summarise_video(disk) == summarise(t.frame, t.track_id, t.partial, t.diameter_m, t.score)
+
+
+def test_rewritten_on_disk_and_whole_when_pickled(small_chunks):
+    mem, disk = _pair(150, seed=5)
+    new = np.arange(len(disk), dtype=np.int64)
+    disk.set_track_ids(new)
+    np.testing.assert_array_equal(disk.track_id, new)
+    back = pickle.loads(pickle.dumps(disk))
+    assert not back._spilled and back._spill_dir is None
+    _same(back.table(), disk.table())
+    with pytest.raises(ValueError, match="track ids"):
+        disk.set_track_ids(new[:-1])
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(1, 120), st.integers(1, 60), st.integers(0, 10_000))
+def test_frames_rows_is_the_frame_range(frames, span, seed):
+    tv = TrackedVideo()
+    tv.spill_to()
+    with pytest.MonkeyPatch.context() as m:
+        m.setattr(proc, "JOIN_CHUNKS", 7)
+        _fill(tv, frames, np.random.default_rng(seed))
+    t = tv.table()
+    a = seed % frames
+    got = tv.frames_rows(a, a + span)
+    assert got.frame.tolist() == t.frame[(t.frame >= a) & (t.frame <= a + span)].tolist()
