@@ -223,7 +223,7 @@ def tracks_to_points(
 
 # a flight with fewer observations than this is read into its windows once and kept (both
 # passes use them); a longer one reads them again for the second pass
-KEEP_WINDOWS_ROWS = 400_000
+KEEP_WINDOWS_ROWS = 100_000
 
 
 @dataclass(frozen=True)
