@@ -17,8 +17,8 @@ cost a frame: the ground corners' sums in the frame loop (``parallax`` in ``summ
 the per-track fit in the survey, timed in the same process with ``survey.parallax_height`` on
 and off; then the heights' scores against the truth.
 
-memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; the longer
-ones over a larger orchard) and runs ``fieldcount process`` on each in a child process; prints
+memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
+over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and runs ``fieldcount process`` on each in a child process; prints
 the child's peak RSS (VmHWM).
 """
 
@@ -150,12 +150,14 @@ def memory(minutes: list[float]) -> None:
     small = {"video": {"width": 640, "height": 360}}
     flights = {}
     for m in minutes:
-        # a longer flight over a larger orchard (4.8 rows of 40 trees a minute), so that the
-        # trees, tracks and area grow with the flight as on a real survey day
-        orchard = {"rows": max(12, round(4.8 * m)), "trees_per_row": 40} if m > 1 else {}
-        flights[f"{m:g} min"] = load_scenario("calm").replace(
-            **small, orchard=orchard, flight={"max_video_s": 60.0 * m}
-        )
+        # 10 minutes: 48 rows of 40 trees; longer: the same orchard flown slower (the
+        # simulator's ground texture caps the area at this height), so frames and
+        # observations grow with the flight, trees and area do not
+        sc = load_scenario("calm").replace(**small, flight={"max_video_s": 60.0 * m})
+        if m > 1:
+            speed = sc.flight.speed_mps * min(1.0, 10.0 / m)
+            sc = sc.replace(orchard={"rows": 48, "trees_per_row": 40}, flight={"speed_mps": speed})
+        flights[f"{m:g} min"] = sc
     for name, sc in flights.items():
         out = tmp / name.replace(" ", "")
         t = time.perf_counter()

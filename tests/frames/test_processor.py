@@ -49,3 +49,27 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     # the learned backend places centres on its 0.3 m heatmap cells: median within half a cell
     # (one pass of a few seconds: the crowns' heights, and so each geotag, are less sure)
     assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.45
+
+
+def test_reduced_frames_give_the_same_trees(demo_flight, monkeypatch):
+    """Detection and image motion from one whole-block average of each frame (the default;
+    the demo's 960x540 frames halved) find the same trees, in the same places and sizes, as
+    from the full-resolution frames."""
+    import fieldcount.frames.processor as proc
+
+    out, meta = demo_flight
+    traj = read_log(out / "flight.tlog")
+    cam = Camera.from_config(load_camera(out / "camera.toml"))
+    st = Settings()
+    runs = {}
+    for reduce in (True, False):
+        monkeypatch.setattr(proc, "REDUCE_FRAMES", reduce)
+        tv = track_video(str(out / "flight.mp4"), traj, cam, meta["video"]["start_unix_s"], st)
+        runs[reduce] = build_inventory(tv, st.survey)
+    assert proc.block_factor(cam.width, cam.height, cam.width / proc.MOTION_WIDTH_PX) == 2
+    small, full = runs[True], runs[False]
+    assert small.count == full.count > 0
+    d = np.linalg.norm(small.xy_enu[:, None] - full.xy_enu[None], axis=2)
+    assert d.min(1).max() < 0.05  # each tree within 5 cm of its full-resolution twin
+    j = d.argmin(1)
+    np.testing.assert_allclose(small.diameter_m, full.diameter_m[j], atol=0.05)

@@ -65,12 +65,14 @@ def detect_canopies(
     gsd_m: float,
     cfg: DetectionConfig | None = None,
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
+    reduced_by: int = 1,
 ) -> Detections:
     """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
     per (full-resolution) pixel at its centre, with the backend ``cfg.backend`` names
     (``classical``: this module's chain; ``learned``: :mod:`fieldcount.detect.learned`).
     ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
-    larger GSD); without it ``gsd_m`` holds for all.
+    larger GSD); without it ``gsd_m`` holds for all. ``reduced_by`` (learned backend only): the
+    frame is the full-resolution one area-averaged by this whole factor (see ``detect_learned``).
 
     Example:
         >>> import numpy as np
@@ -84,7 +86,9 @@ def detect_canopies(
     if cfg.backend == "learned":
         from .learned import detect_learned  # the network's module needs this one's Detections
 
-        return detect_learned(frame, gsd_m, cfg, gsd_at)
+        return detect_learned(frame, gsd_m, cfg, gsd_at, reduced_by)
+    if reduced_by != 1:
+        raise ValueError("the classical backend takes the full-resolution frame")
     if not (gsd_m > 0 and math.isfinite(gsd_m)):
         raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
     H, W = frame.shape[:2]

@@ -154,19 +154,26 @@ def detect_learned(
     gsd_m: float,
     cfg: DetectionConfig | None = None,
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
+    reduced_by: int = 1,
 ) -> Detections:
     """Crowns in a BGR uint8 ``frame`` of ``gsd_m`` metres per pixel (see module doc), as the
-    same :class:`Detections` the classical backend returns (full-resolution pixels, metres)."""
+    same :class:`Detections` the classical backend returns (full-resolution pixels, metres).
+
+    ``reduced_by`` > 1: ``frame`` is the full-resolution frame already area-averaged by this
+    whole factor (a copy the caller made for other work, at least as fine as the network's
+    input); ``gsd_m``, ``gsd_at`` and the results stay in full-resolution pixels."""
     cfg = cfg or DetectionConfig()
     if not (gsd_m > 0 and math.isfinite(gsd_m)):
         raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError("expected a 3-channel BGR frame")
     net = load_model(cfg.weights)
-    H, W = frame.shape[:2]
+    H, W = frame.shape[0] * reduced_by, frame.shape[1] * reduced_by
     s = min(gsd_m / NET_GSD_M, MAX_UPSAMPLE)
     Wn, Hn = max(1, round(W * s)), max(1, round(H * s))
-    if s < 1.0:
+    if reduced_by > 1 and s * reduced_by > 1.0:
+        raise ValueError(f"a frame reduced by {reduced_by} is coarser than the network's input")
+    if reduced_by > 1 or s < 1.0:
         img = shrink(frame, (Wn, Hn))
     elif (Wn, Hn) != (W, H):
         img = cv2.resize(frame, (Wn, Hn), interpolation=cv2.INTER_LINEAR)

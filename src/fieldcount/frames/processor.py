@@ -19,6 +19,7 @@ import numpy as np
 
 from ..config import Settings
 from ..detect import Detections, detect_canopies
+from ..detect.learned import NET_GSD_M
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
@@ -27,7 +28,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
-from ..video.resample import shrink
+from ..video.resample import block_factor, shrink
 from ..video.source import VideoFile
 
 __all__ = [
@@ -54,6 +55,10 @@ CROWN_MARGIN_PX = 4.0
 # the image motion is measured on a grey copy this wide: enough for the affine fit, and its
 # cost the same at 720p and 4K
 MOTION_WIDTH_PX = 480.0
+
+# detection and image motion from one whole-block average of the frame (off: each from the
+# full-resolution frame; the same trees either way, see tests/frames)
+REDUCE_FRAMES = True
 
 # per-frame observation chunks are joined this many at a time while a flight is processed
 JOIN_CHUNKS = 256
@@ -420,6 +425,13 @@ class FrameProcessor:
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
 
+    def _reduction(self) -> int:
+        """The whole factor the frame is first averaged by: its width stays at least the
+        motion step's (``MOTION_WIDTH_PX``); 1 with ``REDUCE_FRAMES`` off."""
+        if not REDUCE_FRAMES:
+            return 1
+        return block_factor(self.cam.width, self.cam.height, 1.0 / self.img_scale)
+
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
         self.out.skipped[reason] = self.out.skipped.get(reason, 0) + 1
@@ -446,8 +458,13 @@ class FrameProcessor:
         t0 = time.perf_counter()
         warp = None
         motion = st.tracking.motion
+        # one whole-block average of the frame serves the motion step's grey copy and, where
+        # it is still finer than the network's input, the learned detector: the full-resolution
+        # frame is read once (at 4K that read is the frame work's largest cost)
+        n = self._reduction()
+        small = shrink(frame, (frame.shape[1] // n, frame.shape[0] // n)) if n > 1 else frame
         if motion in ("image", "both"):
-            g = shrink(cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY), self.grey_size)
+            g = shrink(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), self.grey_size)
             if self.prev_grey is not None:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
             self.prev_grey = g
@@ -458,7 +475,10 @@ class FrameProcessor:
         def gsd_here(uv: np.ndarray) -> np.ndarray:  # metres per pixel at pixels (N, 2)
             return gsd_at_pixels(uv, C, R, cam, crown_z)
 
-        det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
+        if st.detection.backend == "learned" and (gsd / NET_GSD_M) * n <= 1.0:
+            det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n)
+        else:
+            det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
         t_detected = time.perf_counter()
         ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
