@@ -4,7 +4,8 @@
     python bench/bench_pipeline.py memory [--minutes 10]   # peak RSS, 1-, 10- and 60-minute flights
     python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
 
-speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160 (``--seconds`` of video),
+speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160, and the grass one (most
+of every frame green) at 1920x1080 (``--seconds`` of video each),
 re-encodes each with Debian's ffmpeg (libx264, 40 and 100 Mbit/s, 1 s GOP, like a drone's
 recorder), then in one child process per flight times (1) decoding every frame with the
 pipeline's reader (OpenCV, default threads) and nothing else, (2) ``process_flight`` on every
@@ -18,8 +19,8 @@ the per-track fit in the survey, timed in the same process with ``survey.paralla
 and off; then the heights' scores against the truth.
 
 memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
-over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and runs ``fieldcount process`` on each in a child process; prints
-the child's peak RSS (VmHWM).
+over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and
+runs ``fieldcount process`` on each in a child process; prints the child's peak RSS (VmHWM).
 """
 
 from __future__ import annotations
@@ -72,43 +73,46 @@ def h264(src: Path, dst: Path, mbit: float = 40.0) -> None:
 SIZES = {"1080p": (1920, 1080, 40.0), "4k": (3840, 2160, 100.0)}  # width, height, Mbit/s
 
 
-def speed(seconds: float, scenarios: list[str], sizes: list[str]) -> None:
+# calm and dense at both sizes; grass (most of the frame green) against calm at 1080p
+RUNS = [("calm", "1080p"), ("dense", "1080p"), ("grass", "1080p"), ("calm", "4k"), ("dense", "4k")]
+
+
+def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
-    for name in scenarios:
-        for size in sizes:
-            w, h, mbit = SIZES[size]
-            sim = tmp / f"{name}_{size}"
-            sc = load_scenario(name).replace(
-                video={"width": w, "height": h}, flight={"max_video_s": seconds}
-            )
-            t = time.perf_counter()
-            meta = simulate(sc, sim)
-            sim_s = time.perf_counter() - t
-            video = sim / "flight_h264.mp4"
-            h264(sim / "flight.mp4", video, mbit)
-            (sim / "flight.mp4").unlink()  # the simulator's own file: several GB at 4K
-            mbps = video.stat().st_size * 8 / meta["video"]["duration_s"] / 1e6
-            # decode-only and process in one child process, its peak memory its own
-            r = subprocess.run(
-                [sys.executable, __file__, "_one", str(sim)],
-                check=True,
-                capture_output=True,
-                text=True,
-            )
-            f = json.loads(r.stdout.strip().splitlines()[-1])
-            ms = f["ms_per_frame"]
-            print(
-                f"{name} {w}x{h} H.264 {mbps:.0f} Mbit/s, {f['frames']} frames (simulated in "
-                f"{sim_s:.0f} s): decode only {f['decode_fps']:.1f} fps, process "
-                f"{f['process_fps']:.1f} fps = x{f['process_fps'] / f['decode_fps']:.2f}; "
-                f"{f['trees']} trees; peak RSS {f['peak_mb']:.0f} MB"
-            )
-            print(
-                "   ms a frame: "
-                + ", ".join(f"{k} {v:.2f}" for k, v in ms.items())
-                + f"; outside the frame loop {f['rest_s']:.1f} s"
-            )
-            shutil.rmtree(sim)
+    for name, size in runs:
+        w, h, mbit = SIZES[size]
+        sim = tmp / f"{name}_{size}"
+        sc = load_scenario(name).replace(
+            video={"width": w, "height": h}, flight={"max_video_s": seconds}
+        )
+        t = time.perf_counter()
+        meta = simulate(sc, sim)
+        sim_s = time.perf_counter() - t
+        video = sim / "flight_h264.mp4"
+        h264(sim / "flight.mp4", video, mbit)
+        (sim / "flight.mp4").unlink()  # the simulator's own file: several GB at 4K
+        mbps = video.stat().st_size * 8 / meta["video"]["duration_s"] / 1e6
+        # decode-only and process in one child process, its peak memory its own
+        r = subprocess.run(
+            [sys.executable, __file__, "_one", str(sim)],
+            check=True,
+            capture_output=True,
+            text=True,
+        )
+        f = json.loads(r.stdout.strip().splitlines()[-1])
+        ms = f["ms_per_frame"]
+        print(
+            f"{name} {w}x{h} H.264 {mbps:.0f} Mbit/s, {f['frames']} frames (simulated in "
+            f"{sim_s:.0f} s): decode only {f['decode_fps']:.1f} fps, process "
+            f"{f['process_fps']:.1f} fps = x{f['process_fps'] / f['decode_fps']:.2f}; "
+            f"{f['trees']} trees; peak RSS {f['peak_mb']:.0f} MB"
+        )
+        print(
+            "   ms a frame: "
+            + ", ".join(f"{k} {v:.2f}" for k, v in ms.items())
+            + f"; outside the frame loop {f['rest_s']:.1f} s"
+        )
+        shutil.rmtree(sim)
 
 
 def _one(sim: Path) -> None:
@@ -256,7 +260,11 @@ def main() -> None:
     ap.add_argument("--size", action="append", default=None, choices=sorted(SIZES))
     a = ap.parse_args()
     if a.what == "speed":
-        speed(a.seconds or 40.0, a.scenario or ["calm", "dense"], a.size or ["1080p", "4k"])
+        if a.scenario or a.size:
+            runs = [(n, z) for n in a.scenario or ["calm"] for z in a.size or ["1080p"]]
+        else:
+            runs = RUNS
+        speed(a.seconds or 40.0, runs)
     elif a.what == "_one":
         _one(a.sim)
     elif a.what == "heights":
