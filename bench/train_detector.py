@@ -307,7 +307,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=DEFAULT_OUT)
     ap.add_argument("--batch", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--arch", choices=sorted(ARCHS), default="base")
+    ap.add_argument("--arch", choices=sorted(ARCHS), default="lite")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     a = ap.parse_args()
     if a.threads > 0:

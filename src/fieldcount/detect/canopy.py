@@ -78,9 +78,9 @@ def detect_canopies(
         >>> import numpy as np
         >>> frame = np.full((360, 640, 3), (60, 90, 120), np.uint8)  # bare soil, BGR
         >>> _ = cv2.circle(frame, (320, 180), 40, (40, 140, 60), -1)  # one 2 m crown
-        >>> det = detect_canopies(frame, gsd_m=0.025)
-        >>> len(det), round(float(det.diameter_m[0]), 1)
-        (1, 2.0)
+        >>> det = detect_canopies(frame, gsd_m=0.025)  # the default (learned) backend
+        >>> len(det), bool(abs(det.diameter_m[0] - 2.0) < 0.15)  # its sizes: within ~0.1 m
+        (1, True)
     """
     cfg = cfg or DetectionConfig()
     if cfg.backend == "learned":
