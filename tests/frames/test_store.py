@@ -112,3 +112,27 @@ def test_frames_rows_is_the_frame_range(frames, span, seed):
     a = seed % frames
     got = tv.frames_rows(a, a + span)
     assert got.frame.tolist() == t.frame[(t.frame >= a) & (t.frame <= a + span)].tolist()
+
+
+def test_a_full_disk_keeps_the_rest_in_memory(small_chunks, monkeypatch):
+    """Spilling stops with a warning where the disk refuses a chunk: no row is lost, the rows
+    already on disk are still read, in frame order."""
+    mem = TrackedVideo()
+    _fill(mem, 200, np.random.default_rng(9))
+    disk = TrackedVideo()
+    disk.spill_to()
+    real = np.savez
+    calls = [0]
+
+    def savez(path, **cols):
+        calls[0] += 1
+        if calls[0] > 3:
+            raise OSError(28, "No space left on device")
+        real(path, **cols)
+
+    monkeypatch.setattr(proc.np, "savez", savez)
+    with pytest.warns(UserWarning, match="kept in memory"):
+        _fill(disk, 200, np.random.default_rng(9))
+    assert len(disk._spilled) == 3 and disk._chunks
+    _same(disk.table(), mem.table())
+    assert summarise_video(disk) == summarise_video(mem)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -186,6 +187,7 @@ class TrackedVideo:
     _chunks: list[Observations] = field(default_factory=list, repr=False)
     _joined: int = field(default=0, repr=False)  # the leading chunks already joined
     _spill_dir: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
+    _spill_failed: bool = field(default=False, repr=False)
     # chunks on disk: first frame, last frame, rows, file
     _spilled: list[tuple[int, int, int, Path]] = field(default_factory=list, repr=False)
     _poses: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = field(
@@ -261,7 +263,7 @@ class TrackedVideo:
         self._chunks.append(obs)
         if len(self._chunks) >= self._joined + JOIN_CHUNKS:
             self._chunks[self._joined :] = [Observations.concat(self._chunks[self._joined :])]
-            if self._spill_dir is not None:
+            if self._spill_dir is not None and not self._spill_failed:
                 self._spill(self._chunks.pop())
             else:
                 self._joined += 1
@@ -270,19 +272,35 @@ class TrackedVideo:
         """Keep the observations on disk from now on (a temporary folder in ``directory``,
         removed with this object): memory then does not grow with the flight's length; the
         per-track consumers read them a window of frames at a time (:meth:`track_windows`)."""
-        if self._spill_dir is None:
-            tmp = tempfile.TemporaryDirectory(prefix="fieldcount-obs-", dir=directory)
-            self._spill_dir = tmp
-            for c in self._chunks:
-                self._spill(c)
-            self._chunks, self._joined = [], 0
+        if self._spill_dir is not None:
+            return
+        try:
+            self._spill_dir = tempfile.TemporaryDirectory(prefix="fieldcount-obs-", dir=directory)
+        except OSError as exc:  # no writable temporary folder: the rows stay in memory
+            warnings.warn(f"observations kept in memory: {exc}", stacklevel=2)
+            return
+        chunks, self._chunks, self._joined = self._chunks, [], 0
+        for c in chunks:
+            self._spill(c)
 
     def _spill(self, obs: Observations) -> None:
+        """``obs`` to disk; where that fails (a full disk) it stays in memory, and so do the
+        chunks after it (one warning)."""
         if not len(obs):
             return
         assert self._spill_dir is not None
         path = Path(self._spill_dir.name) / f"{len(self._spilled):06d}.npz"
-        np.savez(path, **{k: getattr(obs, k) for k in OBS_COLUMNS})
+        try:
+            np.savez(path, **{k: getattr(obs, k) for k in OBS_COLUMNS})
+        except OSError as exc:
+            warnings.warn(
+                f"observations kept in memory from frame {obs.frame[0]}: {exc}", stacklevel=3
+            )
+            path.unlink(missing_ok=True)
+            self._spill_failed = True  # the chunks already there stay, and are read
+            self._chunks.append(obs)
+            self._joined = len(self._chunks)
+            return
         self._spilled.append((int(obs.frame[0]), int(obs.frame[-1]), len(obs), path))
 
     @staticmethod
@@ -365,7 +383,7 @@ class TrackedVideo:
         state = dict(self.__dict__)
         if self._spilled:
             state["_chunks"], state["_joined"] = [self.table()], 1
-        state["_spill_dir"], state["_spilled"] = None, []
+        state["_spill_dir"], state["_spilled"], state["_spill_failed"] = None, [], False
         return state
 
     def column(self, name: str) -> np.ndarray:
