@@ -140,3 +140,17 @@ def test_lattice_recovered_for_any_direction_and_spacing(az, row_m, ratio, seed)
     assert lat.tree_spacing_m == pytest.approx(tree_m, rel=0.02)
     diff = (lat.row_azimuth_deg - az) % 180.0
     assert min(diff, 180.0 - diff) < 1.5
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 300), st.floats(1.0, 10.0), st.integers(0, 10_000))
+def test_the_period_comb_scored_in_blocks_is_the_whole_comb(n, spacing, seed):
+    """The row-spacing comb is scored a block of periods at a time (bounded memory for an
+    hour's trees): the same period and score as all periods at once."""
+    from fieldcount.survey.grid import _period
+
+    w = np.random.default_rng(seed).normal(0, 0.2, n) + spacing * np.arange(n)
+    s = np.linspace(0.8 * spacing, 1.25 * spacing, 400)
+    whole = np.abs(np.exp(2j * np.pi * w[None, :] / s[:, None]).mean(axis=1))
+    b, score = _period(w, 0.8 * spacing, 1.25 * spacing)
+    assert b == s[int(np.argmax(whole))] and score == pytest.approx(whole.max(), abs=1e-12)

@@ -20,6 +20,10 @@ def _feature_collection(features: list[dict]) -> dict:
     return {"type": "FeatureCollection", "features": features}
 
 
+# footprints joined into the covered area this many at a time
+UNION_BATCH = 2000
+
+
 def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict]:
     """``footprints.geojson`` (every ``every``-th processed frame), ``coverage.geojson`` and
     ``flight_path.geojson``; returns the area covered (m^2, the union of all processed frames'
@@ -27,6 +31,7 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
 
     fr = tv.local_frame
     polys, feats, path = [], [], []
+    merged, n_polys = shapely.Polygon(), 0
     for i, fp in enumerate(tv.frame_poses):
         k, t, C, R, gz = fp.frame, fp.t_utc, fp.C_enu, fp.R_cam_to_enu, fp.ground_z_m
         path.append(C)
@@ -35,6 +40,9 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
         except GeometryError:
             continue
         polys.append(poly)
+        n_polys += 1
+        if len(polys) >= UNION_BATCH:  # an hour's footprints are not held all at once
+            merged, polys = shapely.union_all([merged, *polys]), []
         if i % every == 0:
             ring = np.asarray(poly.exterior.coords)
             lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
@@ -54,7 +62,7 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
                 }
             )
     write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
-    union = shapely.union_all(polys) if polys else shapely.Polygon()
+    union = shapely.union_all([merged, *polys]) if n_polys else shapely.Polygon()
     # the surveyed area for the analytics (density cells, missing trees, zones)
 
     def to_lonlat(x, y):
@@ -63,7 +71,7 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
 
     cov = (
         shapely.transform(shapely.simplify(union, 0.05), to_lonlat, interleaved=False)
-        if polys
+        if n_polys
         else union
     )
     coverage = _feature_collection(
@@ -71,10 +79,10 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
             {
                 "type": "Feature",
                 "geometry": shapely.geometry.mapping(shapely.set_precision(cov, 1e-9)),
-                "properties": {"frames": len(polys), "area_m2": round(float(union.area), 2)},
+                "properties": {"frames": n_polys, "area_m2": round(float(union.area), 2)},
             }
         ]
-        if polys
+        if n_polys
         else []
     )
     write_json_atomic(out / "coverage.geojson", coverage)

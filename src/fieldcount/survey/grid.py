@@ -104,10 +104,20 @@ def _direction(xy: np.ndarray, tree: cKDTree) -> tuple[float, float]:
     return float(mean2 / 2.0), a0
 
 
+PERIOD_BLOCK = 16  # candidate periods scored at once (bounded memory for any number of trees)
+
+
 def _period(w: np.ndarray, lo: float, hi: float, steps: int = 400) -> tuple[float, float]:
     """The period in [lo, hi] whose comb fits the coordinates best (period, score in [0, 1])."""
     s = np.linspace(lo, hi, steps)
-    score = np.abs(np.exp(2j * np.pi * w[None, :] / s[:, None]).mean(axis=1))
+    # a block of periods at a time: periods x trees at once was a flight's largest array
+    # (400 x 7,000 complex numbers and their temporaries on an hour's flight)
+    score = np.concatenate(
+        [
+            np.abs(np.exp(2j * np.pi * w[None, :] / s[i : i + PERIOD_BLOCK, None]).mean(axis=1))
+            for i in range(0, len(s), PERIOD_BLOCK)
+        ]
+    )
     k = int(np.argmax(score))
     return float(s[k]), float(score[k])
 
