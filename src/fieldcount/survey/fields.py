@@ -40,7 +40,7 @@ def merge_flights(
     if radius_m is None:
         d = planting_distance(xy)
         radius_m = float(np.clip(0.4 * d, 0.3, 2.0)) if np.isfinite(d) else 1.0
-    roots = merge_closest_first(xy, radius_m, [{int(f)} for f in flight])
+    roots = merge_closest_first(xy, radius_m, [np.array([int(f)]) for f in flight])
     _, labels = np.unique(roots, return_inverse=True)
     w = np.asarray(weight, float).reshape(-1)
     g = labels.max() + 1 if n else 0

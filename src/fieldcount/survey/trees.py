@@ -10,7 +10,7 @@ are two detections of one crown that was split for a few frames).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -537,18 +537,27 @@ def _auto_radius(xy: np.ndarray, cfg: SurveyConfig) -> float:
     return float(np.clip(0.4 * spacing, 0.3, 2.0))
 
 
+def _overlap(a: np.ndarray, b: np.ndarray) -> bool:
+    """Whether two sorted arrays of unique ints share a value."""
+    if not len(a) or not len(b) or a[-1] < b[0] or b[-1] < a[0]:
+        return False
+    return bool(np.intersect1d(a, b, assume_unique=True).size)
+
+
 def merge_closest_first(
     xy: np.ndarray,
     radius: float,
-    tags: list[set],
+    tags: Sequence[np.ndarray],
     may_share: Callable[[float], bool] = lambda _d: False,
 ) -> np.ndarray:
     """Group label per point (N,): pairs within ``radius`` joined closest first (union-find),
-    except two groups whose ``tags`` overlap (seen in one frame, from one flight), unless
-    ``may_share(distance)``. Labels are the groups' root indices."""
+    except two groups whose ``tags`` (per point a sorted array of unique ints: the frames it
+    was seen in, its flight) overlap, unless ``may_share(distance)``. Labels are the groups'
+    root indices. The tags stay numpy arrays: as Python sets an hour's frames took hundreds of
+    megabytes."""
     n = len(xy)
     parent = np.arange(n)
-    groups = {i: set(tags[i]) for i in range(n)}
+    groups = {i: np.asarray(tags[i]) for i in range(n)}
 
     def find(i: int) -> int:
         while parent[i] != i:
@@ -562,10 +571,10 @@ def merge_closest_first(
             d = np.linalg.norm(xy[pairs[:, 0]] - xy[pairs[:, 1]], axis=1)
             for (a, b), dist in zip(pairs[np.argsort(d)], np.sort(d), strict=True):
                 ra, rb = find(int(a)), find(int(b))
-                if ra == rb or (groups[ra] & groups[rb] and not may_share(float(dist))):
+                if ra == rb or (_overlap(groups[ra], groups[rb]) and not may_share(float(dist))):
                     continue
                 parent[rb] = ra
-                groups[ra] |= groups.pop(rb)
+                groups[ra] = np.union1d(groups[ra], groups.pop(rb))
     return np.array([find(i) for i in range(n)])
 
 
@@ -574,9 +583,7 @@ def merge_tracks(tt: TrackTrees, cfg: SurveyConfig) -> tuple[np.ndarray, float]:
     are two trees, unless so close that they are two detections of one crown (a crown split
     for a few frames)."""
     radius = _auto_radius(tt.xy_enu, cfg)
-    labels = merge_closest_first(
-        tt.xy_enu, radius, [set(f.tolist()) for f in tt.frames], lambda d: d <= 0.5 * radius
-    )
+    labels = merge_closest_first(tt.xy_enu, radius, tt.frames, lambda d: d <= 0.5 * radius)
     return labels, radius
 
 
@@ -610,8 +617,8 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
         return labels, 0, set()
     spacing = min(lat.tree_spacing_m, lat.row_spacing_m)
     row, pos, dist = nearest_places(lat, gxy)
-    frames = {
-        g: set(np.concatenate([tt.frames[i] for i in np.flatnonzero(labels == g)]).tolist())
+    frames = {  # sorted unique frame arrays, not Python sets (an hour's frames: see above)
+        g: np.unique(np.concatenate([tt.frames[i] for i in np.flatnonzero(labels == g)]))
         for g in groups
     }
     new = labels.copy()
@@ -629,10 +636,10 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
             close = np.linalg.norm(gxy[keep] - gxy[j]) < 0.5 * spacing
             # a few frames together (a crown split once, two tracks overlapping at an edge)
             # do not make two trees of one place: two real trees would share nearly all
-            shared = len(frames[a] & frames[b])
+            shared = len(np.intersect1d(frames[a], frames[b], assume_unique=True))
             if close and shared <= max(5, 0.25 * min(len(frames[a]), len(frames[b]))):
                 new[new == b] = a
-                frames[a] |= frames[b]
+                frames[a] = np.union1d(frames[a], frames[b])
                 joined += 1
     groups, gxy = _group_positions(tt, new)
     obs = np.array([tt.observations[new == g].sum() for g in groups])
