@@ -26,7 +26,7 @@ from .detections import Detections
 from .indices import vegetation_index
 from .segment import vegetation_threshold
 
-__all__ = ["Detections", "detect_canopies", "INDEX_FLOOR"]
+__all__ = ["Detections", "detect_canopies", "max_reduction", "INDEX_FLOOR"]
 
 # below this an index value is not vegetation, whatever Otsu says (index units)
 INDEX_FLOOR = {"exg": 0.06, "exgr": -0.15, "cive": -0.02, "vari": 0.02}
@@ -58,6 +58,17 @@ def _prepare(
         k |= 1
         idx = cv2.medianBlur(idx, k) if k <= 5 else cv2.GaussianBlur(idx, (k, k), 0)
     return idx, grey, s
+
+
+def max_reduction(gsd_m: float, cfg: DetectionConfig) -> int:
+    """The largest whole factor a frame of ``gsd_m`` m per pixel may be averaged by before
+    ``detect_canopies`` (``reduced_by``) with ``cfg.backend``: the learned backend's input is
+    coarser than the frame; the classical chain takes the full-resolution frame (1)."""
+    if cfg.backend == "learned":
+        from .learned import max_reduction as learned_max
+
+        return learned_max(gsd_m)
+    return 1
 
 
 def detect_canopies(

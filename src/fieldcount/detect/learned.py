@@ -35,6 +35,7 @@ __all__ = [
     "default_weights",
     "detect_learned",
     "load_model",
+    "max_reduction",
     "run_heatmap",
 ]
 
@@ -149,6 +150,17 @@ def _suppress(xy: np.ndarray, score: np.ndarray, r: np.ndarray) -> np.ndarray:
     return np.array(keep, int)
 
 
+def _net_scale(gsd_m: float) -> float:
+    """The network's input pixels per full-resolution pixel at ``gsd_m`` m per pixel."""
+    return min(gsd_m / NET_GSD_M, MAX_UPSAMPLE)
+
+
+def max_reduction(gsd_m: float) -> int:
+    """The largest whole factor a frame of ``gsd_m`` m per pixel may be averaged by before
+    ``detect_learned`` (``reduced_by``): the result stays at least as fine as its input."""
+    return max(1, math.floor(1.0 / _net_scale(gsd_m) + 1e-9))
+
+
 def detect_learned(
     frame: np.ndarray,
     gsd_m: float,
@@ -169,9 +181,9 @@ def detect_learned(
         raise ValueError("expected a 3-channel BGR frame")
     net = load_model(cfg.weights)
     H, W = frame.shape[0] * reduced_by, frame.shape[1] * reduced_by
-    s = min(gsd_m / NET_GSD_M, MAX_UPSAMPLE)
+    s = _net_scale(gsd_m)
     Wn, Hn = max(1, round(W * s)), max(1, round(H * s))
-    if reduced_by > 1 and s * reduced_by > 1.0:
+    if reduced_by > max_reduction(gsd_m):
         raise ValueError(f"a frame reduced by {reduced_by} is coarser than the network's input")
     if reduced_by > 1 or s < 1.0:
         img = shrink(frame, (Wn, Hn))

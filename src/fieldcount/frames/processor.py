@@ -19,8 +19,7 @@ import cv2
 import numpy as np
 
 from ..config import Settings
-from ..detect import Detections, detect_canopies
-from ..detect.learned import NET_GSD_M
+from ..detect import Detections, detect_canopies, max_reduction
 from ..errors import GeometryError
 from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
 from ..geo.frames import LocalFrame
@@ -314,13 +313,21 @@ class TrackedVideo:
             yield self._load(path)
         yield from self._chunks
 
-    def frames_rows(self, first_frame: int, last_frame: int) -> Observations:
-        """The observations of frames ``first_frame`` to ``last_frame`` (both included)."""
-        parts = [
-            self._load(path).take_frames(first_frame, last_frame)
+    def frames_rows(
+        self, first_frame: int, last_frame: int, cache: dict[Path, Observations] | None = None
+    ) -> Observations:
+        """The observations of frames ``first_frame`` to ``last_frame`` (both included);
+        ``cache``: the stored chunks read last time, reused and replaced by this call's."""
+        seen = cache if cache is not None else {}
+        loaded = {
+            path: seen[path] if path in seen else self._load(path)
             for f0, f1, _, path in self._spilled
             if f1 >= first_frame and f0 <= last_frame
-        ]
+        }
+        if cache is not None:
+            cache.clear()
+            cache.update(loaded)
+        parts = [c.take_frames(first_frame, last_frame) for c in loaded.values()]
         parts += [c.take_frames(first_frame, last_frame) for c in self._chunks if len(c)]
         parts = [q for q in parts if len(q)]
         return Observations.concat(parts) if parts else Observations.empty()
@@ -333,12 +340,14 @@ class TrackedVideo:
         ``WINDOW_FRAMES`` frames of each other, so a group's rows are bounded by the flight's
         density, not its length (tracks are short: one pass over a crown)."""
         order = np.argsort(first_frame, kind="stable")
+        cache: dict[Path, Observations] = {}  # consecutive windows share chunks: read once
         i = 0
         while i < len(order):
             j = int(np.searchsorted(first_frame[order], first_frame[order[i]] + WINDOW_FRAMES))
             j = max(j, i + 1)
             pick = order[i:j]
-            obs = self.frames_rows(int(first_frame[pick].min()), int(last_frame[pick].max()))
+            a, b = int(first_frame[pick].min()), int(last_frame[pick].max())
+            obs = self.frames_rows(a, b, cache)
             yield pick, obs.take(np.isin(obs.track_id, track_id[pick]))
             i = j
 
@@ -436,19 +445,17 @@ class FrameProcessor:
             round(camera.width * self.img_scale),
             round(camera.height * self.img_scale),
         )
+        # the whole factor each frame is first averaged by: its width stays at least the
+        # motion step's (``MOTION_WIDTH_PX``); 1 with ``REDUCE_FRAMES`` off
+        self.reduce_by = (
+            block_factor(camera.width, camera.height, 1.0 / self.img_scale) if REDUCE_FRAMES else 1
+        )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
         # seconds spent: image motion, detection, geotags (the detections' ground points and
         # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
-
-    def _reduction(self) -> int:
-        """The whole factor the frame is first averaged by: its width stays at least the
-        motion step's (``MOTION_WIDTH_PX``); 1 with ``REDUCE_FRAMES`` off."""
-        if not REDUCE_FRAMES:
-            return 1
-        return block_factor(self.cam.width, self.cam.height, 1.0 / self.img_scale)
 
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
@@ -477,11 +484,15 @@ class FrameProcessor:
         warp = None
         motion = st.tracking.motion
         # one whole-block average of the frame serves the motion step's grey copy and, where
-        # it is still finer than the network's input, the learned detector: the full-resolution
-        # frame is read once (at 4K that read is the frame work's largest cost)
-        n = self._reduction()
-        small = shrink(frame, (frame.shape[1] // n, frame.shape[0] // n)) if n > 1 else frame
-        if motion in ("image", "both"):
+        # the detector takes it, the detection: the full-resolution frame is read once (at 4K
+        # that read is the frame work's largest cost); made only when one of them uses it
+        n = self.reduce_by
+        n_det = n if n <= max_reduction(gsd, st.detection) else 1
+        image_motion = motion in ("image", "both")
+        small = frame
+        if n > 1 and (image_motion or n_det > 1):
+            small = shrink(frame, (frame.shape[1] // n, frame.shape[0] // n))
+        if image_motion:
             g = shrink(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), self.grey_size)
             if self.prev_grey is not None:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
@@ -493,8 +504,8 @@ class FrameProcessor:
         def gsd_here(uv: np.ndarray) -> np.ndarray:  # metres per pixel at pixels (N, 2)
             return gsd_at_pixels(uv, C, R, cam, crown_z)
 
-        if st.detection.backend == "learned" and (gsd / NET_GSD_M) * n <= 1.0:
-            det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n)
+        if n_det > 1:
+            det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n_det)
         else:
             det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
         t_detected = time.perf_counter()

@@ -192,9 +192,7 @@ def tracks_to_points(
         ref = tv.ground_reference
         ref_sd = np.full(n, np.nan)
         if ref is not None and len(ref):
-            f0 = np.array([f[0] if len(f) else -1 for f in frames])
-            f1 = np.array([f[-1] if len(f) else -1 for f in frames])
-            ground_h, ref_sd = ref.at(f0, f1)
+            ground_h, ref_sd = ref.at(first, last)  # each track's frame span
             above = np.where(np.isfinite(ground_h), -ground_h, above)
         referenced = np.isfinite(ref_sd)
         height = np.where(sure, fit_h + above, np.nan)
