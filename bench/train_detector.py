@@ -246,9 +246,9 @@ def cbr(i: int, o: int, s: int = 1, d: int = 1) -> nn.Sequential:
 
 
 # encoder widths at 1/2, 1/4, 1/8, 1/16, decoder widths at 1/8, 1/4, 1/2, and whether the 1/2
-# level has a second convolution. "base" is the model shipped first (about 500 M multiply-adds
-# for a 288x160 input, 13.7 ms on one core through OpenCV's DNN); "lite" has 46 % of its
-# weights and runs in 7.9 ms (the throughput issue: the network is the pipeline's largest cost)
+# level has a second convolution. "base" is the model shipped first (430 k weights, 13.7 ms
+# for a 288x160 input on one core through OpenCV's DNN); "lite", shipped since, has 232 k and
+# runs in 7.9 ms (the throughput issue: the network is the pipeline's largest cost)
 ARCHS: dict[str, tuple[tuple[int, int, int, int], tuple[int, int, int], bool]] = {
     "base": ((16, 32, 64, 96), (64, 32, 24), True),
     "lite": ((16, 32, 48, 64), (48, 32, 16), False),
@@ -259,7 +259,7 @@ class CrownNet(nn.Module):
     """A small U-Net: input (B, 3, H, W) RGB in [0, 1] at NET_GSD_M (H, W multiples of 16);
     output (B, 2, H/2, W/2): centre logit, log diameter in net pixels."""
 
-    def __init__(self, arch: str = "base") -> None:
+    def __init__(self, arch: str = "lite") -> None:
         super().__init__()
         (c1, c2, c3, c4), (u3, u2, u1), double = ARCHS[arch]
         self.e1 = nn.Sequential(cbr(3, c1, 2), *([cbr(c1, c1)] if double else []))  # 1/2
