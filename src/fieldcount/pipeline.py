@@ -72,7 +72,8 @@ def systematic_sigma_m(prep: PreparedFlight, tv: TrackedVideo, st: Settings) -> 
 
     if not tv.frame_poses:
         return float("nan")
-    heights = np.array([p.height_m for p in tv.frame_poses])
+    _, _, C, _, ground_z = tv.frame_poses.arrays()
+    heights = C[:, 2] - ground_z
     H = float(np.median(heights))
     h_acc = prep.trajectory.h_acc_m
     h = float(np.nanmedian(h_acc)) if len(h_acc) and np.isfinite(h_acc).any() else None
@@ -473,6 +474,7 @@ def finish_flight(
             "joined_at_one_grid_place": inv.lattice_joined,
             "fragments_dropped": inv.fragments_dropped,
             "low_green_dropped": inv.low_rejected,
+            "heightless_dropped": inv.heightless_dropped,
             "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),

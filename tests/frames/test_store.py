@@ -136,3 +136,33 @@ def test_a_full_disk_keeps_the_rest_in_memory(small_chunks, monkeypatch):
     assert len(disk._spilled) == 3 and disk._chunks
     _same(disk.table(), mem.table())
     assert summarise_video(disk) == summarise_video(mem)
+
+
+@settings(max_examples=30, deadline=None)
+@given(frames=st.lists(st.integers(0, 10_000), min_size=0, max_size=700, unique=True))
+def test_the_pose_log_gives_back_every_pose_as_added(frames):
+    rng = np.random.default_rng(len(frames))
+    poses = [
+        proc.FramePose(k, k / 25.0, rng.normal(size=3), rng.normal(size=(3, 3)), float(k % 7))
+        for k in frames
+    ]
+    log = proc.PoseLog(poses[: len(poses) // 2])
+    for p in poses[len(poses) // 2 :]:
+        log.append(p)  # grown past its first capacity
+    assert len(log) == len(poses) and bool(log) == bool(poses)
+    for a, b in zip(log, poses, strict=True):
+        assert (a.frame, a.t_utc, a.ground_z_m) == (b.frame, b.t_utc, b.ground_z_m)
+        np.testing.assert_array_equal(a.C_enu, b.C_enu)
+        np.testing.assert_array_equal(a.R_cam_to_enu, b.R_cam_to_enu)
+    if poses:
+        assert log[-1].frame == poses[-1].frame
+    with pytest.raises(IndexError):
+        log[len(poses)]
+    back = pickle.loads(pickle.dumps(log))
+    np.testing.assert_array_equal(back.arrays()[2], log.arrays()[2])
+    # the pose table is in frame order whatever the order they were added in
+    tv = TrackedVideo(frame_poses=log)
+    f, C, _, gz = tv.pose_table()
+    order = np.argsort(frames, kind="stable")
+    np.testing.assert_array_equal(f, np.asarray(frames, np.int64)[order])
+    np.testing.assert_array_equal(C, np.array([p.C_enu for p in poses]).reshape(-1, 3)[order])

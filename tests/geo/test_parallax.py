@@ -51,6 +51,21 @@ def test_many_tracks_at_once_and_the_sd_follows_the_noise():
     assert np.sqrt(np.mean((fit.height_m - truth_h) ** 2)) < 0.25
 
 
+def test_the_residual_is_the_geotags_wander_about_one_rigid_point():
+    rng = np.random.default_rng(5)
+    X, h, H, n = np.array([1.0, 2.0]), 2.5, 30.0, 40
+    g, cam = _pass(X, h, H, np.linspace(-10, 12, n))
+    rigid = g + rng.normal(0, 0.03, g.shape)
+    # a blob whose centre drifts about (a grass patch joined and cut differently each frame)
+    wander = g + np.cumsum(rng.normal(0, 0.15, g.shape), axis=0)
+    fit = fit_crown_heights(np.repeat([0, 1], n), np.concatenate([rigid, wander]),
+                            np.concatenate([cam, cam]), np.full(2 * n, H))  # fmt: skip
+    assert 0.02 < fit.residual_m[0] < 0.045  # the 3 cm noise, per axis
+    assert fit.residual_m[1] > 4 * fit.residual_m[0]
+    one = fit_crown_heights(np.zeros(n, int), *_pass(X, h, H, np.full(n, -1.0)), np.full(n, H))
+    assert np.isnan(one.residual_m[0])  # no fit, no residual
+
+
 def test_an_outlier_frame_does_not_move_the_height():
     X, h, H, n = np.array([2.0, 3.0]), 3.0, 30.0, 25
     g, cam = _pass(X, h, H, np.linspace(-10, 14, n))

@@ -7,7 +7,7 @@ import numpy as np
 import fieldcount.frames.processor as proc
 import fieldcount.survey.trees as trees
 from fieldcount.config import SurveyConfig
-from fieldcount.frames.processor import FramePose, TrackedVideo
+from fieldcount.frames.processor import FramePose, PoseLog, TrackedVideo
 from fieldcount.geo.frames import LocalFrame
 from fieldcount.geo.parallax import GroundParallax
 from fieldcount.survey.trees import build_inventory, combined_height, low_crowns, tracks_to_points
@@ -111,6 +111,34 @@ def test_a_wide_green_patch_on_the_ground_is_no_tree_even_when_its_fit_is_weak()
     assert low[len(TREES)] and not low[len(TREES) + 1] and not low[: len(TREES)].any()
 
 
+MORE_TREES = [
+    (-5.0, 0.0, 3.0, 2.8),
+    (5.0, -2.0, 2.6, 2.7),
+    (0.0, 2.0, 3.2, 3.0),
+    (-1.0, -5.0, 2.2, 2.4),
+]
+
+
+def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_is():
+    """Ten crowns seen over 9 m of flight each, and a green patch past the flight's end seen in
+    its last four frames only (too few angles for a height): dropped where the flight's trees
+    have heights, kept where the rule is off or where heights mostly fail."""
+    edge = (3.0, 23.0, 0.0, 3.0)
+    tv = _flight(TREES + MORE_TREES + [edge])
+    h = tracks_to_points(tv, SurveyConfig()).heights()[0]
+    assert np.isfinite(h[:-1]).all() and np.isnan(h[-1])
+    inv = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=0.9))
+    assert inv.count == len(TREES) + len(MORE_TREES) and inv.heightless_dropped == 1
+    kept = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=None))
+    assert kept.count == len(TREES) + len(MORE_TREES) + 1 and kept.heightless_dropped == 0
+    # three of seven without a height: the flight's heights are not good enough to judge by
+    few = _flight(TREES[:4] + [edge, (-3.0, 23.0, 3.0, 3.0), (7.0, 23.0, 2.5, 2.5)])
+    inv_few = build_inventory(few, SurveyConfig(min_observations=3, heightless_share=0.9))
+    assert inv_few.count == 7 and inv_few.heightless_dropped == 0
+    flat = build_inventory(tv, SurveyConfig(min_observations=3, parallax_height=False))
+    assert flat.count == len(TREES) + len(MORE_TREES) + 1
+
+
 def test_combined_height():
     h, sd = combined_height(np.array([2.0, 3.0, np.nan]), np.array([0.1, 0.1, np.nan]))
     assert h == 2.5 and 0.05 <= sd <= 0.1
@@ -136,9 +164,9 @@ def test_ground_reference_cancels_a_camera_height_error():
     g = t.ground_enu.copy()
     g[:, :2] = C[:, :2] + (g[:, :2] - C[:, :2]) * (H + dH) / H
     tv._chunks = [type(t)(**{**t.__dict__, "ground_enu": g})]
-    tv.frame_poses = [
+    tv.frame_poses = PoseLog(
         FramePose(p.frame, p.t_utc, p.C_enu + [0, 0, dH], R_DOWN, 0.0) for p in tv.frame_poses
-    ]
+    )
     off = tracks_to_points(tv, SurveyConfig()).heights()[0]
     np.testing.assert_allclose(off, np.array([o[2] for o in TREES]) + dH, atol=0.2)
     tv.ground_reference = ground.reference()

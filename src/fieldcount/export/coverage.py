@@ -32,8 +32,7 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
     fr = tv.local_frame
     polys, feats, path = [], [], []
     merged, n_polys = shapely.Polygon(), 0
-    for i, fp in enumerate(tv.frame_poses):
-        k, t, C, R, gz = fp.frame, fp.t_utc, fp.C_enu, fp.R_cam_to_enu, fp.ground_z_m
+    for i, (k, t, C, R, gz) in enumerate(zip(*tv.frame_poses.arrays(), strict=True)):
         path.append(C)
         try:
             poly = footprint_polygon(C, R, tv.frame_camera, gz, per_side=4)

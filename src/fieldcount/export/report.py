@@ -340,7 +340,8 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
             f"median {_text(heights.get('median_m'))} m above the ground (half the trees between "
             f"{_text(q[0])} and {_text(q[1])} m), for {heights['trees_with_height']} of {total} "
             "trees; the height of the crown's centre, not the treetop. Ground-level green "
-            f"left out: {_text(surv.get('low_green_dropped', 0))}.</p>"
+            f"left out: {_text(surv.get('low_green_dropped', 0))}; candidates never shown to "
+            f"stand up left out: {_text(surv.get('heightless_dropped', 0))}.</p>"
         )
     for k, v in surv.items():
         if isinstance(v, int | float) and not isinstance(v, bool):

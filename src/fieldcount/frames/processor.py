@@ -10,7 +10,7 @@ import dataclasses
 import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Protocol
@@ -35,6 +35,7 @@ __all__ = [
     "FrameObserver",
     "Observations",
     "FramePose",
+    "PoseLog",
     "FrameResult",
     "TrackedVideo",
     "FrameProcessor",
@@ -135,6 +136,82 @@ class FramePose:
         return float(self.C_enu[2] - self.ground_z_m)
 
 
+class PoseLog:
+    """The processed frames' ``FramePose`` s in columns, in the order added: 120 bytes a
+    frame instead of a Python object with two arrays (about 470 bytes), so an hour's poses
+    take 11 MB, not 42. A list's interface where the code reads poses (``len``, iteration,
+    an index, ``append``, ``extend``); :meth:`arrays` gives the columns themselves."""
+
+    __slots__ = ("_n", "_frame", "_t", "_C", "_R", "_gz")
+
+    def __init__(self, poses: Iterable[FramePose] = ()) -> None:
+        self._n = 0
+        self._frame = np.zeros(0, np.int64)
+        self._t = np.zeros(0)
+        self._C = np.zeros((0, 3))
+        self._R = np.zeros((0, 3, 3))
+        self._gz = np.zeros(0)
+        self.extend(poses)
+
+    def _room(self, extra: int) -> None:
+        need = self._n + extra
+        if need <= len(self._frame):
+            return
+        cap = max(need, 2 * len(self._frame), 256)  # amortised: doubled when full
+
+        def grown(a: np.ndarray) -> np.ndarray:
+            b = np.zeros((cap, *a.shape[1:]), a.dtype)
+            b[: self._n] = a[: self._n]
+            return b
+
+        self._frame, self._t, self._gz = grown(self._frame), grown(self._t), grown(self._gz)
+        self._C, self._R = grown(self._C), grown(self._R)
+
+    def append(self, pose: FramePose) -> None:
+        """Add one frame's pose."""
+        self._room(1)
+        i = self._n
+        self._frame[i], self._t[i], self._gz[i] = pose.frame, pose.t_utc, pose.ground_z_m
+        self._C[i], self._R[i] = pose.C_enu, pose.R_cam_to_enu
+        self._n += 1
+
+    def extend(self, poses: Iterable[FramePose]) -> None:
+        """Add frames' poses in order."""
+        for p in poses:
+            self.append(p)
+
+    def __len__(self) -> int:
+        return self._n
+
+    def __getitem__(self, i: int) -> FramePose:
+        if not -self._n <= i < self._n:
+            raise IndexError(f"pose {i} of {self._n}")
+        i %= self._n
+        return FramePose(
+            int(self._frame[i]),
+            float(self._t[i]),
+            self._C[i].copy(),
+            self._R[i].copy(),
+            float(self._gz[i]),
+        )
+
+    def __iter__(self) -> Iterator[FramePose]:
+        return (self[i] for i in range(self._n))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Views of the columns in the order added: frame (F,) int, t_utc (F,) s, camera
+        centre (F, 3) ENU m, camera axes (F, 3, 3), ground height (F,) ENU m."""
+        n = self._n
+        return self._frame[:n], self._t[:n], self._C[:n], self._R[:n], self._gz[:n]
+
+    def __getstate__(self) -> tuple[np.ndarray, ...]:  # only the rows in use travel
+        return tuple(a.copy() for a in self.arrays())
+
+    def __setstate__(self, state: tuple[np.ndarray, ...]) -> None:
+        self._frame, self._t, self._C, self._R, self._gz = state
+        self._n = len(self._frame)
+
+
 @dataclass(frozen=True)
 class FrameResult:
     """One processed frame as its observers see it: the image (BGR), its pose, its
@@ -164,12 +241,12 @@ class TrackedVideo:
     long flight's memory grows with its trees, not with Python objects); the columns
     (``frame``, ``t_utc``, ``track_id``, ``uv`` (N, 2) px, ``partial``, ``diameter_m``,
     ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2)) are joined on first use.
-    ``frame_poses`` holds a ``FramePose`` per processed frame and
+    ``frame_poses`` holds the pose of each processed frame (:class:`PoseLog`) and
     ``skipped_frames`` (frame, reason) per skipped one.
     """
 
     frame_of_reference: LocalFrame | None = None
-    frame_poses: list[FramePose] = field(default_factory=list)
+    frame_poses: PoseLog = field(default_factory=PoseLog)
     camera: Camera | None = None
     tracks: dict[int, TrackSummary] = field(default_factory=dict)
     confirmed: list[TrackSummary] = field(default_factory=list)
@@ -216,13 +293,11 @@ class TrackedVideo:
         key = (id(self.frame_poses), n)
         if self._poses is None or self._poses_key != key:
             self._poses_key = key
-            ps = sorted(self.frame_poses, key=lambda p: p.frame)
-            self._poses = (
-                np.array([p.frame for p in ps], np.int64),
-                np.array([p.C_enu for p in ps]).reshape(n, 3),
-                np.array([p.R_cam_to_enu for p in ps]).reshape(n, 3, 3),
-                np.array([p.ground_z_m for p in ps], float),
-            )
+            f, _, C, R, gz = self.frame_poses.arrays()
+            if n > 1 and (np.diff(f) < 0).any():  # segments joined out of order
+                o = np.argsort(f, kind="stable")
+                f, C, R, gz = f[o], C[o], R[o], gz[o]
+            self._poses = (f, C, R, gz)
         return self._poses
 
     def cameras_at(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -393,6 +468,7 @@ class TrackedVideo:
         if self._spilled:
             state["_chunks"], state["_joined"] = [self.table()], 1
         state["_spill_dir"], state["_spilled"], state["_spill_failed"] = None, [], False
+        state["_poses"], state["_poses_key"] = None, (0, -1)  # views of frame_poses: rebuilt
         return state
 
     def column(self, name: str) -> np.ndarray:

@@ -62,13 +62,16 @@ MIN_Q_SPREAD = 0.03
 class CrownHeights:
     """Per group (K): position on the crown's own plane (K, 2) ENU m, height above the reference
     plane (K,) m and its standard deviation (K,) m (NaN where not determined), the observations
-    used (K,) and the spread of their viewing angles (K,) (std of ``q``)."""
+    used (K,), the spread of their viewing angles (K,) (std of ``q``) and the inliers' residual
+    about the fitted line (K,) m (RMS per axis; NaN where not determined): how far the crown's
+    geotags wander from those of one rigid point."""
 
     xy_enu: np.ndarray
     height_m: np.ndarray
     height_sd_m: np.ndarray
     used: np.ndarray
     q_spread: np.ndarray
+    residual_m: np.ndarray
 
 
 def _sums(group: np.ndarray, k: int, w: np.ndarray, q: np.ndarray, g: np.ndarray):
@@ -149,7 +152,8 @@ def fit_crown_heights(
     var = rss / dof / np.where(sqq > 0, sqq, np.inf) * max(correlated_frames, 1.0)
     sd = np.where(determined, np.sqrt(var), np.nan)
     h = np.where(determined, h, np.nan)
-    return CrownHeights(X, h, sd, W.astype(int), spread)
+    resid = np.where(determined, np.sqrt(rss / dof), np.nan)
+    return CrownHeights(X, h, sd, W.astype(int), spread, resid)
 
 
 def onto_plane(

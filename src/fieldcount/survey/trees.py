@@ -95,6 +95,7 @@ class Inventory:
     height_m: np.ndarray | None = None
     height_sd_m: np.ndarray | None = None
     low_rejected: int = 0  # tracks dropped as ground-level green (below min_height_m)
+    heightless_dropped: int = 0  # trees dropped without a crown height (see heightless_share)
     # each kept track's crown plane, m above the reference plane (its geotags' plane)
     plane_of_track: dict[int, float] | None = None
 
@@ -698,10 +699,20 @@ def build_inventory(
     xy, diam, nobs, ntr, ce90, height, height_sd = [], [], [], [], [], [], []
     tree_of_track: dict[int, int] = {}
     min_obs = cfg.min_observations if min_observations is None else min_observations
+    # each group's tracks as indices (not a mask per group: that would be groups x tracks)
+    order = np.argsort(labels, kind="stable")
+    members = np.split(order, np.searchsorted(labels[order], groups[1:]))
+    candidate = np.array(
+        [
+            tt.observations[m].sum() >= min_obs and g not in fragments
+            for g, m in zip(groups, members, strict=True)
+        ],
+        bool,
+    )
+    heightless = _heightless(t_h, t_sd, members, candidate, cfg)
     tree_id = 0
-    for g in groups:
-        m = labels == g
-        if tt.observations[m].sum() < min_obs or g in fragments:
+    for m, keep in zip(members, candidate & ~heightless, strict=True):
+        if not keep:
             continue
         tree_id += 1
         w = tt.observations[m].astype(float)
@@ -710,7 +721,7 @@ def build_inventory(
         d = d[np.isfinite(d)]
         diam.append(float(np.median(d)) if len(d) else float("nan"))
         nobs.append(int(tt.observations[m].sum()))
-        ntr.append(int(m.sum()))
+        ntr.append(len(m))
         ce90.append(
             position_ce90_m(tt.xy_enu[m], tt.spread_m[m], tt.observations[m], systematic_sigma_m)
         )
@@ -740,12 +751,37 @@ def build_inventory(
         np.array(height, float),
         np.array(height_sd, float),
         int(low.sum()),
+        int(heightless.sum()),
         {
             int(t): float(p)
             for t, p in zip(tt.track_id, planes, strict=True)
             if int(t) in tree_of_track
         },
     )
+
+
+def _heightless(
+    h: np.ndarray,
+    sd: np.ndarray,
+    members: Sequence[np.ndarray],
+    candidate: np.ndarray,
+    cfg: SurveyConfig,
+) -> np.ndarray:
+    """Candidate trees (G,) bool whose tracks (``members``: each group's indices into the
+    tracks' heights ``h`` +- ``sd`` (K,)) gave no crown height at all, in a flight where at least
+    ``cfg.heightless_share`` of the candidates have one: there the poses and the viewing
+    angles were good enough to show nearly every tree standing up, so a candidate never
+    shown to stand up was seen from too few angles to be a tree in the count (on the
+    simulated flights: green patches at the coverage's edge, seen in one pass near the image
+    border). A flight whose heights mostly fail (hovering, poor poses, flat-model settings)
+    keeps them all."""
+    out = np.zeros(len(members), bool)
+    if cfg.heightless_share is None or not cfg.parallax_height or not candidate.any():
+        return out
+    has = np.array([bool((np.isfinite(h[m]) & np.isfinite(sd[m])).any()) for m in members], bool)
+    if has[candidate].mean() >= cfg.heightless_share:
+        out = candidate & ~has
+    return out
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
