@@ -92,6 +92,31 @@ def test_group_median():
     assert np.isnan(group_median(g, x, 4)[3])
 
 
+def test_ground_corner_fits_joined_in_blocks_are_the_same(monkeypatch):
+    import fieldcount.geo.parallax as par
+
+    def run() -> par.GroundReference:
+        rng = np.random.default_rng(8)
+        pts = np.column_stack([rng.uniform(-15, 15, 300), rng.uniform(-10, 60, 300)])
+        ground = par.GroundParallax()
+        for k in range(200):
+            C = np.array([0.0, 0.25 * k])
+            vis = np.flatnonzero(np.abs(pts[:, 1] - C[1]) < 8)
+            ground.add(k, vis, C + (pts[vis] - C) * 1.05 + rng.normal(0, 0.02, 2), C, 30.0)
+        return ground.reference()
+
+    whole = run()
+    monkeypatch.setattr(par, "JOIN_DONE", 3)
+    joined = run()
+    assert len(whole) > 50
+    for a, b in zip(
+        (whole.first_frame, whole.last_frame, whole.height_m),
+        (joined.first_frame, joined.last_frame, joined.height_m),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_ground_corners_read_the_camera_height_error():
     """Corners on the ground, geotagged with a camera that reports 2 m less height than it has:
     each corner's fit reads -2 m, and the reference over a crown's frames says so, with a small

@@ -139,6 +139,20 @@ def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_
     assert flat.count == len(TREES) + len(MORE_TREES) + 1
 
 
+def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():
+    """The seen-rate rule's dropped tracks: a 3 m crown among them is counted, a patch of
+    grass is not, and with the height filter off neither is."""
+    tv = _flight(TREES + GRASS)
+    crown, grass = tv.confirmed[0], tv.confirmed[len(TREES)]
+    tv.intermittent = [crown, grass]
+    tv.confirmed = [s for s in tv.confirmed if s not in tv.intermittent]
+    inv = build_inventory(tv, SurveyConfig(min_observations=3))
+    assert inv.count == len(TREES) and crown.track_id in inv.tree_of_track
+    assert grass.track_id not in inv.tree_of_track
+    off = build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=None))
+    assert crown.track_id not in off.tree_of_track and off.count == len(TREES) + len(GRASS) - 2
+
+
 def test_combined_height():
     h, sd = combined_height(np.array([2.0, 3.0, np.nan]), np.array([0.1, 0.1, np.nan]))
     assert h == 2.5 and 0.05 <= sd <= 0.1

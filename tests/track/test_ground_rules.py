@@ -247,14 +247,14 @@ def test_an_intermittent_patch_does_not_count_but_a_blurred_flight_does():
     tr, _ = fly(trees, extra=extra, tv=tv, frames=300)
     tv.tracks = tr.summaries
     kept, dropped = counted_tracks(tv, tr.confirmed(), 0.6)
-    assert dropped == 1 and len(kept) == len(trees)
+    assert len(dropped) == 1 and len(kept) == len(trees)
     # every crown detected in half the frames (a blurred flight): the rate is relative to
     # the flight's own, so nothing is dropped
     tv2 = TrackedVideo(camera=CAM)
     half = rng.random((400, 200)) < 0.5
     tr2, _ = fly(trees, hide=lambda k, t: half[k, t], tv=tv2, frames=300)
     kept2, dropped2 = counted_tracks(tv2, tr2.confirmed(), 0.6)
-    assert dropped2 == 0
+    assert dropped2 == []
 
 
 @settings(max_examples=40, deadline=None)

@@ -250,6 +250,9 @@ class TrackedVideo:
     camera: Camera | None = None
     tracks: dict[int, TrackSummary] = field(default_factory=dict)
     confirmed: list[TrackSummary] = field(default_factory=list)
+    # confirmed tracks the seen-rate rule did not count (see counted_tracks): the survey
+    # counts one only where its parallax shows it standing up
+    intermittent: list[TrackSummary] = field(default_factory=list)
     frames_total: int = 0
     frames_processed: int = 0
     skipped: dict[str, int] = field(default_factory=dict)
@@ -666,7 +669,7 @@ class FrameProcessor:
         # the observations are the tracker's log: summarised once, from them
         out.ground_reference = self.ground.reference()
         out.tracks = summarise_video(out)
-        out.confirmed, dropped = counted_tracks(
+        out.confirmed, out.intermittent = counted_tracks(
             out,
             confirmed_tracks(out.tracks, self.st.tracking.min_hits),
             self.st.tracking.min_seen_rate,
@@ -674,7 +677,7 @@ class FrameProcessor:
         out.track_stats = {
             "reidentified": self.tracker.reidentified,
             "crown_pieces": self.tracker.pieces,
-            "intermittent": dropped,
+            "intermittent": len(out.intermittent),
         }
         n = max(out.frames_processed, 1)
         out.timings_ms = {
@@ -760,23 +763,26 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
 
 def counted_tracks(
     tv: TrackedVideo, candidates: list[TrackSummary], min_seen_rate: float, min_frames: int = 10
-) -> tuple[list[TrackSummary], int]:
-    """The confirmed tracks that count, and how many were dropped as intermittent: a crown in
+) -> tuple[list[TrackSummary], list[TrackSummary]]:
+    """The confirmed tracks that count, and those dropped as intermittent: a crown in
     plain view is detected in nearly every frame, while a weed clump or a patch of cover crop
     at the detector's thresholds comes and goes. The rate that is normal for this flight is
     the median over the tracks seen well in view for ``min_frames`` or more frames (blur or a
     harsh light lower it for every crown alike); such a track detected in fewer than
     ``min_seen_rate`` times that rate does not count."""
     if min_seen_rate <= 0 or not candidates:
-        return list(candidates), 0
+        return list(candidates), []
     hits_in, frames_in = seen_in_view(tv, candidates)
     judged = frames_in >= min_frames
     if judged.sum() < 10:  # too few tracks to know what is normal here
-        return list(candidates), 0
+        return list(candidates), []
     rate = np.minimum(hits_in / np.maximum(frames_in, 1), 1.0)
     normal = float(np.median(rate[judged]))
     drop = judged & (rate < min_seen_rate * normal)
-    return [s for s, d in zip(candidates, drop, strict=True) if not d], int(drop.sum())
+    return (
+        [s for s, d in zip(candidates, drop, strict=True) if not d],
+        [s for s, d in zip(candidates, drop, strict=True) if d],
+    )
 
 
 def track_video(

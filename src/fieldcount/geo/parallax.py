@@ -250,6 +250,11 @@ class GroundReference:
         return out, sd
 
 
+# the finished corner fits are joined this many frames' at a time (an hour's frames would
+# otherwise keep three small arrays each)
+JOIN_DONE = 256
+
+
 class GroundParallax:
     """Running least-squares sums of ``g = X + h q`` per tracked image corner (see the module
     doc); a corner's fit is kept when its track ends. Memory: the corners in view, and three
@@ -290,6 +295,9 @@ class GroundParallax:
         if not keep.all():
             if (done := self._fit(~keep)) is not None:
                 self._done.append(done)
+                if len(self._done) >= JOIN_DONE:  # a frame's three small arrays cost more
+                    first, last, h = (np.concatenate(c) for c in zip(*self._done, strict=True))
+                    self._done = [(first, last, h)]
             self._ids, self._sums = self._ids[keep], self._sums[keep]
             self._first, self._last = self._first[keep], self._last[keep]
             self._anchor = self._anchor[keep]

@@ -154,11 +154,11 @@ def stitch(
     }
     out.timings_ms = {k: v / max(frames, 1) for k, v in weights.items()}
     out.tracks = summarise(out.frame, out.track_id, out.partial, out.diameter_m, out.score)
-    out.confirmed, dropped = counted_tracks(
+    out.confirmed, out.intermittent = counted_tracks(
         out, confirmed_tracks(out.tracks, cfg.min_hits), cfg.min_seen_rate
     )
     stats: Counter[str] = Counter()
     for tv in tracked:
         stats.update(tv.track_stats)
-    out.track_stats = dict(stats) | {"intermittent": dropped}
+    out.track_stats = dict(stats) | {"intermittent": len(out.intermittent)}
     return out

@@ -10,6 +10,7 @@ are two detections of one crown that was split for a few frames).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -20,6 +21,7 @@ from ..config import SurveyConfig
 from ..frames.processor import Observations, TrackedVideo
 from ..geo.parallax import fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
+from ..track.tracker import TrackSummary
 
 # CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
 CE90_PER_SIGMA = 2.1460
@@ -60,6 +62,18 @@ class TrackTrees:
     # (K,) bool: its parallax is far likelier that of the ground than that of a tree of its size
     # in this flight (see _ground_like)
     ground_like: np.ndarray | None = None
+
+    def take(self, keep: np.ndarray) -> TrackTrees:
+        """The tracks where ``keep`` (K,) bool is true, every field alike."""
+        cols: dict = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, list):
+                v = [x for x, k in zip(v, keep, strict=True) if k]
+            elif v is not None:
+                v = v[keep]
+            cols[f.name] = v
+        return TrackTrees(**cols)
 
     def heights(self, systematic_sd_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(height_m, height_sd_m), each (K,), NaN where not estimated; ``systematic_sd_m`` (the
@@ -105,7 +119,10 @@ class Inventory:
 
 
 def tracks_to_points(
-    tv: TrackedVideo, cfg: SurveyConfig | None = None, systematic_sd_m: float = 0.0
+    tv: TrackedVideo,
+    cfg: SurveyConfig | None = None,
+    systematic_sd_m: float = 0.0,
+    tracks: Sequence[TrackSummary] | None = None,
 ) -> TrackTrees:
     """One ground point per confirmed track, with its spread, diameter, observations, shading
     and (``cfg.parallax_height``) crown height.
@@ -115,9 +132,10 @@ def tracks_to_points(
     ``cfg.max_height_sd_m``, the diameter then scaled from the reference plane to the crown's;
     otherwise the median of its full-canopy geotags and the track's diameter as measured.
     ``systematic_sd_m``: the camera height's error, for heights not against the ground's
-    corners (see :func:`low_crowns`)."""
+    corners (see :func:`low_crowns`). ``tracks``: the tracks to place (default the flight's
+    confirmed ones)."""
     cfg = cfg or SurveyConfig()
-    conf = sorted(tv.confirmed, key=lambda s: s.track_id)
+    conf = sorted(tv.confirmed if tracks is None else tracks, key=lambda s: s.track_id)
     n = len(conf)
     ids = np.array([s.track_id for s in conf], np.int64)
     first = np.array([s.first_frame for s in conf], np.int64)
@@ -680,11 +698,24 @@ def build_inventory(
     :func:`position_ce90_m`); ``height_systematic_sd_m`` (m) the camera height's error, the
     part of every crown height's error that no fit sees (in the reported deviations and the
     ground-level filter)."""
-    everything = tracks_to_points(tv, cfg, height_systematic_sd_m)
-    low = low_crowns(everything, cfg, height_systematic_sd_m)
+    heights_on = cfg.parallax_height and cfg.min_height_m is not None
+    pool = list(tv.confirmed) + (list(tv.intermittent) if heights_on else [])
+    everything = tracks_to_points(tv, cfg, height_systematic_sd_m, tracks=pool)
     h_all, sd_all = everything.heights(height_systematic_sd_m)
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
     tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= (cfg.min_height_m or 0))
+    if tv.intermittent and heights_on:
+        # an intermittent track (the detector's response near its threshold: a small crown
+        # on green cover as often as a weed clump) counts where its parallax shows it standing
+        intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
+        standing = ~intermittent | tall
+        everything, h_all, sd_all, tall = (
+            everything.take(standing),
+            h_all[standing],
+            sd_all[standing],
+            tall[standing],
+        )
+    low = low_crowns(everything, cfg, height_systematic_sd_m)
     flat = flat_patches(everything) & ~low & ~tall
     tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
     # a flat track at an empty place of the grid the other trees draw may be a crown in a
