@@ -315,3 +315,29 @@ def test_corrupted_stretch_of_video_is_skipped_and_counted(tiny_flight, tmp_path
     assert bad > 0
     assert s["frames"]["processed"] + bad == meta["video"]["frames"]
     assert s["counts"]["trees"] > 0  # the frames on either side were used
+
+
+def test_freed_memory_goes_back_to_the_system():
+    """Many small objects made and freed (a stage's transient peak): on glibc the resident size
+    comes back down once the stage's memory is released."""
+    import sys
+
+    from fieldcount.pipeline import release_freed_memory
+
+    if not sys.platform.startswith("linux") or not release_freed_memory():
+        pytest.skip("malloc_trim is glibc's")
+
+    def rss_kb() -> int:
+        return next(int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmRSS"))
+
+    release_freed_memory()
+    before = rss_kb()
+    # ~100 MB of 1 kB blocks (malloc's heap, not Python's own arenas, which are unmapped)
+    junk = [bytes(1000) + bytes([i % 256]) for i in range(100_000)]
+    keep = junk[-1]  # the last block stays live: the heap's top cannot simply shrink
+    del junk
+    held = rss_kb()
+    assert held - before > 50_000  # freed, but still the process's
+    release_freed_memory()
+    assert rss_kb() - before < 0.2 * (held - before)
+    assert keep

@@ -9,7 +9,9 @@ summary.json). Every file is written under a temporary name and renamed into pla
 
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import functools
 import time
 import warnings
 from collections.abc import Callable
@@ -49,7 +51,29 @@ __all__ = [
     "finish_flight",
     "check_overlap",
     "ResultSet",
+    "release_freed_memory",
 ]
+
+
+@functools.lru_cache(maxsize=1)
+def _libc() -> ctypes.CDLL | None:
+    try:
+        return ctypes.CDLL("libc.so.6")
+    except OSError:  # not glibc (macOS, Windows, musl): nothing to give back this way
+        return None
+
+
+def release_freed_memory() -> bool:
+    """Give the memory a finished stage freed back to the system; True where it could.
+
+    glibc keeps freed heap pages for reuse, so the transient peak of a stage (reading an
+    hour's log: 44 MB, measured) would stay in the process's size through every later stage;
+    ``malloc_trim`` returns them."""
+    libc = _libc()
+    if libc is None or not hasattr(libc, "malloc_trim"):
+        return False
+    libc.malloc_trim(0)
+    return True
 
 
 @dataclass(frozen=True)
@@ -331,6 +355,7 @@ def process_flight(
         sync=sync,
         sysid=sysid,
     )
+    release_freed_memory()  # the log's parsed messages
     overlap = check_overlap(prep, st, start, stop, stride, allow_partial)
     staging = rs.open()
     if annotated_video is not None and rs.holds(annotated_video):
@@ -349,6 +374,7 @@ def process_flight(
             annotated_video=annotated_video,
         )
         frames_s = time.perf_counter() - t
+        release_freed_memory()  # the frame loop's per-frame arrays
         res = finish_flight(
             prep,
             tv,
@@ -419,6 +445,7 @@ def finish_flight(
         height_systematic_sd_m=st.geolocation.height_sigma_m,
     )
     timings["survey_s"] = time.perf_counter() - t
+    release_freed_memory()  # the survey's windows of observations
     t = time.perf_counter()
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track, plane_of_track=inv.plane_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
