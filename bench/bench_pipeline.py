@@ -1,7 +1,7 @@
 """The whole pipeline against decode-only reading of the same file, and its peak memory.
 
     python bench/bench_pipeline.py speed [--seconds 40] [--scenario calm] [--size 1080p|4k]
-    python bench/bench_pipeline.py memory [--minutes 10]   # peak RSS, 1-, 10- and 60-minute flights
+    python bench/bench_pipeline.py memory [--minutes 10] [--keep DIR]  # peak RSS, 1, 10, 60 minutes
     python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
 
 speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160, and the grass one (most
@@ -20,7 +20,9 @@ and off; then the heights' scores against the truth.
 
 memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
 over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and
-runs ``fieldcount process`` on each in a child process; prints the child's peak RSS (VmHWM).
+runs ``process_flight`` on each in a child process; prints the child's peak RSS (VmHWM) and
+the peak while each stage ran (a sampler of its VmRSS every 50 ms). ``--keep DIR`` simulates
+into DIR and reuses a flight already there.
 """
 
 from __future__ import annotations
@@ -67,6 +69,19 @@ def h264(src: Path, dst: Path, mbit: float = 40.0) -> None:
             str(dst),
         ],
         check=True,
+    )
+
+
+def _process_sim(sim: Path, out: Path, video: Path | None = None):
+    """``process_flight`` on a simulated flight's folder (its own video unless ``video``)."""
+    meta = json.loads((sim / "scenario.json").read_text())
+    return process_flight(
+        video or sim / "flight.mp4",
+        sim / "flight.tlog",
+        sim / "camera.toml",
+        out,
+        video_start=meta["video"]["start_utc"],
+        overwrite=True,
     )
 
 
@@ -117,19 +132,12 @@ def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
 
 def _one(sim: Path) -> None:
     """Child of ``speed``: decode-only, then ``process_flight``, on one flight; one JSON line."""
-    meta = json.loads((sim / "scenario.json").read_text())
     video = sim / "flight_h264.mp4"
     t = time.perf_counter()
     n = sum(1 for _ in VideoFile(video).frames())
     dec = n / (time.perf_counter() - t)
     t = time.perf_counter()
-    r = process_flight(
-        video,
-        sim / "flight.tlog",
-        sim / "camera.toml",
-        sim / "out",
-        video_start=meta["video"]["start_utc"],
-    )
+    r = _process_sim(sim, sim / "out", video)
     wall = time.perf_counter() - t
     status = Path("/proc/self/status").read_text().splitlines()
     peak = next(int(x.split()[1]) for x in status if x.startswith("VmHWM"))
@@ -149,8 +157,8 @@ def _one(sim: Path) -> None:
     )
 
 
-def memory(minutes: list[float]) -> None:
-    tmp = Path(tempfile.mkdtemp(prefix="bench_memory_"))
+def memory(minutes: list[float], keep: Path | None = None) -> None:
+    tmp = keep or Path(tempfile.mkdtemp(prefix="bench_memory_"))
     small = {"video": {"width": 640, "height": 360}}
     flights = {}
     for m in minutes:
@@ -161,46 +169,88 @@ def memory(minutes: list[float]) -> None:
         if m > 1:
             speed = sc.flight.speed_mps * min(1.0, 10.0 / m)
             sc = sc.replace(orchard={"rows": 48, "trees_per_row": 40}, flight={"speed_mps": speed})
-        flights[f"{m:g} min"] = sc
+        flights[f"{m:g}min"] = sc
     for name, sc in flights.items():
-        out = tmp / name.replace(" ", "")
+        out = tmp / name
         t = time.perf_counter()
-        meta = simulate(sc, out)
+        if not (out / "scenario.json").exists():  # --keep: a flight simulated before is reused
+            simulate(sc, out)
         sim_s = time.perf_counter() - t
-        args = [
-            "process",
-            "--video",
-            str(out / "flight.mp4"),
-            "--telemetry",
-            str(out / "flight.tlog"),
-            "--camera",
-            str(out / "camera.toml"),
-            "--video-start",
-            meta["video"]["start_utc"],
-            "--out",
-            str(out / "res"),
-            "--quiet",
-        ]
-        # the child reports its own peak, VmHWM: getrusage's ru_maxrss survives exec and would
-        # carry this process's size at the fork (the simulated 10-minute flight)
-        code = (
-            "import sys\nfrom fieldcount.cli import cli\n"
-            "try:\n    cli.main(args=sys.argv[1:], standalone_mode=False)\n"
-            "finally:\n    print(next(int(x.split()[1]) for x in open('/proc/self/status')"
-            " if x.startswith('VmHWM')))"
-        )
-        t = time.perf_counter()
+        meta = json.loads((out / "scenario.json").read_text())
+        # in a child process: its peak is its own (this one holds the simulated flight)
         r = subprocess.run(
-            [sys.executable, "-c", code, *args], check=True, capture_output=True, text=True
+            [sys.executable, __file__, "_stages", str(out)],
+            check=True,
+            capture_output=True,
+            text=True,
         )
-        wall = time.perf_counter() - t
-        peak = int(r.stdout.strip().splitlines()[-1])
-        s = json.loads((out / "res" / "summary.json").read_text())
+        f = json.loads(r.stdout.strip().splitlines()[-1])
         print(
             f"{name}: {meta['video']['duration_s']:.0f} s of video ({meta['video']['frames']} "
-            f"frames, simulated in {sim_s:.0f} s), {s['counts']['trees']} trees, processed in "
-            f"{wall:.0f} s; peak RSS {peak / 1024:.0f} MB"
+            f"frames, simulated in {sim_s:.0f} s), {f['detections']} observations, "
+            f"{f['trees']} trees, processed in {f['wall_s']:.0f} s; peak RSS {f['peak_mb']} MB"
         )
+        print("   peak by stage (MB): " + ", ".join(f"{k} {v}" for k, v in f["stages_mb"].items()))
+
+
+# the stages of process_flight the memory bench tells apart (pipeline's own names)
+STAGES = [
+    ("prepare_flight", "log"),
+    ("track_flight", "frame loop"),
+    ("build_inventory", "survey"),
+    ("write_tracks_csv", "tracks.csv"),
+    ("write_coverage", "coverage"),
+    ("write_results", "analytics"),
+]
+
+
+def _stages(sim: Path) -> None:
+    """Child of ``memory``: ``process_flight`` on one flight with a sampler of this process's
+    VmRSS every 50 ms; the peak while each stage ran; the VmHWM; one JSON line."""
+    import threading
+
+    import fieldcount.pipeline as pipeline
+
+    def rss_kb(key: str = "VmRSS") -> int:
+        status = Path("/proc/self/status").read_text().splitlines()
+        return next(int(x.split()[1]) for x in status if x.startswith(key))
+
+    stage, peaks = ["start"], {}
+
+    def sample() -> None:
+        while True:
+            s, v = stage[0], rss_kb()
+            peaks[s] = max(peaks.get(s, 0), v)
+            time.sleep(0.05)
+
+    threading.Thread(target=sample, daemon=True).start()
+    for fn, label in STAGES:
+        original = getattr(pipeline, fn)
+
+        def timed(*a, _f=original, _label=label, **k):
+            stage[0] = _label
+            try:
+                return _f(*a, **k)
+            finally:
+                peaks[_label] = max(peaks.get(_label, 0), rss_kb())
+                stage[0] = "between"
+
+        setattr(pipeline, fn, timed)
+    t = time.perf_counter()
+    r = _process_sim(sim, sim / "res")  # process_flight finds the wrapped stages in pipeline
+    wall = time.perf_counter() - t
+    order = ["start"] + [label for _, label in STAGES]
+    print(
+        json.dumps(
+            {
+                "wall_s": wall,
+                "trees": r.summary["counts"]["trees"],
+                "detections": r.summary["frames"]["detections"],
+                "peak_mb": round(rss_kb("VmHWM") / 1024),
+                "stages_mb": {k: round(peaks[k] / 1024) for k in order if k in peaks},
+            }
+        )
+    )
 
 
 def heights(seconds: float) -> None:
@@ -212,14 +262,8 @@ def heights(seconds: float) -> None:
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_heights_"))
     sc = load_scenario("calm").replace(flight={"max_video_s": seconds})
-    meta = simulate(sc, tmp / "sim")
-    r = process_flight(
-        tmp / "sim" / "flight.mp4",
-        tmp / "sim" / "flight.tlog",
-        tmp / "sim" / "camera.toml",
-        tmp / "out",
-        video_start=meta["video"]["start_utc"],
-    )
+    simulate(sc, tmp / "sim")
+    r = _process_sim(tmp / "sim", tmp / "out")
     tv, st = r.tracked, Settings()
     n = tv.frames_processed
     ms = r.summary["timings"]["ms_per_frame"]
@@ -252,12 +296,13 @@ def heights(seconds: float) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["speed", "memory", "heights", "_one"])
+    ap.add_argument("what", choices=["speed", "memory", "heights", "_one", "_stages"])
     ap.add_argument("sim", nargs="?", type=Path, help="(_one: the flight's folder)")
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--scenario", action="append", default=None, help="speed: calm, dense")
     ap.add_argument("--minutes", type=float, action="append", default=None, help="memory")
     ap.add_argument("--size", action="append", default=None, choices=sorted(SIZES))
+    ap.add_argument("--keep", type=Path, default=None, help="memory: simulate into (and reuse)")
     a = ap.parse_args()
     if a.what == "speed":
         if a.scenario or a.size:
@@ -267,10 +312,12 @@ def main() -> None:
         speed(a.seconds or 40.0, runs)
     elif a.what == "_one":
         _one(a.sim)
+    elif a.what == "_stages":
+        _stages(a.sim)
     elif a.what == "heights":
         heights(a.seconds or 200.0)
     else:
-        memory(a.minutes or [1.0, 10.0, 60.0])
+        memory(a.minutes or [1.0, 10.0, 60.0], a.keep)
 
 
 if __name__ == "__main__":
