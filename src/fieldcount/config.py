@@ -492,11 +492,11 @@ class SurveyConfig(Validated):
     max_height_sd_m: float = setting(
         0.4, lo=0.01, hi=50.0, doc="a crown height with a larger standard deviation is not used"
     )
-    heightless_share: float | None = setting(
+    heightless_share: float = setting(
         0.9,
         lo=0.0,
         hi=1.0,
-        doc="where this share of the trees has a crown height, drop those without; None: keep",
+        doc="where this share of the trees has a crown height, drop those without; 1: keep all",
     )
 
     def _check(self) -> None:

@@ -129,7 +129,7 @@ def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_
     assert np.isfinite(h[:-1]).all() and np.isnan(h[-1])
     inv = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=0.9))
     assert inv.count == len(TREES) + len(MORE_TREES) and inv.heightless_dropped == 1
-    kept = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=None))
+    kept = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=1.0))
     assert kept.count == len(TREES) + len(MORE_TREES) + 1 and kept.heightless_dropped == 0
     # three of seven without a height: the flight's heights are not good enough to judge by
     few = _flight(TREES[:4] + [edge, (-3.0, 23.0, 3.0, 3.0), (7.0, 23.0, 2.5, 2.5)])

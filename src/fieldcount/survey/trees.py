@@ -807,8 +807,8 @@ def _heightless(
     border). A flight whose heights mostly fail (hovering, poor poses, flat-model settings)
     keeps them all."""
     out = np.zeros(len(members), bool)
-    if cfg.heightless_share is None or not cfg.parallax_height or not candidate.any():
-        return out
+    if cfg.heightless_share >= 1.0 or not cfg.parallax_height or not candidate.any():
+        return out  # 1: only where every candidate has a height, so never one without
     has = np.array([bool((np.isfinite(h[m]) & np.isfinite(sd[m])).any()) for m in members], bool)
     if has[candidate].mean() >= cfg.heightless_share:
         out = candidate & ~has
