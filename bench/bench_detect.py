@@ -2,7 +2,10 @@
 time per frame (one core), median.
 
     python bench/bench_detect.py SIM_DIR [SIM_DIR ...] [--every N] [--config PRESET]
-        [--detector classical|learned]
+        [--detector classical --detector learned]
+
+Every flight with each backend given (default: the preset's), the backends in the same run
+(one core each, so their times compare).
 """
 
 from __future__ import annotations
@@ -99,24 +102,24 @@ def main() -> None:
     ap.add_argument("folders", nargs="+", type=Path)
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--config", default=None)
-    ap.add_argument("--detector", default=None, choices=["classical", "learned"])
+    ap.add_argument("--detector", action="append", default=None, choices=["classical", "learned"])
     a = ap.parse_args()
     cv2.setNumThreads(1)  # the detector's own time on one core (OpenCV's DNN included)
-    cfg = load_settings(a.config).detection
-    if a.detector is not None:
-        cfg = dataclasses.replace(cfg, backend=a.detector)
+    base = load_settings(a.config).detection
+    backends = a.detector or [base.backend]
     print(
-        f"{'flight':<10} {'size':>9} {'frames':>6} {'TP':>6} {'FP':>5} {'FN':>5} {'prec':>6} "
-        f"{'recall':>6} {'diam MAE':>8} {'bias':>6} {'sharp':>6} {'ms/frame':>8}"
+        f"{'flight':<10} {'backend':<9} {'size':>9} {'frames':>6} {'TP':>6} {'FP':>5} {'FN':>5} "
+        f"{'prec':>6} {'recall':>6} {'diam MAE':>8} {'bias':>6} {'sharp':>6} {'ms/frame':>8}"
     )
     for f in a.folders:
-        r = run(f, a.every, cfg)
-        print(
-            f"{f.name:<10} {r['size']:>9} {r['frames']:>6} {r['tp']:>6} {r['fp']:>5} {r['fn']:>5} "
-            f"{r['precision']:>6.3f} {r['recall']:>6.3f} {r['diameter_mae_m']:>8.3f} "
-            f"{r['diameter_bias_m']:>+6.3f} {r['diameter_mae_sharp_m']:>6.3f} "
-            f"{r['ms_median']:>8.2f}"
-        )
+        for backend in backends:
+            r = run(f, a.every, dataclasses.replace(base, backend=backend))
+            print(
+                f"{f.name:<10} {backend:<9} {r['size']:>9} {r['frames']:>6} {r['tp']:>6} "
+                f"{r['fp']:>5} {r['fn']:>5} {r['precision']:>6.3f} {r['recall']:>6.3f} "
+                f"{r['diameter_mae_m']:>8.3f} {r['diameter_bias_m']:>+6.3f} "
+                f"{r['diameter_mae_sharp_m']:>6.3f} {r['ms_median']:>8.2f}"
+            )
 
 
 if __name__ == "__main__":
