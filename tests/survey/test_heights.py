@@ -120,23 +120,31 @@ MORE_TREES = [
 
 
 def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_is():
-    """Ten crowns seen over 9 m of flight each, and a green patch past the flight's end seen in
-    its last four frames only (too few angles for a height): dropped where the flight's trees
-    have heights, kept where the rule is off or where heights mostly fail."""
-    edge = (3.0, 23.0, 0.0, 3.0)
-    tv = _flight(TREES + MORE_TREES + [edge])
+    """Ten crowns seen over 9 m of flight each, and a candidate past the flight's end, 13 m
+    from any tree, seen in its last four frames only (too few angles for a height; whatever
+    its true height): dropped where the flight's trees have heights; kept where the rule is
+    off or where heights mostly fail; and such a candidate next to the trees (5 m: a tree at
+    the coverage's edge) is kept."""
+    far = (14.0, 23.0, 2.5, 2.5)
+    near = (-4.0, 22.0, 2.5, 2.5)
+    tv = _flight(TREES + MORE_TREES + [far])
     h = tracks_to_points(tv, SurveyConfig()).heights()[0]
     assert np.isfinite(h[:-1]).all() and np.isnan(h[-1])
+    n = len(TREES) + len(MORE_TREES)
     inv = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=0.9))
-    assert inv.count == len(TREES) + len(MORE_TREES) and inv.heightless_dropped == 1
+    assert inv.count == n and inv.heightless_dropped == 1
     kept = build_inventory(tv, SurveyConfig(min_observations=3, heightless_share=1.0))
-    assert kept.count == len(TREES) + len(MORE_TREES) + 1 and kept.heightless_dropped == 0
+    assert kept.count == n + 1 and kept.heightless_dropped == 0
+    flat = build_inventory(tv, SurveyConfig(min_observations=3, parallax_height=False))
+    assert flat.count == n + 1
+    beside = _flight(TREES + MORE_TREES + [near])
+    assert np.isnan(tracks_to_points(beside, SurveyConfig()).heights()[0][-1])
+    inv2 = build_inventory(beside, SurveyConfig(min_observations=3, heightless_share=0.9))
+    assert inv2.count == n + 1 and inv2.heightless_dropped == 0
     # three of seven without a height: the flight's heights are not good enough to judge by
-    few = _flight(TREES[:4] + [edge, (-3.0, 23.0, 3.0, 3.0), (7.0, 23.0, 2.5, 2.5)])
+    few = _flight(TREES[:4] + [far, (-3.0, 23.0, 3.0, 3.0), (20.0, 23.0, 2.5, 2.5)])
     inv_few = build_inventory(few, SurveyConfig(min_observations=3, heightless_share=0.9))
     assert inv_few.count == 7 and inv_few.heightless_dropped == 0
-    flat = build_inventory(tv, SurveyConfig(min_observations=3, parallax_height=False))
-    assert flat.count == len(TREES) + len(MORE_TREES) + 1
 
 
 def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():

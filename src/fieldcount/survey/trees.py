@@ -740,14 +740,20 @@ def build_inventory(
         ],
         bool,
     )
-    heightless = _heightless(t_h, t_sd, members, candidate, cfg)
+    # each group's position: its tracks' weighted by their observations
+    gxy = np.array(
+        [
+            (tt.xy_enu[m] * tt.observations[m, None]).sum(axis=0) / tt.observations[m].sum()
+            for m in members
+        ]
+    ).reshape(-1, 2)
+    heightless = _heightless(t_h, t_sd, members, candidate, gxy, cfg)
     tree_id = 0
-    for m, keep in zip(members, candidate & ~heightless, strict=True):
+    for m, keep, here in zip(members, candidate & ~heightless, gxy, strict=True):
         if not keep:
             continue
         tree_id += 1
-        w = tt.observations[m].astype(float)
-        xy.append((tt.xy_enu[m] * w[:, None]).sum(axis=0) / w.sum())
+        xy.append(here)
         d = tt.diameter_m[m]
         d = d[np.isfinite(d)]
         diam.append(float(np.median(d)) if len(d) else float("nan"))
@@ -791,28 +797,40 @@ def build_inventory(
     )
 
 
+# a candidate without a height is dropped only this many planting distances (the median
+# distance from each tree with a height to the nearest other) from every tree with one: next
+# to the orchard's trees it is one of them (a tree at the coverage's edge, seen in one pass)
+HEIGHTLESS_APART = 1.5
+
+
 def _heightless(
     h: np.ndarray,
     sd: np.ndarray,
     members: Sequence[np.ndarray],
     candidate: np.ndarray,
+    xy_enu: np.ndarray,
     cfg: SurveyConfig,
 ) -> np.ndarray:
-    """Candidate trees (G,) bool whose tracks (``members``: each group's indices into the
-    tracks' heights ``h`` +- ``sd`` (K,)) gave no crown height at all, in a flight where at least
-    ``cfg.heightless_share`` of the candidates have one: there the poses and the viewing
-    angles were good enough to show nearly every tree standing up, so a candidate never
-    shown to stand up was seen from too few angles to be a tree in the count (on the
-    simulated flights: green patches at the coverage's edge, seen in one pass near the image
-    border). A flight whose heights mostly fail (hovering, poor poses, flat-model settings)
-    keeps them all."""
+    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) whose tracks (``members``: each
+    group's indices into the tracks' heights ``h`` +- ``sd`` (K,)) gave no crown height at
+    all, stand apart from every tree with one (``HEIGHTLESS_APART`` planting distances), in a
+    flight where at least ``cfg.heightless_share`` of the candidates have a height. There the
+    poses and viewing angles were good enough to show nearly every tree standing up, so a
+    candidate never shown to, away from the trees, was seen from too few angles to be counted
+    (on the simulated flights: green patches outside the orchard at the coverage's edge, seen
+    in one pass near the image border). A flight whose heights mostly fail (hovering, poor
+    poses, flat-model settings) keeps them all."""
     out = np.zeros(len(members), bool)
     if cfg.heightless_share >= 1.0 or not cfg.parallax_height or not candidate.any():
         return out  # 1: only where every candidate has a height, so never one without
     has = np.array([bool((np.isfinite(h[m]) & np.isfinite(sd[m])).any()) for m in members], bool)
-    if has[candidate].mean() >= cfg.heightless_share:
-        out = candidate & ~has
-    return out
+    with_h = candidate & has
+    if has[candidate].mean() < cfg.heightless_share or with_h.sum() < MIN_HEIGHT_POPULATION:
+        return out
+    kd = cKDTree(xy_enu[with_h])
+    spacing = float(np.median(kd.query(xy_enu[with_h], k=2)[0][:, 1]))
+    apart = kd.query(xy_enu)[0] > HEIGHTLESS_APART * spacing
+    return candidate & ~has & apart
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
