@@ -496,7 +496,7 @@ class SurveyConfig(Validated):
         0.9,
         lo=0.0,
         hi=1.0,
-        doc="where this share of the trees has a crown height, drop those without; 1: keep all",
+        doc="where this share of trees has a height, drop those without, apart; 1: keep all",
     )
 
     def _check(self) -> None:
