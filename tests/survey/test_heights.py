@@ -141,6 +141,13 @@ def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_
     assert np.isnan(tracks_to_points(beside, SurveyConfig()).heights()[0][-1])
     inv2 = build_inventory(beside, SurveyConfig(min_observations=3, heightless_share=0.9))
     assert inv2.count == n + 1 and inv2.heightless_dropped == 0
+    # an edge row the coverage cuts through: none has a height, each a tree's spacing from
+    # the next: kept
+    row = [(10.0, 23.0, 2.5, 2.5), (14.0, 23.0, 2.5, 2.5), (18.0, 23.0, 2.5, 2.5)]
+    edge = build_inventory(
+        _flight(TREES + MORE_TREES + row), SurveyConfig(min_observations=3, heightless_share=0.7)
+    )
+    assert edge.count == n + 3 and edge.heightless_dropped == 0
     # three of seven without a height: the flight's heights are not good enough to judge by
     few = _flight(TREES[:4] + [far, (-3.0, 23.0, 3.0, 3.0), (20.0, 23.0, 2.5, 2.5)])
     inv_few = build_inventory(few, SurveyConfig(min_observations=3, heightless_share=0.9))
@@ -213,3 +220,10 @@ def test_read_a_window_at_a_time_gives_the_same_trees(monkeypatch):
             assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)), f.name
         else:
             np.testing.assert_array_equal(a, b, err_msg=f.name)
+
+
+def test_a_flight_without_tracks_has_no_trees():
+    inv = build_inventory(
+        TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0)), SurveyConfig()
+    )
+    assert inv.count == 0 and inv.heightless_dropped == 0 and inv.tree_of_track == {}

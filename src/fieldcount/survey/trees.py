@@ -732,7 +732,7 @@ def build_inventory(
     min_obs = cfg.min_observations if min_observations is None else min_observations
     # each group's tracks as indices (not a mask per group: that would be groups x tracks)
     order = np.argsort(labels, kind="stable")
-    members = np.split(order, np.searchsorted(labels[order], groups[1:]))
+    members = np.split(order, np.searchsorted(labels[order], groups[1:])) if len(groups) else []
     candidate = np.array(
         [
             tt.observations[m].sum() >= min_obs and g not in fragments
@@ -798,7 +798,7 @@ def build_inventory(
 
 
 # a candidate without a height is dropped only this many planting distances (the median
-# distance from each tree with a height to the nearest other) from every tree with one: next
+# distance from each tree with a height to the nearest other) from every other candidate: next
 # to the orchard's trees it is one of them (a tree at the coverage's edge, seen in one pass)
 HEIGHTLESS_APART = 1.5
 
@@ -813,7 +813,7 @@ def _heightless(
 ) -> np.ndarray:
     """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) whose tracks (``members``: each
     group's indices into the tracks' heights ``h`` +- ``sd`` (K,)) gave no crown height at
-    all, stand apart from every tree with one (``HEIGHTLESS_APART`` planting distances), in a
+    all, stand apart from every other candidate (``HEIGHTLESS_APART`` planting distances), in a
     flight where at least ``cfg.heightless_share`` of the candidates have a height. There the
     poses and viewing angles were good enough to show nearly every tree standing up, so a
     candidate never shown to, away from the trees, was seen from too few angles to be counted
@@ -827,10 +827,12 @@ def _heightless(
     with_h = candidate & has
     if has[candidate].mean() < cfg.heightless_share or with_h.sum() < MIN_HEIGHT_POPULATION:
         return out
-    kd = cKDTree(xy_enu[with_h])
-    spacing = float(np.median(kd.query(xy_enu[with_h], k=2)[0][:, 1]))
-    apart = kd.query(xy_enu)[0] > HEIGHTLESS_APART * spacing
-    return candidate & ~has & apart
+    spacing = float(np.median(cKDTree(xy_enu[with_h]).query(xy_enu[with_h], k=2)[0][:, 1]))
+    # apart from every other candidate, with a height or not: the trees of an edge row the
+    # coverage cuts through all lack one, but stand a planting distance from each other
+    near = cKDTree(xy_enu[candidate]).query(xy_enu, k=2)[0]
+    others = np.where(candidate, near[:, 1], near[:, 0])  # a candidate's nearest is itself
+    return candidate & ~has & (others > HEIGHTLESS_APART * spacing)
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
