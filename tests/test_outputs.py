@@ -26,3 +26,24 @@ def test_points_are_lon_lat():
     fc = points_feature_collection([45.0], [7.0], [{"id": 1}])
     assert fc["features"][0]["geometry"]["coordinates"] == [7.0, 45.0] and "crs" not in fc
     json.dumps(fc)
+
+
+def test_a_streamed_feature_collection_is_the_whole_one_and_atomic(tmp_path):
+    from fieldcount.outputs import feature_collection_writer
+
+    feats = [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [i, -i]}, "properties": {}}
+        for i in range(3)
+    ]
+    for some in ([], feats[:1], feats):
+        path = tmp_path / "f.geojson"
+        with feature_collection_writer(path) as add:
+            for f in some:
+                add(f)
+        assert path.read_text() == json.dumps({"type": "FeatureCollection", "features": some})
+    # interrupted half way: the earlier file stays as it was, no part file is left
+    before = path.read_text()
+    with pytest.raises(RuntimeError), feature_collection_writer(path) as add:
+        add(feats[0])
+        raise RuntimeError("disk gone")
+    assert path.read_text() == before and list(tmp_path.iterdir()) == [path]

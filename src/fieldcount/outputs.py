@@ -11,7 +11,7 @@ from __future__ import annotations
 import csv
 import json
 import os
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
@@ -24,6 +24,7 @@ __all__ = [
     "write_text_atomic",
     "write_csv_atomic",
     "write_json_atomic",
+    "feature_collection_writer",
     "points_feature_collection",
 ]
 
@@ -50,6 +51,24 @@ def write_text_atomic(path: str | Path, text: str) -> None:
 def write_json_atomic(path: str | Path, obj: Any, **kwargs: Any) -> None:
     """``obj`` as JSON into ``path`` atomically (``kwargs`` to ``json.dumps``)."""
     write_text_atomic(path, json.dumps(obj, **kwargs))
+
+
+@contextmanager
+def feature_collection_writer(path: str | Path) -> Iterator[Callable[[dict], None]]:
+    """``with feature_collection_writer(final) as add:`` ``add(feature)`` each GeoJSON feature;
+    the FeatureCollection goes to the file as it comes (an hour's footprints are not held),
+    renamed into place when complete. The bytes are ``json.dumps`` of the whole collection."""
+    with atomic_output(path) as tmp, open(tmp, "w") as fh:
+        fh.write('{"type": "FeatureCollection", "features": [')
+        sep = ""
+
+        def add(feature: dict) -> None:
+            nonlocal sep
+            fh.write(sep + json.dumps(feature))
+            sep = ", "
+
+        yield add
+        fh.write("]}")
 
 
 def write_csv_atomic(

@@ -450,6 +450,7 @@ def finish_flight(
     write_tracks_csv(tv, out / "tracks.csv", inv.tree_of_track, plane_of_track=inv.plane_of_track)
     write_track_summary_csv(tv, out / "track_summary.csv")
     area_m2, coverage = write_coverage(tv, out, st.output.footprint_every)
+    release_freed_memory()  # the footprints' union (GEOS) before the analytics
     export_notes: list[str] = []
     timings["export_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_all

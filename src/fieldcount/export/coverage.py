@@ -10,7 +10,7 @@ import shapely
 from ..errors import GeometryError
 from ..frames.processor import TrackedVideo
 from ..geo.camera import footprint_polygon
-from ..outputs import write_json_atomic
+from ..outputs import feature_collection_writer, write_json_atomic
 from ..timeutil import format_utc
 
 __all__ = ["write_coverage"]
@@ -30,37 +30,40 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
     footprints) and the coverage as written (a GeoJSON FeatureCollection, lon/lat)."""
 
     fr = tv.local_frame
-    polys, feats, path = [], [], []
+    polys: list = []
     merged, n_polys = shapely.Polygon(), 0
-    for i, (k, t, C, R, gz) in enumerate(zip(*tv.frame_poses.arrays(), strict=True)):
-        path.append(C)
-        try:
-            poly = footprint_polygon(C, R, tv.frame_camera, gz, per_side=4)
-        except GeometryError:
-            continue
-        polys.append(poly)
-        n_polys += 1
-        if len(polys) >= UNION_BATCH:  # an hour's footprints are not held all at once
-            merged, polys = shapely.union_all([merged, *polys]), []
-        if i % every == 0:
-            ring = np.asarray(poly.exterior.coords)
-            lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
-            feats.append(
-                {
-                    "type": "Feature",
-                    "geometry": {
-                        "type": "Polygon",
-                        "coordinates": [
-                            [
-                                [round(float(a), 9), round(float(b), 9)]
-                                for a, b in zip(lon, lat, strict=True)
-                            ]
-                        ],
-                    },
-                    "properties": {"frame": int(k), "time_utc": format_utc(t)},
-                }
-            )
-    write_json_atomic(out / "footprints.geojson", _feature_collection(feats))
+    frames, t_utc, centres, axes, ground_z = tv.frame_poses.arrays()
+    # the footprints go to their file as they come: an hour's would hold 50 MB as objects
+    with feature_collection_writer(out / "footprints.geojson") as add_footprint:
+        for i, (k, t, C, R, gz) in enumerate(
+            zip(frames, t_utc, centres, axes, ground_z, strict=True)
+        ):
+            try:
+                poly = footprint_polygon(C, R, tv.frame_camera, gz, per_side=4)
+            except GeometryError:
+                continue
+            polys.append(poly)
+            n_polys += 1
+            if len(polys) >= UNION_BATCH:  # an hour's footprints are not held all at once
+                merged, polys = shapely.union_all([merged, *polys]), []
+            if i % every == 0:
+                ring = np.asarray(poly.exterior.coords)
+                lat, lon, _ = fr.to_geodetic(np.column_stack([ring, np.zeros(len(ring))]))
+                add_footprint(
+                    {
+                        "type": "Feature",
+                        "geometry": {
+                            "type": "Polygon",
+                            "coordinates": [
+                                [
+                                    [round(float(a), 9), round(float(b), 9)]
+                                    for a, b in zip(lon, lat, strict=True)
+                                ]
+                            ],
+                        },
+                        "properties": {"frame": int(k), "time_utc": format_utc(t)},
+                    }
+                )
     union = shapely.union_all([merged, *polys]) if n_polys else shapely.Polygon()
     # the surveyed area for the analytics (density cells, missing trees, zones)
 
@@ -85,8 +88,8 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
         else []
     )
     write_json_atomic(out / "coverage.geojson", coverage)
-    if path:
-        P = np.array(path)
+    if len(centres):
+        P = centres
         lat, lon, alt = fr.to_geodetic(P)
         # 2D: a GeoJSON height is read as ellipsoidal (EPSG:4979), and the log's is above
         # mean sea level; the heights are a property instead, named for their datum
