@@ -33,7 +33,7 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
     polys: list = []
     merged, n_polys = shapely.Polygon(), 0
     frames, t_utc, centres, axes, ground_z = tv.frame_poses.arrays()
-    # the footprints go to their file as they come: an hour's would hold 50 MB as objects
+    # the footprints go to their file as they come (an hour's 18,000 were held to the end)
     with feature_collection_writer(out / "footprints.geojson") as add_footprint:
         for i, (k, t, C, R, gz) in enumerate(
             zip(frames, t_utc, centres, axes, ground_z, strict=True)
