@@ -21,6 +21,7 @@ Runs on the CPU within the time given (default 40 minutes on 2 cores) and writes
 from __future__ import annotations
 
 import argparse
+import copy
 import csv
 import math
 import sys
@@ -47,6 +48,10 @@ CROP = 192  # training crop, net pixels (29 m)
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "src/fieldcount/detect/models/crowns.onnx"
 TONGA_DIAMETER_M = 7.0  # heatmap sigma only, for points without a size (mostly coconut palms)
 SIM_FRAME_STEP = 10  # every 10th simulated frame (consecutive ones are near duplicates)
+# sampling share of each source per crop: NEON's touching conifers are where the network is
+# weakest (docs/detection.md), so they get a larger share than their crown count would give
+DEFAULT_MIX = "tonga=0.3,neon=0.25,oil_palm=0.2,sim=0.25"
+EMA_DECAY = 0.998  # the exported weights are this running average (~500 steps' horizon)
 
 
 @dataclass
@@ -309,6 +314,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--arch", choices=sorted(ARCHS), default="lite")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    ap.add_argument("--mix", default=DEFAULT_MIX, help="sampling share per source, name=share,...")
     a = ap.parse_args()
     if a.threads > 0:
         torch.set_num_threads(a.threads)
@@ -317,14 +323,15 @@ def main() -> None:
     t0 = time.perf_counter()
     pools: dict[str, list[Item]] = {n: real_items(n) for n in SETS}
     pools["sim"] = [it for f in a.sim for it in sim_items(f)]
-    mix = {"tonga": 0.35, "neon": 0.2, "oil_palm": 0.2, "sim": 0.25}
-    mix = {k: v for k, v in mix.items() if pools[k]}
+    mix = {k: float(v) for k, v in (kv.split("=") for kv in a.mix.split(","))}
+    mix = {k: v for k, v in mix.items() if pools.get(k)}
     names = list(mix)
     probs = np.array([mix[n] for n in names]) / sum(mix.values())
     for n in names:
         print(f"{n}: {len(pools[n])} images, {sum(len(i.xy) for i in pools[n])} crowns")
     print(f"data ready in {time.perf_counter() - t0:.0f} s", flush=True)
     model = CrownNet(a.arch)
+    ema = copy.deepcopy(model)  # weights averaged over the last steps: a steadier heatmap
     opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4)
     budget = a.minutes * 60.0
     t_train = time.perf_counter()
@@ -349,6 +356,7 @@ def main() -> None:
         loss.backward()
         opt.step()
         step += 1
+        _ema_update(ema, model, min(EMA_DECAY, (1 + step) / (10 + step)))
         avg = loss.item() if avg is None else 0.98 * avg + 0.02 * loss.item()
         if step % 50 == 0:
             print(
@@ -356,8 +364,19 @@ def main() -> None:
                 f"size {ls.item():.3f}) lr {lr:.2e}",
                 flush=True,
             )
-    export(model, a.out)
+    export(ema, a.out)
     print(f"{step} steps in {(time.perf_counter() - t_train) / 60:.1f} min -> {a.out}")
+
+
+@torch.no_grad()
+def _ema_update(ema: CrownNet, model: CrownNet, decay: float) -> None:
+    for pe, p in zip(ema.parameters(), model.parameters(), strict=True):
+        pe.mul_(decay).add_(p, alpha=1.0 - decay)
+    for be, b in zip(ema.buffers(), model.buffers(), strict=True):
+        if be.dtype.is_floating_point:  # batch-norm statistics, averaged the same way
+            be.mul_(decay).add_(b, alpha=1.0 - decay)
+        else:
+            be.copy_(b)
 
 
 def _pick(pools, names, probs, rng) -> Item:

@@ -384,6 +384,11 @@ class DetectionConfig(Validated):
     learned_threshold: float = setting(
         0.25, lo=0.01, hi=0.99, doc="learned backend: lowest centre-heatmap peak that is a crown"
     )
+    learned_flips: bool = setting(
+        False,
+        doc="learned backend: average the heatmap over the image and its three mirror images "
+        "(four times the network's time; for orthomosaics, where time matters less)",
+    )
     index: Literal["exg", "exgr", "cive", "vari"] = "exg"
     threshold: Literal["otsu", "fixed"] = "otsu"
     threshold_value: float = setting(0.05, lo=-2.0, hi=2.0, doc="index units, for 'fixed'")

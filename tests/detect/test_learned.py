@@ -94,3 +94,29 @@ def test_threads_each_get_their_own_network():
             pool.map(lambda i: len(detect_canopies(sizes[i % 3], TONGA_GSD_M, LEARNED)), range(24))
         )
     assert got == [ref[i % 3] for i in range(24)]
+
+
+def test_flipped_heatmap_is_mirror_symmetric_and_keeps_the_palms():
+    img, pts = _crop()
+    net = learned.load_model()
+    s = TONGA_GSD_M / learned.NET_GSD_M
+    small = cv2.resize(img, None, fx=s, fy=s, interpolation=cv2.INTER_LINEAR)
+    tile = small[:160, :224]  # multiples of 16: each mirror image maps cell for cell
+    heat, logd = learned.run_heatmap_flipped(net, tile)
+    plain, _ = learned.run_heatmap(net, tile)
+    assert heat.shape == logd.shape == plain.shape == (80, 112)
+    # the average over the four mirror images is itself mirror-symmetric...
+    mirrored, _ = learned.run_heatmap_flipped(net, np.ascontiguousarray(tile[:, ::-1]))
+    np.testing.assert_allclose(mirrored[:, ::-1], heat, atol=1e-5)
+    # ...differs from the plain map (or the test would not see the averaging)...
+    assert np.abs(heat - plain).max() > 1e-3
+    # ...and an odd-sized input keeps its own map's shape
+    odd = learned.run_heatmap_flipped(net, small[:151, :203])[0]
+    assert odd.shape == (76, 102)
+    # on the real crop the palms are found with flips as without
+    cfg = DetectionConfig(
+        backend="learned", min_diameter_m=0.7, max_diameter_m=14.0, learned_flips=True
+    )
+    det = detect_canopies(img, TONGA_GSD_M, cfg)
+    _, it = match_points(det.uv, pts, 2.5 / TONGA_GSD_M)
+    assert len(it) / len(pts) >= 0.8

@@ -37,6 +37,7 @@ __all__ = [
     "load_model",
     "max_reduction",
     "run_heatmap",
+    "run_heatmap_flipped",
 ]
 
 NET_GSD_M = 0.15  # metres per network input pixel
@@ -120,6 +121,32 @@ def run_heatmap(net: cv2.dnn.Net, img: np.ndarray) -> tuple[np.ndarray, np.ndarr
     return heat.astype(np.float32), out[1, :h, :w].astype(np.float32)
 
 
+# mirror images averaged by ``learned_flips``: cv2.flip codes (None: the image itself)
+FLIP_CODES: tuple[int | None, ...] = (None, 0, 1, -1)
+
+
+def run_heatmap_flipped(net: cv2.dnn.Net, img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`run_heatmap` averaged over ``img`` and its vertical, horizontal and double
+    mirror images (each map mirrored back): the network's errors differ between them, its
+    crowns do not. Same shapes and units as :func:`run_heatmap`."""
+    H, W = img.shape[:2]
+    # padded to the network's multiple first, so that each mirror image maps cell for cell
+    padded = cv2.copyMakeBorder(
+        img, 0, -H % NET_MULTIPLE, 0, -W % NET_MULTIPLE, cv2.BORDER_REFLECT_101
+    )
+    heat_sum, logd_sum = None, None
+    for code in FLIP_CODES:
+        heat, logd = run_heatmap(net, padded if code is None else cv2.flip(padded, code))
+        if code is not None:
+            heat, logd = cv2.flip(heat, code), cv2.flip(logd, code)
+        heat_sum = heat if heat_sum is None else heat_sum + heat
+        logd_sum = logd if logd_sum is None else logd_sum + logd
+    assert heat_sum is not None and logd_sum is not None
+    h, w = -(-H // OUTPUT_STRIDE), -(-W // OUTPUT_STRIDE)
+    n = float(len(FLIP_CODES))
+    return heat_sum[:h, :w] / n, logd_sum[:h, :w] / n
+
+
 def _peaks(heat: np.ndarray, logd: np.ndarray, thr: float) -> tuple[np.ndarray, ...]:
     """Local maxima above ``thr``: (x, y) in heat cells, score, diameter in net pixels."""
     mx = cv2.dilate(heat, np.ones((3, 3), np.uint8))
@@ -192,13 +219,14 @@ def detect_learned(
     else:
         img = frame
     xs_l, ys_l, sc_l, d_l = [], [], [], []
+    heatmap = run_heatmap_flipped if cfg.learned_flips else run_heatmap
     step = TILE_PX - TILE_OVERLAP_PX
     half = TILE_OVERLAP_PX / 2
     for y0 in range(0, max(Hn - TILE_OVERLAP_PX, 1), step):
         for x0 in range(0, max(Wn - TILE_OVERLAP_PX, 1), step):
             tile = img[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
             th, tw = tile.shape[:2]
-            heat, logd = run_heatmap(net, tile)
+            heat, logd = heatmap(net, tile)
             x, y, sc, d = _peaks(heat, logd, cfg.learned_threshold)
             u = (x + 0.5) * OUTPUT_STRIDE - 0.5 + x0  # net pixels, whole image
             v = (y + 0.5) * OUTPUT_STRIDE - 0.5 + y0
