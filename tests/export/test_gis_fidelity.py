@@ -93,3 +93,50 @@ def test_every_tree_has_a_position_uncertainty(demo_results):
 
     ev = evaluate(res, flight)
     assert ev.trees.ce90_m <= 1.5 * float(np.median(ce90))
+
+
+def test_layers_read_feature_by_feature_equal_a_whole_parse(demo_results, tmp_path):
+    """read_feature_collection makes each geometry as the parser meets it: the same shapely
+    geometries and properties as parsing the whole file first, for every layer of a run and
+    for the geometry kinds a run does not write."""
+    import shapely
+    from shapely.geometry import shape
+
+    from fieldcount.export.gis import geojson_layers, read_feature_collection
+
+    odd = {
+        "type": "FeatureCollection",
+        "features": [
+            {
+                "type": "Feature",
+                "geometry": {
+                    "type": "GeometryCollection",
+                    "geometries": [
+                        {"type": "Point", "coordinates": [150.0, -34.0]},
+                        {"type": "LineString", "coordinates": [[150.0, -34.0], [150.1, -34.1]]},
+                    ],
+                },
+                # a property that looks like a geometry but is not one of GeoJSON's kinds
+                "properties": {"note": {"type": "survey", "coordinates": [1, 2]}},
+            },
+            {
+                "type": "Feature",
+                "geometry": {"type": "MultiPoint", "coordinates": [[150.0, -34.0], [151, -35]]},
+                "properties": {"note": None},
+            },
+        ],
+    }
+    (tmp_path / "odd.geojson").write_text(json.dumps(odd))
+    paths = sorted(demo_results[0].glob("*.geojson")) + [tmp_path / "odd.geojson"]
+    assert len(paths) >= 6
+    for path in paths:
+        whole = json.loads(path.read_text())
+        streamed = read_feature_collection(path)
+        assert len(streamed["features"]) == len(whole["features"]), path.name
+        for a, b in zip(streamed["features"], whole["features"], strict=True):
+            assert shapely.equals_exact(a["geometry"], shape(b["geometry"]), 0.0), path.name
+            assert a["properties"] == b["properties"]
+    (name, geoms, cols, kind), *_ = geojson_layers(
+        {"footprints": paths[0].parent / "footprints.geojson"}
+    )
+    assert name == "footprints" and kind == "Polygon" and len(geoms) == len(cols["frame"])

@@ -11,7 +11,6 @@ from __future__ import annotations
 import base64
 import html
 import io
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -38,15 +37,14 @@ def _png(fig) -> str:
 
 def _geoms_m(path: Path, to_m: Transformer) -> list:
     from ..analysis.analyse import reproject
+    from .gis import read_feature_collection
 
     if not path.exists():
         return []
     try:
-        fc = json.loads(path.read_text())
-        return [
-            reproject(shapely.geometry.shape(f["geometry"]), to_m) for f in fc.get("features", [])
-        ]
-    except (ValueError, KeyError, TypeError):
+        fc = read_feature_collection(path)
+        return [reproject(f["geometry"], to_m) for f in fc.get("features", [])]
+    except (ValueError, KeyError, TypeError, shapely.errors.GEOSException):
         return []  # a damaged side layer costs the report its outline, not the whole page
 
 
@@ -104,12 +102,21 @@ def _scale_and_north(ax) -> None:
     )
 
 
+# the map's lines are simplified to this share of the map's width: well under its 880 pixels,
+# and an hour's flight path (90,000 positions) is not drawn point by point
+MAP_SIMPLIFY = 1.0 / 4000.0
+
+
 def _map_figure(an: Analytics, results: Path, to_m: Transformer) -> str:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(8, 7))
     _draw_polys(ax, an.surveyed_m, facecolor="#e8eef3", edgecolor="#9fb3c8", lw=0.6, zorder=0)
-    for line in _geoms_m(results / "flight_path.geojson", to_m):
+    path = _geoms_m(results / "flight_path.geojson", to_m)
+    if path:
+        x0, y0, x1, y1 = shapely.total_bounds(path)
+        path = list(shapely.simplify(path, max(x1 - x0, y1 - y0) * MAP_SIMPLIFY))
+    for line in path:
         x, y = np.asarray(line.coords)[:, 0], np.asarray(line.coords)[:, 1]
         ax.plot(x, y, color="#5c7cfa", lw=0.8, alpha=0.7, label="flight path", zorder=1)
     xy = an.tree_xy_m
