@@ -2,7 +2,11 @@
 real sets, per part (dev: developed on; score: only scored), see ``realdata.py``.
 
     python bench/bench_real.py [--sets tonga,neon,oil_palm] [--backend classical]
-        [--preset default|oil_palm|cover_crop|PATH ...] [--overlays DIR]
+        [--preset default|oil_palm|cover_crop|PATH ...] [--threshold T ...] [--flips on|off]
+        [--parts dev,score] [--overlays DIR]
+
+``--threshold`` (repeatable) and ``--flips`` override the presets' ``learned_threshold`` and
+``learned_flips``: a sweep to choose them on the development parts (``--parts dev``).
 
 Prints one line per set, backend, preset and part: TP FP FN precision recall F1.
 """
@@ -10,6 +14,7 @@ Prints one line per set, backend, preset and part: TP FP FN precision recall F1.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -57,25 +62,45 @@ def main() -> None:
     ap.add_argument("--sets", default="tonga,neon,oil_palm")
     ap.add_argument("--backend", action="append", default=None, help="classical | learned")
     ap.add_argument("--preset", action="append", default=None)
+    ap.add_argument("--threshold", type=float, action="append", default=None)
+    ap.add_argument("--flips", choices=("on", "off"), default=None)
+    ap.add_argument("--parts", default=",".join(PARTS), help="dev, score or both")
     ap.add_argument("--overlays", type=Path, default=None)
     a = ap.parse_args()
     backends = a.backend or [None]
     presets = a.preset or ["default"]
-    print(f"{'set':9} {'backend':9} {'preset':11} {'part':5}   TP    FP    FN  prec  rec   F1")
+    parts = [p for p in a.parts.split(",") if p in PARTS]
+    print(
+        f"{'set':9} {'backend':9} {'preset':11} {'thr':5} {'flips':5} {'part':5}   TP    FP    FN"
+        "  prec  rec   F1"
+    )
     for set_name in a.sets.split(","):
         for backend in backends:
             for preset in presets:
-                st = load_preset(preset, backend)
-                tallies, dt = run(set_name, st, a.overlays)
-                for part in PARTS:
-                    t = tallies[part]
-                    print(
-                        f"{set_name:9} {st.detection.backend:9} {Path(preset).stem:11} "
-                        f"{part:5} {t.tp:5} {t.fp:5} {t.fn:5} {t.precision:.3f} "
-                        f"{t.recall:.3f} {t.f1:.3f}"
-                        + (f"   ({dt:.1f} s)" if part == "score" else ""),
-                        flush=True,
-                    )
+                for thr in a.threshold or [None]:
+                    st = _with(load_preset(preset, backend), thr, a.flips)
+                    tallies, dt = run(set_name, st, a.overlays)
+                    d = st.detection
+                    for part in parts:
+                        t = tallies[part]
+                        print(
+                            f"{set_name:9} {d.backend:9} {Path(preset).stem:11} "
+                            f"{d.learned_threshold:<5.3g} {'on' if d.learned_flips else 'off':5} "
+                            f"{part:5} {t.tp:5} {t.fp:5} {t.fn:5} {t.precision:.3f} "
+                            f"{t.recall:.3f} {t.f1:.3f}"
+                            + (f"   ({dt:.1f} s)" if part == parts[-1] else ""),
+                            flush=True,
+                        )
+
+
+def _with(st: Settings, threshold: float | None, flips: str | None) -> Settings:
+    """``st`` with the learned threshold and mirror images given on the command line."""
+    det = st.detection
+    if threshold is not None:
+        det = dataclasses.replace(det, learned_threshold=threshold)
+    if flips is not None:
+        det = dataclasses.replace(det, learned_flips=flips == "on")
+    return dataclasses.replace(st, detection=det)
 
 
 if __name__ == "__main__":
