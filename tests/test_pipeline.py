@@ -286,7 +286,15 @@ def test_interrupted_run_leaves_the_old_outputs_whole(demo_flight, demo_results,
         str(res / "annotated.mp4"),
     ]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(6.0)  # well into the frames
+    # into the frames: the staging folder is made once the inputs passed their checks, and
+    # the annotated video is written there frame by frame (a fixed wait was too short or too
+    # long on a loaded machine)
+    deadline = time.monotonic() + 120.0
+    while time.monotonic() < deadline and p.poll() is None:
+        if any(q.stat().st_size > 0 for q in tmp_path.glob(".r.staging-*/**/*annotated*")):
+            break
+        time.sleep(0.05)
+    assert p.poll() is None, "the run ended before it could be interrupted"
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=60)
     assert p.returncode == 130 and "interrupted" in err and "Traceback" not in err
