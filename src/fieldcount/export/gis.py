@@ -48,9 +48,9 @@ def _geometry_hook(obj: dict) -> object:
 def read_feature_collection(path: str | Path) -> dict:
     """A GeoJSON file parsed with every geometry object already a shapely geometry.
 
-    An hour's ``footprints.geojson`` (18,000 polygons) parsed whole into Python lists peaks at
-    about 100 MB more than the geometries it holds; here only one feature's lists live at a
-    time. Raises ``ValueError`` (``json.JSONDecodeError``) on text that is not JSON and
+    An hour's ``footprints.geojson`` (18,000 polygons) and ``flight_path.geojson`` (90,000
+    positions) parsed whole into Python lists peaked at 103 MB above what the process held;
+    here only one feature's lists live at a time. Raises ``ValueError`` (``json.JSONDecodeError``) on text that is not JSON and
     ``shapely.errors.GEOSException`` or ``ValueError`` on a geometry shapely cannot make."""
     return json.loads(Path(path).read_text(), object_hook=_geometry_hook)
 
