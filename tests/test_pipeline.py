@@ -285,7 +285,19 @@ def test_interrupted_run_leaves_the_old_outputs_whole(demo_flight, demo_results,
         "--annotated-video",
         str(res / "annotated.mp4"),
     ]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def sigint_default() -> None:
+        # a runner started in the background by a non-interactive shell (``.ci/run &``) hands
+        # its children SIGINT ignored, and Python then never raises KeyboardInterrupt
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    p = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=sigint_default,
+    )
     # into the frames: the staging folder is made once the inputs passed their checks, and
     # the annotated video is written there frame by frame (a fixed wait was too short or too
     # long on a loaded machine)
