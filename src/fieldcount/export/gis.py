@@ -50,8 +50,9 @@ def read_feature_collection(path: str | Path) -> dict:
 
     An hour's ``footprints.geojson`` (18,000 polygons) and ``flight_path.geojson`` (90,000
     positions) parsed whole into Python lists peaked at 103 MB above what the process held;
-    here only one feature's lists live at a time. Raises ``ValueError`` (``json.JSONDecodeError``) on text that is not JSON and
-    ``shapely.errors.GEOSException`` or ``ValueError`` on a geometry shapely cannot make."""
+    here only one feature's lists live at a time. Raises ``ValueError``
+    (``json.JSONDecodeError``) on text that is not JSON and ``shapely.errors.GEOSException``
+    or ``ValueError`` on a geometry shapely cannot make."""
     return json.loads(Path(path).read_text(), object_hook=_geometry_hook)
 
 
