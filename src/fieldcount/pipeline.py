@@ -9,9 +9,7 @@ summary.json). Every file is written under a temporary name and renamed into pla
 
 from __future__ import annotations
 
-import ctypes
 import dataclasses
-import functools
 import time
 import warnings
 from collections.abc import Callable
@@ -29,6 +27,7 @@ from .export.summary import RunSummary
 from .export.tables import TREE_COLUMNS, tree_rows, write_track_summary_csv, write_tracks_csv
 from .frames.processor import TrackedVideo, track_video
 from .geo.camera import Camera
+from .memory import release_freed_memory
 from .sizes import SIZE_CLASSES
 from .survey.trees import Inventory, build_inventory
 from .sync import (
@@ -53,27 +52,6 @@ __all__ = [
     "ResultSet",
     "release_freed_memory",
 ]
-
-
-@functools.lru_cache(maxsize=1)
-def _libc() -> ctypes.CDLL | None:
-    try:
-        return ctypes.CDLL("libc.so.6")
-    except OSError:  # not glibc (macOS, Windows, musl): nothing to give back this way
-        return None
-
-
-def release_freed_memory() -> bool:
-    """Give the memory a finished stage freed back to the system; True where it could.
-
-    glibc keeps freed heap pages for reuse, so the transient peak of a stage (reading an
-    hour's log: 44 MB, measured) would stay in the process's size through every later stage;
-    ``malloc_trim`` returns them."""
-    libc = _libc()
-    if libc is None or not hasattr(libc, "malloc_trim"):
-        return False
-    libc.malloc_trim(0)
-    return True
 
 
 @dataclass(frozen=True)

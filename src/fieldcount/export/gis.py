@@ -7,9 +7,12 @@ Earth). Files are written under a temporary name and renamed.
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
+import re
 import shutil
+from collections.abc import Iterable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -19,7 +22,10 @@ from ..errors import InputFileError
 from ..outputs import atomic_output
 
 __all__ = [
+    "Layer",
     "geojson_layers",
+    "iter_features",
+    "iter_geojson_layers",
     "read_feature_collection",
     "typed_column",
     "write_layers",
@@ -27,6 +33,9 @@ __all__ = [
 ]
 
 SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg")
+
+# one GIS layer: its name, shapely geometries (N,), property columns (N,) each, geometry type
+Layer = tuple[str, np.ndarray, dict[str, np.ndarray], str]
 
 
 GEOJSON_GEOMETRIES = frozenset(
@@ -56,30 +65,95 @@ def read_feature_collection(path: str | Path) -> dict:
     return json.loads(Path(path).read_text(), object_hook=_geometry_hook)
 
 
-def geojson_layers(
-    paths: dict[str, Path],
-) -> list[tuple[str, np.ndarray, dict[str, np.ndarray], str]]:
-    """(layer name, shapely geometries, property columns, geometry type) per GeoJSON file."""
-    layers = []
+_BLANK = re.compile(r"[ \t\n\r]*")  # JSON's whitespace
+
+
+def _after_blank(text: str, i: int) -> int:
+    m = _BLANK.match(text, i)
+    return m.end() if m else i
+
+
+def iter_features(path: str | Path) -> Iterator[dict]:
+    """The features of a GeoJSON FeatureCollection file one at a time, each geometry already
+    a shapely geometry (as :func:`read_feature_collection`), so only one feature's objects
+    live at a time besides the file's text: the collection's other members are read and
+    passed over. Raises ``json.JSONDecodeError`` (a ``ValueError``) where the text is not a
+    JSON object, naming the character."""
+    text = Path(path).read_text()
+    with_geoms = json.JSONDecoder(object_hook=_geometry_hook)
+    plain = json.JSONDecoder()
+
+    def expect(i: int, chars: str) -> int:
+        i = _after_blank(text, i)
+        if i >= len(text) or text[i] not in chars:
+            raise json.JSONDecodeError(f"expected one of {chars!r}", text, i)
+        return i
+
+    i = expect(0, "{") + 1
+    if text[expect(i, '}"')] == "}":
+        return
+    while True:
+        key, i = plain.raw_decode(text, expect(i, '"'))
+        i = _after_blank(text, expect(i, ":") + 1)
+        if key == "features" and text.startswith("[", i):
+            i += 1
+            if text[expect(i, "]{")] == "]":
+                i = expect(i, "]") + 1
+            else:
+                while True:
+                    feature, i = with_geoms.raw_decode(text, expect(i, "{"))
+                    yield feature
+                    del feature  # before the next one is made
+                    i = expect(i, ",]")
+                    i += 1
+                    if text[i - 1] == "]":
+                        break
+        else:
+            _, i = plain.raw_decode(text, i)
+        i = expect(i, ",}") + 1
+        if text[i - 1] == "}":
+            break
+    if _after_blank(text, i) != len(text):
+        raise json.JSONDecodeError("extra data", text, i)
+
+
+def _geojson_layer(name: str, path: Path) -> Layer | None:
+    """The layer of one GeoJSON file (None: it has no feature), read a feature at a time."""
+    geoms: list[shapely.Geometry] = []
+    values: dict[str, list] = {}  # per property, in the order first met; None where absent
+    for n, f in enumerate(iter_features(path)):
+        geoms.append(f["geometry"])
+        for k, v in (f.get("properties") or {}).items():
+            values.setdefault(k, [None] * n).append(v)
+        for col in values.values():
+            if len(col) == n:
+                col.append(None)
+    if not geoms:
+        return None
+    cols = {
+        k: typed_column(k, vals)
+        for k, vals in values.items()
+        # per-vertex values (the flight's heights) stay in the GeoJSON only
+        if not any(isinstance(v, list | dict) for v in vals)
+    }
+    return (name, np.array(geoms, dtype=object), cols, geoms[0].geom_type)
+
+
+def iter_geojson_layers(paths: dict[str, Path]) -> Iterator[Layer]:
+    """(layer name, shapely geometries, property columns, geometry type) per GeoJSON file
+    with a feature, made one at a time as the consumer asks: a consumer that lets go of each
+    layer before the next holds one layer's worth, not a flight's (an hour's footprints are
+    18,000 polygons)."""
     for name, path in paths.items():
-        fc = read_feature_collection(path)
-        feats = fc.get("features", [])
-        if not feats:
-            continue
-        geoms = np.array([f["geometry"] for f in feats], dtype=object)
-        keys: list[str] = []
-        for f in feats:
-            for k in f.get("properties", {}):
-                if k not in keys:
-                    keys.append(k)
-        cols = {}
-        for k in keys:
-            vals = [f.get("properties", {}).get(k) for f in feats]
-            if any(isinstance(v, list | dict) for v in vals):
-                continue  # per-vertex values (the flight's heights) stay in the GeoJSON only
-            cols[k] = typed_column(k, vals)
-        layers.append((name, geoms, cols, feats[0]["geometry"].geom_type))
-    return layers
+        layer = _geojson_layer(name, path)
+        if layer is not None:
+            yield layer
+        del layer  # before the next file is parsed
+
+
+def geojson_layers(paths: dict[str, Path]) -> list[Layer]:
+    """Every layer of :func:`iter_geojson_layers` at once."""
+    return list(iter_geojson_layers(paths))
 
 
 def _is_int(v: object) -> bool:
@@ -166,11 +240,18 @@ def write_shapefile(
     return path
 
 
-def write_layers(path: Path, layers: list[tuple], driver: str) -> Path:
-    """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically."""
+def write_layers(path: Path, layers: Iterable[Layer], driver: str) -> int:
+    """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically, taking them one at a
+    time (a generator keeps one in memory); returns how many. No layer: no file."""
     write = _raw_write(path, driver)
+    it = iter(layers)
+    first = next(it, None)
+    if first is None:
+        return 0
+    n = 0
     with atomic_output(path) as tmp:
-        for name, geoms, cols, gtype in layers:
+        for name, geoms, cols, gtype in itertools.chain([first], it):
+            first = None  # each layer is let go of before the next is made
             if shapely.has_z(geoms).any():
                 gtype = f"{gtype} Z"
             data, masks = _fields(cols)
@@ -191,4 +272,6 @@ def write_layers(path: Path, layers: list[tuple], driver: str) -> Path:
                 if driver == "GPKG" and not tmp.exists()
                 else None,
             )
-    return path
+            n += 1
+            del geoms, cols, data, masks
+    return n

@@ -10,8 +10,10 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import itertools
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -23,9 +25,13 @@ from ..analysis.health import assess_health
 from ..config import Settings
 from ..errors import InputFileError
 from ..inputs import read_result_json, read_table
+from ..memory import release_freed_memory
 from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from ..sizes import SIZE_CLASSES
 from .summary import RunSummary, read_summary
+
+if TYPE_CHECKING:
+    from .gis import Layer
 
 __all__ = [
     "build_report",
@@ -227,7 +233,7 @@ def _floats_or_nan(cells: np.ndarray) -> np.ndarray:
 
 def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
     """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
-    from .gis import geojson_layers, write_layers, write_shapefile
+    from .gis import iter_geojson_layers, write_layers, write_shapefile
     from .kml import write_kml
 
     notes: list[str] = []
@@ -279,17 +285,23 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
     if have_ogr:
         names = ("trees", "missing", "density", "footprints", "flight_path", "coverage")
         paths = {n: out / f"{n}.geojson" for n in names if (out / f"{n}.geojson").exists()}
-        layers = geojson_layers(paths)
-        if zone_layer is not None:
-            layers.append(("zones", *zone_layer, "MultiPolygon"))
+        extra = [("zones", *zone_layer, "MultiPolygon")] if zone_layer is not None else []
+
+        def layers() -> Iterator[Layer]:
+            # made afresh for each file, one layer at a time: an hour's flight does not hold
+            # its footprints twice over (parsed, and as the GeoPackage's or KML's text)
+            return itertools.chain(iter_geojson_layers(paths), extra)
+
         for fmt, driver in (("gpkg", "GPKG"), ("kml", "KML")):
             if fmt not in st.output.formats:
                 continue
-            if layers and fmt == "kml":
-                write_kml(out / "results.kml", layers)
-            elif layers:
-                write_layers(out / f"results.{fmt}", layers, driver)
+            if fmt == "kml":
+                written = write_kml(out / "results.kml", layers())
             else:
+                written = write_layers(out / f"results.{fmt}", layers(), driver)
+            release_freed_memory()  # the layers' parse, before the next copy and the report
+            if not written:
+                (out / f"results.{fmt}").unlink(missing_ok=True)
                 notes.append(f"results.{fmt} not written: no layer has a feature")
     return notes
 
@@ -351,6 +363,7 @@ def write_results(
         st.zones,
         crown_height_m=heights,
     )
+    release_freed_memory()  # the analyses' grids and distance tables
     notes = write_analytics(out, trees, an, st)
     section = an.to_dict()
     section["notes"] = notes

@@ -1,0 +1,97 @@
+"""Reading GeoJSON a feature at a time (export.gis.iter_features, the GIS copy's layers): the
+same features as a whole parse, however the file is laid out, and a clear error on a broken
+one. Needs no pyogrio."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from shapely.geometry import shape
+
+from fieldcount.export.gis import geojson_layers, iter_features
+
+coord = st.floats(-180, 180, allow_nan=False, width=32).map(float)
+point = st.lists(coord, min_size=2, max_size=2)  # shapely wants one dimension per geometry
+geometry = st.one_of(
+    st.builds(lambda c: {"type": "Point", "coordinates": c}, point),
+    st.builds(lambda c: {"type": "LineString", "coordinates": c}, st.lists(point, min_size=2)),
+    st.builds(
+        lambda c: {"type": "Polygon", "coordinates": [[c[0], c[1], c[2], c[0]]]},
+        st.lists(point, min_size=3, max_size=3),
+    ),
+)
+value = st.one_of(
+    st.none(), st.integers(-(2**40), 2**40), st.floats(allow_nan=False), st.text(max_size=8)
+)
+properties = st.one_of(st.none(), st.dictionaries(st.sampled_from("abc"), value, max_size=3))
+feature = st.fixed_dictionaries(
+    {"type": st.just("Feature"), "geometry": geometry, "properties": properties}
+)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    feats=st.lists(feature, max_size=6),
+    before=st.booleans(),
+    indent=st.sampled_from([None, 0, 2]),
+    sep=st.sampled_from([(", ", ": "), (",", ":")]),
+)
+def test_features_one_at_a_time_equal_a_whole_parse(tmp_path_factory, feats, before, indent, sep):
+    """Any layout json.dumps makes (indented or not, other members before or after the
+    features): the same features, geometries as shapely."""
+    extra = {"name": "x", "crs": {"type": "name", "properties": {"name": "EPSG:4326"}}}
+    doc = {**extra, "type": "FeatureCollection", "features": feats}
+    if not before:
+        doc = {"type": "FeatureCollection", "features": feats, **extra}
+    path = tmp_path_factory.mktemp("fc") / "a.geojson"
+    path.write_text(json.dumps(doc, indent=indent, separators=sep))
+    got = list(iter_features(path))
+    assert len(got) == len(feats)
+    for a, b in zip(got, feats, strict=True):
+        assert shapely.equals_exact(a["geometry"], shape(b["geometry"]), 0.0)
+        assert a["properties"] == b["properties"]
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        '{"type": "FeatureCollection", "features": [{"type": "Feature"',  # cut short
+        '{"type": "FeatureCollection", "features": [] } x',  # trailing text
+        '{"type": "FeatureCollection" "features": []}',  # a comma missing
+        "[]",  # not an object
+    ],
+)
+def test_a_broken_file_is_a_json_error_naming_the_place(tmp_path, text):
+    path = tmp_path / "bad.geojson"
+    path.write_text(text)
+    with pytest.raises(json.JSONDecodeError) as e:
+        list(iter_features(path))
+    assert e.value.pos > 0 or text == "[]"
+
+
+def test_a_layer_pads_absent_properties_and_drops_per_vertex_ones(tmp_path):
+    feats = [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [1, 2]},
+         "properties": {"frame": 3, "h": [1.0, 2.0]}},
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [3, 4]},
+         "properties": None},
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [5, 6]},
+         "properties": {"t_utc": "2026-05-01T10:00:00Z", "frame": 7}},
+    ]  # fmt: skip
+    (tmp_path / "p.geojson").write_text(
+        json.dumps({"type": "FeatureCollection", "features": feats})
+    )
+    (tmp_path / "e.geojson").write_text('{"type": "FeatureCollection", "features": []}')
+    layers = geojson_layers({"p": tmp_path / "p.geojson", "e": tmp_path / "e.geojson"})
+    assert len(layers) == 1  # no layer for a file without a feature
+    name, geoms, cols, gtype = layers[0]
+    assert name == "p" and gtype == "Point" and len(geoms) == 3
+    assert list(cols) == ["frame", "t_utc"]  # first-met order; "h" is per vertex
+    assert list(np.ma.getmaskarray(cols["frame"])) == [False, True, False]
+    assert list(cols["frame"].filled(0)) == [3, 0, 7]
+    assert cols["t_utc"].dtype == np.dtype("datetime64[ms]") and np.isnat(cols["t_utc"][0])
