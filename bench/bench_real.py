@@ -81,11 +81,14 @@ def main() -> None:
                     st = _with(load_preset(preset, backend), thr, a.flips)
                     tallies, dt = run(set_name, st, a.overlays)
                     d = st.detection
+                    learned = d.backend == "learned"  # the classical chain has neither setting
+                    thr_txt = f"{d.learned_threshold:<5.3g}" if learned else f"{'-':5}"
+                    flips_txt = ("on" if d.learned_flips else "off") if learned else "-"
                     for part in parts:
                         t = tallies[part]
                         print(
                             f"{set_name:9} {d.backend:9} {Path(preset).stem:11} "
-                            f"{d.learned_threshold:<5.3g} {'on' if d.learned_flips else 'off':5} "
+                            f"{thr_txt} {flips_txt:5} "
                             f"{part:5} {t.tp:5} {t.fp:5} {t.fn:5} {t.precision:.3f} "
                             f"{t.recall:.3f} {t.f1:.3f}"
                             + (f"   ({dt:.1f} s)" if part == parts[-1] else ""),
