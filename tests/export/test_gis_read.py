@@ -95,3 +95,45 @@ def test_a_layer_pads_absent_properties_and_drops_per_vertex_ones(tmp_path):
     assert list(np.ma.getmaskarray(cols["frame"])) == [False, True, False]
     assert list(cols["frame"].filled(0)) == [3, 0, 7]
     assert cols["t_utc"].dtype == np.dtype("datetime64[ms]") and np.isnat(cols["t_utc"][0])
+
+
+def _watched_layers(n: int, alive: list, seen: list):
+    """``n`` point layers made on demand; each records, as it is made, which earlier layers'
+    geometry arrays are still alive (weak references in ``alive``)."""
+    import weakref
+
+    for k in range(n):
+        seen.append([i for i, r in enumerate(alive) if r() is not None])
+        geoms = np.array([shapely.Point(150.0 + k, -34.0)], dtype=object)
+        alive.append(weakref.ref(geoms))
+        yield (f"layer{k}", geoms, {"frame": np.array([k])}, "Point")
+        del geoms
+
+
+def test_the_kml_holds_one_layer_at_a_time(tmp_path):
+    from fieldcount.export.kml import write_kml
+
+    alive: list = []
+    seen: list = []
+    assert write_kml(tmp_path / "r.kml", _watched_layers(3, alive, seen)) == 3
+    assert seen == [[], [], []]  # no earlier layer alive when the next one is made
+    text = (tmp_path / "r.kml").read_text()
+    assert text.count("<Folder>") == 3 and text.endswith("</Document></kml>")
+
+
+def test_the_geopackage_holds_one_layer_at_a_time(tmp_path):
+    pyogrio = pytest.importorskip("pyogrio")
+    from fieldcount.export.gis import write_layers
+
+    alive: list = []
+    seen: list = []
+    assert write_layers(tmp_path / "r.gpkg", _watched_layers(3, alive, seen), "GPKG") == 3
+    assert seen == [[], [], []]
+    assert [n for n, _ in pyogrio.list_layers(tmp_path / "r.gpkg")] == [
+        "layer0",
+        "layer1",
+        "layer2",
+    ]
+    # no layer: no file (the caller notes why)
+    assert write_layers(tmp_path / "none.gpkg", iter(()), "GPKG") == 0
+    assert not (tmp_path / "none.gpkg").exists()

@@ -7,7 +7,6 @@ Earth). Files are written under a temporary name and renamed.
 
 from __future__ import annotations
 
-import itertools
 import json
 import os
 import re
@@ -245,13 +244,14 @@ def write_layers(path: Path, layers: Iterable[Layer], driver: str) -> int:
     time (a generator keeps one in memory); returns how many. No layer: no file."""
     write = _raw_write(path, driver)
     it = iter(layers)
-    first = next(it, None)
-    if first is None:
+    layer = next(it, None)
+    if layer is None:
         return 0
     n = 0
     with atomic_output(path) as tmp:
-        for name, geoms, cols, gtype in itertools.chain([first], it):
-            first = None  # each layer is let go of before the next is made
+        while layer is not None:
+            name, geoms, cols, gtype = layer
+            layer = None  # each layer is let go of before the next is made
             if shapely.has_z(geoms).any():
                 gtype = f"{gtype} Z"
             data, masks = _fields(cols)
@@ -274,4 +274,5 @@ def write_layers(path: Path, layers: Iterable[Layer], driver: str) -> int:
             )
             n += 1
             del geoms, cols, data, masks
+            layer = next(it, None)
     return n
