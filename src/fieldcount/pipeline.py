@@ -481,6 +481,7 @@ def finish_flight(
             "fragments_dropped": inv.fragments_dropped,
             "low_green_dropped": inv.low_rejected,
             "heightless_dropped": inv.heightless_dropped,
+            "away_from_standing_dropped": inv.outside_dropped,
             "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),

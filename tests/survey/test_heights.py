@@ -154,6 +154,34 @@ def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_
     assert inv_few.count == 7 and inv_few.heightless_dropped == 0
 
 
+def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
+    """A cover crop beside the orchard, seen at the flight's end from too few angles for a
+    height (four patches 3 m apart, 20-35 m from the trees: the heightless rule keeps them,
+    each is beside another): dropped where the orchard's trees stand; a tree out there that is
+    shown standing is kept; with the height filter off, or where few trees stand, all are
+    kept."""
+    cover = [(x, 23.0, 0.1, 1.5) for x in (28.0, 31.0, 34.0, 37.0)]
+    lone_tree = (45.0, 5.0, 3.0, 3.0)
+    tv = _flight(TREES + MORE_TREES + cover + [lone_tree])
+    n = len(TREES) + len(MORE_TREES)
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(tv, cfg).heights()[0]
+    assert np.isnan(h[n : n + len(cover)]).all() and abs(h[-1] - 3.0) < 0.2
+    inv = build_inventory(tv, cfg)
+    assert inv.count == n + 1 and inv.outside_dropped == len(cover)
+    assert inv.heightless_dropped == 0 and inv.low_rejected == 0
+    off = build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=None))
+    assert off.count == n + len(cover) + 1 and off.outside_dropped == 0
+    # four standing trees (fewer than the flight's height prior needs): nothing judged so
+    few = build_inventory(_flight(TREES[:4] + cover), cfg)
+    assert few.count == 4 + len(cover) and few.outside_dropped == 0
+    # the same patches beside the orchard's edge (a row spacing out) are kept: they may be
+    # an edge row the coverage cuts through
+    beside = [(x, 23.0, 0.1, 1.5) for x in (-6.0, -3.0, 0.0, 3.0)]
+    edge = build_inventory(_flight(TREES + MORE_TREES + beside), cfg)
+    assert edge.count == n + len(beside) and edge.outside_dropped == 0
+
+
 def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():
     """The seen-rate rule's dropped tracks: a 3 m crown among them is counted, a patch of
     grass is not, and with the height filter off neither is."""

@@ -110,6 +110,8 @@ class Inventory:
     height_sd_m: np.ndarray | None = None
     low_rejected: int = 0  # tracks dropped as ground-level green (below min_height_m)
     heightless_dropped: int = 0  # trees dropped without a crown height (see heightless_share)
+    # trees dropped away from the standing trees, not shown standing themselves
+    outside_dropped: int = 0
     # each kept track's crown plane, m above the reference plane (its geotags' plane)
     plane_of_track: dict[int, float] | None = None
 
@@ -748,8 +750,9 @@ def build_inventory(
         ]
     ).reshape(-1, 2)
     heightless = _heightless(t_h, t_sd, members, candidate, gxy, cfg)
+    outside = _away_from_standing(t_h, t_sd, members, candidate & ~heightless, gxy, cfg)
     tree_id = 0
-    for m, keep, here in zip(members, candidate & ~heightless, gxy, strict=True):
+    for m, keep, here in zip(members, candidate & ~heightless & ~outside, gxy, strict=True):
         if not keep:
             continue
         tree_id += 1
@@ -789,6 +792,7 @@ def build_inventory(
         np.array(height_sd, float),
         int(low.sum()),
         int(heightless.sum()),
+        int(outside.sum()),
         {
             int(t): float(p)
             for t, p in zip(tt.track_id, planes, strict=True)
@@ -833,6 +837,48 @@ def _heightless(
     near = cKDTree(xy_enu[candidate]).query(xy_enu, k=2)[0]
     others = np.where(candidate, near[:, 1], near[:, 0])  # a candidate's nearest is itself
     return candidate & ~has & (others > HEIGHTLESS_APART * spacing)
+
+
+# a candidate not itself shown standing counts only within this many planting distances (the
+# median distance between neighbouring standing trees) of a tree that is; farther out it is
+# green beyond the orchard: a cover crop seen while the drone turns, from too few angles for a
+# height, or at a height its fit cannot tell from the ground. An edge row the coverage cuts
+# through stands one row spacing (1-2.5 planting distances) from the next row in; on the
+# 10-minute memory flight a real tree of such a stretch stood 3.3 planting distances out
+ORCHARD_MARGIN = 4.0
+# ... and only where at least this share of the candidates within that margin stand: a flight
+# whose heights mostly fail (hovering, poor poses) keeps every candidate
+STANDING_SHARE = 0.5
+
+
+def _away_from_standing(
+    h: np.ndarray,
+    sd: np.ndarray,
+    members: Sequence[np.ndarray],
+    candidate: np.ndarray,
+    xy_enu: np.ndarray,
+    cfg: SurveyConfig,
+) -> np.ndarray:
+    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) not shown standing (their
+    combined height two deviations down below ``cfg.min_height_m``, or none) that lie farther
+    than ``ORCHARD_MARGIN`` planting distances from every candidate that is, in a flight with
+    the ground-level filter on whose standing trees are at least ``MIN_HEIGHT_POPULATION`` and
+    ``STANDING_SHARE`` of the candidates near them. The heights of the tracks are ``h`` +-
+    ``sd`` (K,), each group's tracks ``members``."""
+    out = np.zeros(len(members), bool)
+    if not cfg.parallax_height or cfg.min_height_m is None or not candidate.any():
+        return out
+    hs = np.array([combined_height(h[m], sd[m]) for m in members], float).reshape(-1, 2)
+    with np.errstate(invalid="ignore"):
+        stands = candidate & (hs[:, 0] - 2.0 * hs[:, 1] >= cfg.min_height_m)
+    if stands.sum() < MIN_HEIGHT_POPULATION:
+        return out
+    tree = cKDTree(xy_enu[stands])
+    spacing = float(np.median(tree.query(xy_enu[stands], k=2)[0][:, 1]))
+    near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
+    if stands[candidate & near].mean() < STANDING_SHARE:
+        return out
+    return candidate & ~stands & ~near
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
