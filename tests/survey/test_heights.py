@@ -156,12 +156,12 @@ def test_a_candidate_never_shown_to_stand_up_is_dropped_where_nearly_every_tree_
 
 def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
     """A cover crop beside the orchard, seen at the flight's end from too few angles for a
-    height (four patches 3 m apart, 20-35 m from the trees: the heightless rule keeps them,
+    height (four patches 3 m apart, 28-38 m from the trees: the heightless rule keeps them,
     each is beside another): dropped where the orchard's trees stand; a tree out there that is
     shown standing is kept; with the height filter off, or where few trees stand, all are
     kept."""
-    cover = [(x, 23.0, 0.1, 1.5) for x in (28.0, 31.0, 34.0, 37.0)]
-    lone_tree = (45.0, 5.0, 3.0, 3.0)
+    cover = [(x, 23.0, 0.1, 1.5) for x in (34.0, 37.0, 40.0, 43.0)]
+    lone_tree = (64.0, -5.0, 3.0, 3.0)
     tv = _flight(TREES + MORE_TREES + cover + [lone_tree])
     n = len(TREES) + len(MORE_TREES)
     cfg = SurveyConfig(min_observations=3)
