@@ -180,6 +180,13 @@ def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
     beside = [(x, 23.0, 0.1, 1.5) for x in (-6.0, -3.0, 0.0, 3.0)]
     edge = build_inventory(_flight(TREES + MORE_TREES + beside), cfg)
     assert edge.count == n + len(beside) and edge.outside_dropped == 0
+    # a block of young trees as far out, at 0.5 m +- 0.3 (a camera height error of 0.3 m):
+    # not shown standing, but above the threshold: kept, while the cover still goes
+    young = [(x, 5.0, 0.5, 0.9) for x in (34.0, 37.0, 40.0)]
+    inv_y = build_inventory(
+        _flight(TREES + MORE_TREES + cover + young), cfg, height_systematic_sd_m=0.3
+    )
+    assert inv_y.count == n + len(young) and inv_y.outside_dropped == len(cover)
 
 
 def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():

@@ -839,8 +839,9 @@ def _heightless(
     return candidate & ~has & (others > HEIGHTLESS_APART * spacing)
 
 
-# a candidate not itself shown standing counts only within this many planting distances (the
-# median distance between neighbouring standing trees) of a tree that is; farther out it is
+# a candidate without a height, or below the ground-level threshold, counts only within this
+# many planting distances (the median distance between neighbouring standing trees) of a tree
+# shown standing; farther out it is
 # green beyond the orchard: a cover crop seen while the drone turns, from too few angles for a
 # height, or at a height its fit cannot tell from the ground. An edge row the coverage cuts
 # through stands one row spacing (1-2.5 planting distances) from the next row in; on the
@@ -859,18 +860,21 @@ def _away_from_standing(
     xy_enu: np.ndarray,
     cfg: SurveyConfig,
 ) -> np.ndarray:
-    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) not shown standing (their
-    combined height two deviations down below ``cfg.min_height_m``, or none) that lie farther
-    than ``ORCHARD_MARGIN`` planting distances from every candidate that is, in a flight with
-    the ground-level filter on whose standing trees are at least ``MIN_HEIGHT_POPULATION`` and
-    ``STANDING_SHARE`` of the candidates near them. The heights of the tracks are ``h`` +-
-    ``sd`` (K,), each group's tracks ``members``."""
+    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
+    or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
+    distances from every candidate shown standing (its height two deviations down at least
+    ``cfg.min_height_m``), in a flight with the ground-level filter on whose standing trees
+    are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of the candidates near them.
+    A block of young trees away from the old ones, at heights above the threshold however
+    uncertain, is kept. The heights of the tracks are ``h`` +- ``sd`` (K,), each group's tracks
+    ``members``."""
     out = np.zeros(len(members), bool)
     if not cfg.parallax_height or cfg.min_height_m is None or not candidate.any():
         return out
     hs = np.array([combined_height(h[m], sd[m]) for m in members], float).reshape(-1, 2)
     with np.errstate(invalid="ignore"):
         stands = candidate & (hs[:, 0] - 2.0 * hs[:, 1] >= cfg.min_height_m)
+        above = hs[:, 0] >= cfg.min_height_m  # NaN: no height
     if stands.sum() < MIN_HEIGHT_POPULATION:
         return out
     tree = cKDTree(xy_enu[stands])
@@ -878,7 +882,7 @@ def _away_from_standing(
     near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
     if stands[candidate & near].mean() < STANDING_SHARE:
         return out
-    return candidate & ~stands & ~near
+    return candidate & ~above & ~near
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
