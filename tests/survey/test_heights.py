@@ -170,8 +170,9 @@ def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
     inv = build_inventory(tv, cfg)
     assert inv.count == n + 1 and inv.outside_dropped == len(cover)
     assert inv.heightless_dropped == 0 and inv.low_rejected == 0
-    off = build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=None))
-    assert off.count == n + len(cover) + 1 and off.outside_dropped == 0
+    for off_m in (None, 0.0):  # the filter off, or a threshold of 0: every track counts
+        off = build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=off_m))
+        assert off.count == n + len(cover) + 1 and off.outside_dropped == 0
     # four standing trees (fewer than the flight's height prior needs): nothing judged so
     few = build_inventory(_flight(TREES[:4] + cover), cfg)
     assert few.count == 4 + len(cover) and few.outside_dropped == 0

@@ -863,13 +863,15 @@ def _away_from_standing(
     """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
     or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
     distances from every candidate shown standing (its height two deviations down at least
-    ``cfg.min_height_m``), in a flight with the ground-level filter on whose standing trees
-    are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of the candidates near them.
+    ``cfg.min_height_m``), in a flight with the ground-level filter on (above 0) whose
+    standing trees are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of the
+    candidates near them.
     A block of young trees away from the old ones, at heights above the threshold however
     uncertain, is kept. The heights of the tracks are ``h`` +- ``sd`` (K,), each group's tracks
     ``members``."""
     out = np.zeros(len(members), bool)
-    if not cfg.parallax_height or cfg.min_height_m is None or not candidate.any():
+    # a threshold of 0 counts every track whatever its height (the user guide's way off)
+    if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
         return out
     hs = np.array([combined_height(h[m], sd[m]) for m in members], float).reshape(-1, 2)
     with np.errstate(invalid="ignore"):
