@@ -18,20 +18,21 @@ R_DOWN = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
 
 
 def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
-    """A camera flying north at H over ``objects`` ((x, y, crown height, diameter)); each is a
-    track seen in every frame while within 9 m along track. Observations are flat geotags on
-    the ground plane (what the processor writes), with noise."""
+    """A camera flying north at H over ``objects`` ((x, y, crown height, diameter), and
+    optionally its own geotag noise, m); each is a track seen in every frame while within 9 m
+    along track. Observations are flat geotags on the ground plane (what the processor
+    writes), with noise."""
     rng = np.random.default_rng(seed)
     tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
     for k in range(frames):
         C = np.array([0.0, -15.0 + speed_m * k, H])
         tv.frame_poses.append(FramePose(k, float(k), C, R_DOWN, 0.0))
         rows = []
-        for t, (x, y, h, d) in enumerate(objects):
+        for t, (x, y, h, d, *own) in enumerate(objects):
             X = np.array([x, y])
             if abs(y - C[1]) > 9.0:
                 continue
-            g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, noise_m, 2)
+            g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, own[0] if own else noise_m, 2)
             rows.append((t, g, d * H / (H - h)))
         n = len(rows)
         tv.add(
@@ -188,6 +189,35 @@ def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
         _flight(TREES + MORE_TREES + cover + young), cfg, height_systematic_sd_m=0.3
     )
     assert inv_y.count == n + len(young) and inv_y.outside_dropped == len(cover)
+
+
+def test_green_off_the_standing_trees_grid_is_dropped_unless_it_stands():
+    """An orchard on a grid (rows 6 m apart, trees 4 m) with two green patches between the rows
+    and a tree at the place of a missing one, geotagged so noisily (2 m, 0.5 m) that none gets
+    a height and the patches' weak fits cannot call them ground-level: the patches are
+    dropped, the tree at its grid place is kept; trees moved at random make no grid to judge
+    by, and everything is kept."""
+    rng = np.random.default_rng(1)
+    missing = (6.0, 3.0)
+    grid = [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+        if (x, y) != missing
+    ]
+    patches = [(-3.0, 0.0, 0.1, 1.5, 2.0), (9.0, 5.0, 0.1, 1.5, 2.0)]
+    at_place = (*missing, 3.0, 2.5, 0.5)
+    tv = _flight(grid + patches + [at_place])
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(tv, cfg).heights()[0]
+    assert np.isfinite(h[: len(grid)]).all() and np.isnan(h[len(grid) :]).all()
+    inv = build_inventory(tv, cfg)
+    assert inv.count == len(grid) + 1 and inv.outside_dropped == len(patches)
+    assert inv.heightless_dropped == 0 and inv.low_rejected == 0
+    # the trees moved at random by up to a third of the spacing: no grid, nothing dropped
+    moved = [(x + rng.uniform(-2, 2), y + rng.uniform(-1.3, 1.3), hh, d) for x, y, hh, d in grid]
+    inv2 = build_inventory(_flight(moved + patches + [at_place]), cfg)
+    assert inv2.outside_dropped == 0 and inv2.count == len(grid) + len(patches) + 1
 
 
 def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():

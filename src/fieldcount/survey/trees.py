@@ -618,6 +618,11 @@ def _group_positions(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, np
     return groups, xy
 
 
+# a place farther than this share of the planting distance from the nearest lattice place is
+# off the grid
+OFF_GRID = 0.3
+
+
 def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, set]:
     """Where the trees stand on a planting grid, two groups at one lattice place (within half a
     spacing) are one tree seen on two passes that the GNSS drift put too far apart for the merge
@@ -663,7 +668,7 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
     groups, gxy = _group_positions(tt, new)
     obs = np.array([tt.observations[new == g].sum() for g in groups])
     _, _, dist = nearest_places(lat, gxy)
-    off = dist > 0.3 * spacing
+    off = dist > OFF_GRID * spacing
     fragments = (
         set(groups[off & (obs < 0.1 * np.median(obs[~off]))].tolist()) if (~off).any() else set()
     )
@@ -850,6 +855,11 @@ ORCHARD_MARGIN = 4.0
 # ... and only where at least this share of the candidates within that margin stand: a flight
 # whose heights mostly fail (hovering, poor poses) keeps every candidate
 STANDING_SHARE = 0.5
+# ... and inside that margin, off the planting grid the standing trees make, where at least this
+# many of them make one with at least this share of them on it (a handful of trees, or trees
+# planted at random, make no grid to judge by)
+GRID_MIN_STANDING = 20
+GRID_ON_SHARE = 0.8
 
 
 def _away_from_standing(
@@ -884,7 +894,16 @@ def _away_from_standing(
     near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
     if stands[candidate & near].mean() < STANDING_SHARE:
         return out
-    return candidate & ~above & ~near
+    from .grid import fit_lattice, nearest_places
+
+    # within the orchard, where its standing trees make a planting grid: off the grid too
+    off_grid = np.zeros(len(members), bool)
+    lat = fit_lattice(xy_enu[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE)
+    if lat.found:
+        cell = min(lat.tree_spacing_m, lat.row_spacing_m)  # NaN row spacing: one row
+        _, _, dist = nearest_places(lat, xy_enu)
+        off_grid = dist > OFF_GRID * (cell if np.isfinite(cell) else lat.tree_spacing_m)
+    return candidate & ~above & (~near | off_grid)
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
