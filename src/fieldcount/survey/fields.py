@@ -14,20 +14,12 @@ from dataclasses import dataclass
 
 import numpy as np
 import shapely
-from scipy.spatial import cKDTree
 
 from ..geo.matching import match_points
+from .grid import planting_distance
 from .trees import merge_closest_first
 
 __all__ = ["merge_flights", "Change", "survey_change", "planting_distance"]
-
-
-def planting_distance(xy: np.ndarray) -> float:
-    """The typical distance to the nearest tree (m), NaN for fewer than two trees."""
-    xy = np.asarray(xy, float).reshape(-1, 2)
-    if len(xy) < 2:
-        return float("nan")
-    return float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
 
 
 def merge_flights(

@@ -26,10 +26,17 @@ import numpy as np
 import shapely
 from scipy.spatial import cKDTree
 
-__all__ = ["Lattice", "fit_lattice", "lattice_places", "nearest_places"]
+__all__ = [
+    "OFF_GRID",
+    "Lattice",
+    "fit_lattice",
+    "lattice_places",
+    "nearest_places",
+    "planting_distance",
+]
 
 # a tree farther than this fraction of a spacing from its lattice place is off the grid
-_TOL = 0.3
+OFF_GRID = 0.3
 
 
 @dataclass(frozen=True)
@@ -129,13 +136,13 @@ def _fit_rows(w: np.ndarray, b: float) -> tuple[float, float, np.ndarray, np.nda
     for _ in range(3):
         r = np.round((w - w0) / b)
         res = w - w0 - r * b
-        ok = np.abs(res) < _TOL * b
+        ok = np.abs(res) < OFF_GRID * b
         if ok.sum() < 2 or np.ptp(r[ok]) == 0:
             break
         A = np.column_stack([np.ones(ok.sum()), r[ok]])
         w0, b = np.linalg.lstsq(A, w[ok], rcond=None)[0]
     r = np.round((w - w0) / b)
-    ok = np.abs(w - w0 - r * b) < _TOL * b
+    ok = np.abs(w - w0 - r * b) < OFF_GRID * b
     return float(b), float(w0), r.astype(int), ok
 
 
@@ -163,7 +170,7 @@ def _fit_along(
             )
         sh = np.array([shifts.get(int(x), 0.0) for x in r])
         p = np.round((u - sh) / a)
-        good = ok & (np.abs(u - sh - p * a) < _TOL * a)
+        good = ok & (np.abs(u - sh - p * a) < OFF_GRID * a)
         if good.sum() < 3:
             break
         # unknowns: a, then one shift per row (design matrix [p, onehot(row)])
@@ -177,7 +184,7 @@ def _fit_along(
         shifts = {int(x): float(sol[1 + i]) for i, x in enumerate(rows)}
     sh = np.array([shifts.get(int(x), 0.0) for x in r])
     p = np.round((u - sh) / a)
-    good = ok & (np.abs(u - sh - p * a) < _TOL * a)
+    good = ok & (np.abs(u - sh - p * a) < OFF_GRID * a)
     return a, shifts, p.astype(int), good
 
 
@@ -204,6 +211,15 @@ def _prune(r: np.ndarray, p: np.ndarray, good: np.ndarray, max_run: int = 3) -> 
             good[idx[-1]] = False
             idx, pos = idx[:-1], pos[:-1]
     return good
+
+
+def planting_distance(xy: np.ndarray) -> float:
+    """The typical distance to the nearest tree (m) of points ``xy`` (N, 2) m, NaN for fewer
+    than two."""
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    if len(xy) < 2:
+        return float("nan")
+    return float(np.median(cKDTree(xy).query(xy, k=2)[0][:, 1]))
 
 
 def fit_lattice(
@@ -236,7 +252,7 @@ def fit_lattice(
         if len(side) == 0:
             rows_n = 1
             b, w0, r, ok = float("nan"), float(np.median(w)), np.zeros(n, int), np.ones(n, bool)
-            ok = np.abs(w - w0) < _TOL * a0
+            ok = np.abs(w - w0) < OFF_GRID * a0
             score = 1.0
         else:
             b0 = float(np.median(side[side < 1.5 * np.quantile(side, 0.1)]))

@@ -22,6 +22,7 @@ from ..frames.processor import Observations, TrackedVideo
 from ..geo.parallax import fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
 from ..track.tracker import TrackSummary
+from .grid import OFF_GRID, fit_lattice, nearest_places, planting_distance
 
 # CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
 CE90_PER_SIGMA = 2.1460
@@ -519,8 +520,6 @@ def _shaded_by_neighbours(
     has no sunlit side either. Kept when it stands at an empty place of the planting grid that
     the merged trees draw, and is at least as large as the small class's edge; a weed clump is
     off the grid or small."""
-    from .grid import fit_lattice, nearest_places
-
     out = np.zeros(len(flat), bool)
     if not flat.any():
         return out
@@ -618,11 +617,6 @@ def _group_positions(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, np
     return groups, xy
 
 
-# a place farther than this share of the planting distance from the nearest lattice place is
-# off the grid
-OFF_GRID = 0.3
-
-
 def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, set]:
     """Where the trees stand on a planting grid, two groups at one lattice place (within half a
     spacing) are one tree seen on two passes that the GNSS drift put too far apart for the merge
@@ -631,8 +625,6 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
     than a tenth of the median group's observations is a fragment (a crown cut at the frame's
     edge, a weed clump seen in passing), dropped. Returns the new labels, how many groups were
     joined, and the fragments' labels."""
-    from .grid import fit_lattice, nearest_places
-
     groups, gxy = _group_positions(tt, labels)
     if len(groups) < 8:
         return labels, 0, set()
@@ -836,7 +828,7 @@ def _heightless(
     with_h = candidate & has
     if has[candidate].mean() < cfg.heightless_share or with_h.sum() < MIN_HEIGHT_POPULATION:
         return out
-    spacing = float(np.median(cKDTree(xy_enu[with_h]).query(xy_enu[with_h], k=2)[0][:, 1]))
+    spacing = planting_distance(xy_enu[with_h])
     # apart from every other candidate, with a height or not: the trees of an edge row the
     # coverage cuts through all lack one, but stand a planting distance from each other
     near = cKDTree(xy_enu[candidate]).query(xy_enu, k=2)[0]
@@ -890,12 +882,10 @@ def _away_from_standing(
     if stands.sum() < MIN_HEIGHT_POPULATION:
         return out
     tree = cKDTree(xy_enu[stands])
-    spacing = float(np.median(tree.query(xy_enu[stands], k=2)[0][:, 1]))
+    spacing = planting_distance(xy_enu[stands])
     near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
     if stands[candidate & near].mean() < STANDING_SHARE:
         return out
-    from .grid import fit_lattice, nearest_places
-
     # within the orchard, where its standing trees make a planting grid: off the grid too
     off_grid = np.zeros(len(members), bool)
     lat = fit_lattice(xy_enu[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE)
