@@ -177,6 +177,13 @@ def test_green_away_from_every_standing_tree_is_dropped_unless_it_stands():
     # four standing trees (fewer than the flight's height prior needs): nothing judged so
     few = build_inventory(_flight(TREES[:4] + cover), cfg)
     assert few.count == 4 + len(cover) and few.outside_dropped == 0
+    # the best-seen crowns without a height (geotags too noisy for one: poor poses), only the
+    # six shorter-seen ones standing: the flight's heights do not work, nothing judged so
+    poor = [(x, y, hh, d, 2.0) for x, y, hh, d in MORE_TREES] + [
+        (x + 20.0, y, hh, d, 2.0) for x, y, hh, d in TREES + MORE_TREES
+    ]
+    blurred = build_inventory(_flight(TREES + poor + cover), cfg)
+    assert blurred.outside_dropped == 0
     # the same patches beside the orchard's edge (a row spacing out) are kept: they may be
     # an edge row the coverage cuts through
     beside = [(x, 23.0, 0.1, 1.5) for x in (-6.0, -3.0, 0.0, 3.0)]

@@ -747,7 +747,8 @@ def build_inventory(
         ]
     ).reshape(-1, 2)
     heightless = _heightless(t_h, t_sd, members, candidate, gxy, cfg)
-    outside = _away_from_standing(t_h, t_sd, members, candidate & ~heightless, gxy, cfg)
+    group_obs = np.array([tt.observations[m].sum() for m in members], float)
+    outside = _away_from_standing(t_h, t_sd, members, candidate & ~heightless, gxy, group_obs, cfg)
     tree_id = 0
     for m, keep, here in zip(members, candidate & ~heightless & ~outside, gxy, strict=True):
         if not keep:
@@ -844,9 +845,12 @@ def _heightless(
 # through stands one row spacing (1-2.5 planting distances) from the next row in; on the
 # 10-minute memory flight a real tree of such a stretch stood 3.3 planting distances out
 ORCHARD_MARGIN = 4.0
-# ... and only where at least this share of the candidates within that margin stand: a flight
-# whose heights mostly fail (hovering, poor poses) keeps every candidate
+# ... and only where at least this share of the best-seen candidates (the tenth with the most
+# observations) stand: the crowns seen longest get a height wherever the flight's heights work,
+# whatever the detector adds on green ground; a flight whose heights mostly fail (hovering,
+# poor poses) keeps every candidate
 STANDING_SHARE = 0.5
+BEST_SEEN = 0.1
 # ... and inside that margin, off the planting grid the standing trees make, where at least this
 # many of them make one with at least this share of them on it (a handful of trees, or trees
 # planted at random, make no grid to judge by)
@@ -860,14 +864,15 @@ def _away_from_standing(
     members: Sequence[np.ndarray],
     candidate: np.ndarray,
     xy_enu: np.ndarray,
+    observations: np.ndarray,
     cfg: SurveyConfig,
 ) -> np.ndarray:
     """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
     or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
     distances from every candidate shown standing (its height two deviations down at least
     ``cfg.min_height_m``), in a flight with the ground-level filter on (above 0) whose
-    standing trees are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of the
-    candidates near them.
+    standing trees are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of its
+    best-seen candidates (``observations`` (G,) in the top ``BEST_SEEN`` share).
     A block of young trees away from the old ones, at heights above the threshold however
     uncertain, is kept. The heights of the tracks are ``h`` +- ``sd`` (K,), each group's tracks
     ``members``."""
@@ -884,7 +889,8 @@ def _away_from_standing(
     tree = cKDTree(xy_enu[stands])
     spacing = planting_distance(xy_enu[stands])
     near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
-    if stands[candidate & near].mean() < STANDING_SHARE:
+    best = candidate & (observations >= np.quantile(observations[candidate], 1.0 - BEST_SEEN))
+    if stands[best].mean() < STANDING_SHARE:
         return out
     # within the orchard, where its standing trees make a planting grid: off the grid too
     off_grid = np.zeros(len(members), bool)
