@@ -348,8 +348,9 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
             f"{_text(q[0])} and {_text(q[1])} m), for {heights['trees_with_height']} of {total} "
             "trees; the height of the crown's centre, not the treetop. Ground-level green "
             f"left out: {_text(surv.get('low_green_dropped', 0))}; candidates never shown to "
-            f"stand up left out: {_text(surv.get('heightless_dropped', 0))}; green away from "
-            "every standing tree, never shown to stand, left out: "
+            f"stand up left out: {_text(surv.get('heightless_dropped', 0))}; green without a "
+            "height or below the threshold, away from every standing tree or off their "
+            "planting grid, left out: "
             f"{_text(surv.get('away_from_standing_dropped', 0))}.</p>"
         )
     for k, v in surv.items():

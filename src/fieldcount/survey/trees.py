@@ -111,7 +111,8 @@ class Inventory:
     height_sd_m: np.ndarray | None = None
     low_rejected: int = 0  # tracks dropped as ground-level green (below min_height_m)
     heightless_dropped: int = 0  # trees dropped without a crown height (see heightless_share)
-    # trees dropped away from the standing trees, not shown standing themselves
+    # trees without a height or below min_height_m dropped away from the standing trees or off
+    # their planting grid (see _away_from_standing)
     outside_dropped: int = 0
     # each kept track's crown plane, m above the reference plane (its geotags' plane)
     plane_of_track: dict[int, float] | None = None
@@ -732,11 +733,10 @@ def build_inventory(
     # each group's tracks as indices (not a mask per group: that would be groups x tracks)
     order = np.argsort(labels, kind="stable")
     members = np.split(order, np.searchsorted(labels[order], groups[1:])) if len(groups) else []
+    group_obs = np.array([tt.observations[m].sum() for m in members], int)
+    group_h = np.array([combined_height(t_h[m], t_sd[m]) for m in members], float).reshape(-1, 2)
     candidate = np.array(
-        [
-            tt.observations[m].sum() >= min_obs and g not in fragments
-            for g, m in zip(groups, members, strict=True)
-        ],
+        [n >= min_obs and g not in fragments for g, n in zip(groups, group_obs, strict=True)],
         bool,
     )
     # each group's position: its tracks' weighted by their observations
@@ -747,25 +747,23 @@ def build_inventory(
         ]
     ).reshape(-1, 2)
     heightless = _heightless(t_h, t_sd, members, candidate, gxy, cfg)
-    group_obs = np.array([tt.observations[m].sum() for m in members], float)
-    outside = _away_from_standing(t_h, t_sd, members, candidate & ~heightless, gxy, group_obs, cfg)
+    outside = _away_from_standing(group_h, candidate & ~heightless, gxy, group_obs, cfg)
     tree_id = 0
-    for m, keep, here in zip(members, candidate & ~heightless & ~outside, gxy, strict=True):
-        if not keep:
+    for g, m in enumerate(members):
+        if not candidate[g] or heightless[g] or outside[g]:
             continue
         tree_id += 1
-        xy.append(here)
+        xy.append(gxy[g])
         d = tt.diameter_m[m]
         d = d[np.isfinite(d)]
         diam.append(float(np.median(d)) if len(d) else float("nan"))
-        nobs.append(int(tt.observations[m].sum()))
+        nobs.append(int(group_obs[g]))
         ntr.append(len(m))
         ce90.append(
             position_ce90_m(tt.xy_enu[m], tt.spread_m[m], tt.observations[m], systematic_sigma_m)
         )
-        h, sd = combined_height(t_h[m], t_sd[m])
-        height.append(h)
-        height_sd.append(sd)
+        height.append(float(group_h[g, 0]))
+        height_sd.append(float(group_h[g, 1]))
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
@@ -859,46 +857,42 @@ GRID_ON_SHARE = 0.8
 
 
 def _away_from_standing(
-    h: np.ndarray,
-    sd: np.ndarray,
-    members: Sequence[np.ndarray],
+    height_m: np.ndarray,
     candidate: np.ndarray,
     xy_enu: np.ndarray,
     observations: np.ndarray,
     cfg: SurveyConfig,
 ) -> np.ndarray:
     """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
+    (``height_m`` (G, 2): height and deviation, m, NaN: none; see :func:`combined_height`)
     or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
     distances from every candidate shown standing (its height two deviations down at least
     ``cfg.min_height_m``), in a flight with the ground-level filter on (above 0) whose
     standing trees are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of its
     best-seen candidates (``observations`` (G,) in the top ``BEST_SEEN`` share).
     A block of young trees away from the old ones, at heights above the threshold however
-    uncertain, is kept. The heights of the tracks are ``h`` +- ``sd`` (K,), each group's tracks
-    ``members``."""
-    out = np.zeros(len(members), bool)
+    uncertain, is kept."""
+    out = np.zeros(len(candidate), bool)
     # a threshold of 0 counts every track whatever its height (the user guide's way off)
     if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
         return out
-    hs = np.array([combined_height(h[m], sd[m]) for m in members], float).reshape(-1, 2)
     with np.errstate(invalid="ignore"):
-        stands = candidate & (hs[:, 0] - 2.0 * hs[:, 1] >= cfg.min_height_m)
-        above = hs[:, 0] >= cfg.min_height_m  # NaN: no height
+        stands = candidate & (height_m[:, 0] - 2.0 * height_m[:, 1] >= cfg.min_height_m)
+        above = height_m[:, 0] >= cfg.min_height_m  # NaN: no height
     if stands.sum() < MIN_HEIGHT_POPULATION:
         return out
-    tree = cKDTree(xy_enu[stands])
     spacing = planting_distance(xy_enu[stands])
-    near = tree.query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
+    near = cKDTree(xy_enu[stands]).query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
     best = candidate & (observations >= np.quantile(observations[candidate], 1.0 - BEST_SEEN))
     if stands[best].mean() < STANDING_SHARE:
         return out
     # within the orchard, where its standing trees make a planting grid: off the grid too
-    off_grid = np.zeros(len(members), bool)
+    off_grid = np.zeros(len(candidate), bool)
     lat = fit_lattice(xy_enu[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE)
     if lat.found:
-        cell = min(lat.tree_spacing_m, lat.row_spacing_m)  # NaN row spacing: one row
-        _, _, dist = nearest_places(lat, xy_enu)
-        off_grid = dist > OFF_GRID * (cell if np.isfinite(cell) else lat.tree_spacing_m)
+        # one row: its row spacing is NaN, and min() keeps the tree spacing
+        cell = min(lat.tree_spacing_m, lat.row_spacing_m)
+        off_grid = nearest_places(lat, xy_enu)[2] > OFF_GRID * cell
     return candidate & ~above & (~near | off_grid)
 
 
