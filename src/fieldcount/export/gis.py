@@ -95,9 +95,9 @@ def iter_features(path: str | Path) -> Iterator[dict]:
         key, i = plain.raw_decode(text, expect(i, '"'))
         i = _after_blank(text, expect(i, ":") + 1)
         if key == "features" and text.startswith("[", i):
-            i += 1
-            if text[expect(i, "]{")] == "]":
-                i = expect(i, "]") + 1
+            i = expect(i + 1, "]{")
+            if text[i] == "]":
+                i += 1
             else:
                 while True:
                     feature, i = with_geoms.raw_decode(text, expect(i, "{"))
