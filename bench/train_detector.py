@@ -26,6 +26,7 @@ import csv
 import math
 import sys
 import time
+import types
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -51,6 +52,7 @@ SIM_FRAME_STEP = 10  # every 10th simulated frame (consecutive ones are near dup
 # sampling share of each source per crop: NEON's touching conifers are where the network is
 # weakest (docs/detection.md), so they get a larger share than their crown count would give
 DEFAULT_MIX = "tonga=0.3,neon=0.25,oil_palm=0.2,sim=0.25"
+PEAK_LR = 2e-3  # AdamW, from random weights
 EMA_DECAY = 0.998  # the exported weights are this running average (~500 steps' horizon)
 
 
@@ -292,6 +294,58 @@ class CrownNet(nn.Module):
         return self.head(d1)
 
 
+@torch.no_grad()
+def load_exported(model: CrownNet, path: Path) -> None:
+    """Start ``model`` from an exported ONNX model of the same architecture. The export folds
+    each batch norm into the convolution before it, so the convolutions (in the order they
+    run, which is the order the graph lists them) take the folded weights and biases, and each
+    batch norm becomes the identity plus that bias with its statistics frozen in eval mode:
+    the network computes exactly the exported function, and fine-tuning cannot re-learn
+    statistics the file no longer has."""
+    try:
+        import onnx
+        from onnx import numpy_helper
+    except ImportError:  # pragma: no cover
+        sys.exit("train_detector: --init needs onnx (pip install -e '.[train]')")
+    graph = onnx.load(str(path)).graph
+    init = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    nodes = [n for n in graph.node if n.op_type == "Conv"]
+    mods = list(model.modules())
+    convs = [
+        (m, mods[i + 1] if i + 1 < len(mods) and isinstance(mods[i + 1], nn.BatchNorm2d) else None)
+        for i, m in enumerate(mods)
+        if isinstance(m, nn.Conv2d)
+    ]
+    if len(nodes) != len(convs):
+        sys.exit(f"train_detector: {path}: {len(nodes)} convolutions, the network has {len(convs)}")
+    for node, (conv, bn) in zip(nodes, convs, strict=True):
+        w = np.array(init[node.input[1]])
+        b = (
+            np.array(init[node.input[2]])
+            if len(node.input) > 2
+            else np.zeros(w.shape[0], np.float32)
+        )
+        if tuple(w.shape) != tuple(conv.weight.shape):
+            sys.exit(
+                f"train_detector: {path}: {node.name} is {w.shape}, expected a "
+                f"{tuple(conv.weight.shape)} convolution (another --arch?)"
+            )
+        conv.weight.copy_(torch.from_numpy(w))
+        if bn is None:
+            conv.bias.copy_(torch.from_numpy(b))
+            continue
+        bn.weight.fill_(1.0)
+        bn.bias.copy_(torch.from_numpy(b))
+        bn.running_mean.zero_()
+        bn.running_var.fill_(1.0 - bn.eps)  # (x - 0) / sqrt(var + eps) = x
+        bn.eval()  # normalise with these statistics, not the batch's ...
+        bn.train = types.MethodType(_stay_in_eval, bn)  # ... even under model.train()
+
+
+def _stay_in_eval(self: nn.Module, mode: bool = True) -> nn.Module:
+    return self
+
+
 def focal_loss(logit, heat, weight):
     p = torch.sigmoid(logit).clamp(1e-4, 1 - 1e-4)
     pos = (heat >= 0.999).float()
@@ -315,6 +369,13 @@ def main() -> None:
     ap.add_argument("--arch", choices=sorted(ARCHS), default="lite")
     ap.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
     ap.add_argument("--mix", default=DEFAULT_MIX, help="sampling share per source, name=share,...")
+    ap.add_argument(
+        "--init",
+        type=Path,
+        help="start from this exported ONNX model (fine-tuning) instead of"
+        " random weights; its batch-norm statistics stay frozen",
+    )
+    ap.add_argument("--lr", type=float, default=PEAK_LR, help="peak learning rate (cosine to 1 %%)")
     a = ap.parse_args()
     if a.threads > 0:
         torch.set_num_threads(a.threads)
@@ -331,8 +392,10 @@ def main() -> None:
         print(f"{n}: {len(pools[n])} images, {sum(len(i.xy) for i in pools[n])} crowns")
     print(f"data ready in {time.perf_counter() - t0:.0f} s", flush=True)
     model = CrownNet(a.arch)
+    if a.init:
+        load_exported(model, a.init)
     ema = copy.deepcopy(model)  # weights averaged over the last steps: a steadier heatmap
-    opt = torch.optim.AdamW(model.parameters(), lr=2e-3, weight_decay=1e-4)
+    opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=1e-4)
     budget = a.minutes * 60.0
     t_train = time.perf_counter()
     step, avg = 0, None
@@ -340,9 +403,9 @@ def main() -> None:
         el = time.perf_counter() - t_train
         if el > budget:
             break
-        lr = 2e-3 * 0.5 * (1 + math.cos(math.pi * min(el / budget, 1.0)))  # cosine on time
+        lr = a.lr * 0.5 * (1 + math.cos(math.pi * min(el / budget, 1.0)))  # cosine on time
         for gparam in opt.param_groups:
-            gparam["lr"] = max(lr, 2e-5)
+            gparam["lr"] = max(lr, a.lr / 100)
         batch = [sample_crop(_pick(pools, names, probs, rng), rng) for _ in range(a.batch)]
         x, heat, size, smask, weight = (
             torch.from_numpy(np.stack(c)) for c in zip(*batch, strict=True)

@@ -120,3 +120,39 @@ def test_flipped_heatmap_is_mirror_symmetric_and_keeps_the_palms():
     det = detect_canopies(img, TONGA_GSD_M, cfg)
     _, it = match_points(det.uv, pts, 2.5 / TONGA_GSD_M)
     assert len(it) / len(pts) >= 0.8
+
+
+def test_training_starts_from_the_shipped_model_exactly():
+    """``bench/train_detector.py --init``: the exported model (batch norms folded into the
+    convolutions) loaded back into the training network computes the same heatmap as OpenCV
+    runs it, and its batch norms stay frozen when the network is put in training mode."""
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("onnx")
+    import importlib.util
+    import sys
+
+    bench = Path(__file__).resolve().parents[2] / "bench"
+    sys.path.insert(0, str(bench))
+    try:
+        spec = importlib.util.spec_from_file_location("train_detector", bench / "train_detector.py")
+        assert spec and spec.loader
+        td = importlib.util.module_from_spec(spec)
+        sys.modules[spec.name] = td  # its dataclasses look their module up there
+        spec.loader.exec_module(td)
+    finally:
+        sys.path.remove(str(bench))
+        sys.modules.pop("train_detector", None)
+    model = td.CrownNet("lite")
+    before = model.e1[0][0].weight.detach().clone()
+    td.load_exported(model, learned.default_weights())
+    assert not torch.equal(before, model.e1[0][0].weight)
+    x = np.random.default_rng(0).random((1, 3, 96, 128), dtype=np.float32)
+    net = cv2.dnn.readNetFromONNX(str(learned.default_weights()))
+    net.setInput(x)
+    want = net.forward()
+    model.train()  # the convolutions learn; the folded statistics must not move
+    with torch.no_grad():
+        got = model(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(got, want, atol=1e-4)
+    bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
+    assert bns and not any(m.training for m in bns)
