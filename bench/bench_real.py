@@ -3,10 +3,12 @@ real sets, per part (dev: developed on; score: only scored), see ``realdata.py``
 
     python bench/bench_real.py [--sets tonga,neon,oil_palm] [--backend classical]
         [--preset default|oil_palm|cover_crop|PATH ...] [--threshold T ...] [--flips on|off]
-        [--parts dev,score] [--overlays DIR]
+        [--weights MODEL.onnx] [--parts dev,score] [--overlays DIR]
 
 ``--threshold`` (repeatable) and ``--flips`` override the presets' ``learned_threshold`` and
-``learned_flips``: a sweep to choose them on the development parts (``--parts dev``).
+``learned_flips``: a sweep to choose them on the development parts (``--parts dev``);
+``--weights`` runs another network than the shipped one (a candidate from
+``train_detector.py``).
 
 Prints one line per set, backend, preset and part: TP FP FN precision recall F1.
 """
@@ -64,6 +66,7 @@ def main() -> None:
     ap.add_argument("--preset", action="append", default=None)
     ap.add_argument("--threshold", type=float, action="append", default=None)
     ap.add_argument("--flips", choices=("on", "off"), default=None)
+    ap.add_argument("--weights", default=None, help="an ONNX model instead of the shipped one")
     ap.add_argument("--parts", default=",".join(PARTS), help="dev, score or both")
     ap.add_argument("--overlays", type=Path, default=None)
     a = ap.parse_args()
@@ -78,7 +81,7 @@ def main() -> None:
         for backend in backends:
             for preset in presets:
                 for thr in a.threshold or [None]:
-                    st = _with(load_preset(preset, backend), thr, a.flips)
+                    st = _with(load_preset(preset, backend), thr, a.flips, a.weights)
                     tallies, dt = run(set_name, st, a.overlays)
                     d = st.detection
                     learned = d.backend == "learned"  # the classical chain has neither setting
@@ -96,9 +99,13 @@ def main() -> None:
                         )
 
 
-def _with(st: Settings, threshold: float | None, flips: str | None) -> Settings:
-    """``st`` with the learned threshold and mirror images given on the command line."""
+def _with(
+    st: Settings, threshold: float | None, flips: str | None, weights: str | None = None
+) -> Settings:
+    """``st`` with the learned threshold, mirror images and network given on the command line."""
     det = st.detection
+    if weights is not None:
+        det = dataclasses.replace(det, weights=weights)
     if threshold is not None:
         det = dataclasses.replace(det, learned_threshold=threshold)
     if flips is not None:
