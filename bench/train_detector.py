@@ -149,6 +149,71 @@ def sim_items(folder: Path) -> list[Item]:
     return items
 
 
+SYNTH_PX = 256  # side of a drawn bare-soil image, net pixels (38 m)
+SYNTH_IMAGES = 400
+
+
+def synthetic_items(n: int = SYNTH_IMAGES, seed: int = 1) -> list[Item]:
+    """Bare-soil orchards drawn from nothing: what neither the simulator nor the real sets
+    show often enough. Soil of any brown or grey, smooth or grainy; crowns 0.7-8 m across,
+    round to slightly elliptic, of any green, flat or shaded (a lit side, a darker rim),
+    smooth or textured, hard-edged or soft, some with a shadow: a clearly visible crown on
+    bare soil is a crown however plainly it is painted (an evenly lit, flat crown is what an
+    overcast day or another renderer gives)."""
+    rng = np.random.default_rng(seed)
+    items = []
+    yy, xx = np.mgrid[0:SYNTH_PX, 0:SYNTH_PX].astype(np.float32)
+    for _ in range(n):
+        r = rng.uniform(90, 200)
+        g = r * rng.uniform(0.7, 0.97)
+        soil = np.array([g * rng.uniform(0.6, 0.97), g, r], np.float32)  # BGR: browns, greys
+        img = np.broadcast_to(soil, (SYNTH_PX, SYNTH_PX, 3)).copy()
+        low = cv2.GaussianBlur(rng.normal(0, 1, (SYNTH_PX, SYNTH_PX)).astype(np.float32), (0, 0), 8)
+        img += (low / (low.std() + 1e-6) * rng.uniform(0, 15))[..., None]
+        img += rng.normal(0, rng.uniform(0, 10), img.shape).astype(np.float32)
+        sun = rng.uniform(0, 2 * np.pi)
+        shadows = rng.random() < 0.5
+        xy, diam = [], []
+        for _ in range(int(rng.integers(3, 25))):
+            d = float(np.exp(rng.uniform(np.log(0.7), np.log(8.0)))) / NET_GSD_M
+            c = rng.uniform(0, SYNTH_PX, 2)
+            if any(np.hypot(*(c - p)) < 0.5 * (d + q) for p, q in zip(xy, diam, strict=True)):
+                continue  # touching is fine, one crown over another is not
+            ax = d / 2 * np.array([1.0, rng.uniform(0.8, 1.0)])
+            ang = rng.uniform(0, np.pi)
+            dx, dy = xx - c[0], yy - c[1]
+            u = (dx * np.cos(ang) + dy * np.sin(ang)) / ax[0]
+            v = (-dx * np.sin(ang) + dy * np.cos(ang)) / ax[1]
+            rr = np.sqrt(u * u + v * v)
+            if shadows:  # on the soil, away from the sun, before the crown is drawn
+                off = 0.35 * d * np.array([-np.cos(sun), -np.sin(sun)])
+                sr = np.hypot(xx - c[0] - off[0], yy - c[1] - off[1]) / (d / 2)
+                img *= np.where(sr < 1.0, rng.uniform(0.55, 0.85), 1.0)[..., None]
+            g = rng.uniform(70, 200)
+            green = np.array([g * rng.uniform(0.25, 0.8), g, g * rng.uniform(0.35, 0.9)])
+            shade = 1.0 + rng.uniform(0, 0.35) * (u * np.cos(sun) + v * np.sin(sun)) / 2
+            shade *= 1.0 - rng.uniform(0, 0.3) * np.clip(rr, 0, 1) ** 2  # a darker rim
+            tex = 1.0 + rng.uniform(0, 0.15) * cv2.GaussianBlur(
+                rng.normal(0, 1, (SYNTH_PX, SYNTH_PX)).astype(np.float32), (0, 0), 1.0
+            )
+            edge = max(rng.uniform(0.02, 0.15), 1.0 / (d / 2))
+            alpha = np.clip((1.0 - rr) / edge, 0.0, 1.0)[..., None]
+            img = img * (1 - alpha) + (green * (shade * tex)[..., None]) * alpha
+            xy.append(c)
+            diam.append(d)
+        img = cv2.GaussianBlur(np.clip(img, 0, 255), (0, 0), rng.uniform(0.3, 1.0))
+        items.append(
+            Item(
+                img.astype(np.uint8),
+                np.array(xy).reshape(-1, 2),
+                np.array(diam),
+                np.zeros((0, 3)),
+                "disks",
+            )
+        )
+    return items
+
+
 # ---------------------------------------------------------------- augmentation and targets
 
 
@@ -384,6 +449,7 @@ def main() -> None:
     t0 = time.perf_counter()
     pools: dict[str, list[Item]] = {n: real_items(n) for n in SETS}
     pools["sim"] = [it for f in a.sim for it in sim_items(f)]
+    pools["disks"] = synthetic_items()
     mix = {k: float(v) for k, v in (kv.split("=") for kv in a.mix.split(","))}
     mix = {k: v for k, v in mix.items() if pools.get(k)}
     names = list(mix)

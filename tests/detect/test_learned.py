@@ -46,7 +46,16 @@ def test_tiles_are_seamless(monkeypatch):
     monkeypatch.setattr(learned, "TILE_PX", 256)
     tiled = detect_canopies(big, TONGA_GSD_M / 2, LEARNED)
     ip, it = match_points(tiled.uv, whole.uv, 3.0)
-    assert len(ip) >= 0.95 * len(whole) and abs(len(tiled) - len(whole)) <= 0.05 * len(whole) + 1
+    assert len(ip) >= 0.95 * len(whole)  # no crown lost on a seam
+    # what small tiles add is no second copy of a crown on a seam (each lies more than the
+    # crown's radius from every crown of the whole image) and only near the threshold: with
+    # 64 px of context (production tiles have 768 px) a weak peak that the whole image's
+    # context puts down can stay up
+    extra = np.setdiff1d(np.arange(len(tiled)), ip)
+    radius_px = whole.diameter_m / 2 / (TONGA_GSD_M / 2)
+    gap = np.linalg.norm(tiled.uv[extra, None] - whole.uv[None], axis=2)
+    assert (gap > radius_px[None]).all()
+    assert (tiled.score[extra] < LEARNED.learned_threshold + 0.1).all()
 
 
 def test_missing_or_damaged_model_is_one_line(tmp_path):

@@ -150,7 +150,9 @@ def test_report_renders_in_headless_chromium(results, tmp_path):
     build_report(res, Settings(zones=load_zones(ZONES)))
     page = res / "report.html"
     html = page.read_text()
-    assert "<script" not in html and "http" not in html.split("<body>")[1]  # self-contained
+    body = html.split("<body>")[1]
+    # self-contained: no script, nothing fetched (a base64 image may spell "http" by chance)
+    assert "<script" not in html and "http://" not in body and "https://" not in body
     flags = chromium_flags(tmp_path)
     dom = subprocess.run(
         [_chromium(), *flags, "--dump-dom", page.as_uri()],
