@@ -482,6 +482,7 @@ def finish_flight(
             "low_green_dropped": inv.low_rejected,
             "heightless_dropped": inv.heightless_dropped,
             "away_from_standing_dropped": inv.outside_dropped,
+            "ground_level_trees_dropped": inv.ground_level_dropped,
             "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),

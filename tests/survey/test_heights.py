@@ -241,6 +241,27 @@ def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():
     assert crown.track_id not in off.tree_of_track and off.count == len(TREES) + len(GRASS) - 2
 
 
+def test_a_tree_its_passes_together_put_on_the_ground_is_dropped():
+    """Combined over its passes, a weed clump at 0.1 +- 0.2 m is likelier the ground's than a
+    1 m crown's among 30 trees of 2.5-4 m and young ones at 0.8 m; a young tree measured at
+    0.5 +- 0.15 m and a height too uncertain to tell (0.2 +- 0.8 m) are kept; off with the
+    filter."""
+    rng = np.random.default_rng(4)
+    d_old = rng.uniform(2.0, 3.4, 30)
+    h = np.r_[0.9 * d_old + rng.normal(0, 0.2, 30), np.full(6, 0.8), 0.1, 0.5, 0.2, np.nan]
+    sd = np.r_[np.full(36, 0.1), 0.2, 0.15, 0.8, np.nan]
+    diameter = np.r_[d_old, np.full(6, 0.9), 1.0, 0.9, 1.0, 1.0]
+    candidate = np.ones(len(h), bool)
+    height = np.column_stack([h, sd])
+    got = trees._ground_level_trees(height, diameter, candidate, SurveyConfig())
+    assert got.tolist() == [False] * 36 + [True, False, False, False]
+    not_candidate = candidate.copy()
+    not_candidate[36] = False
+    assert not trees._ground_level_trees(height, diameter, not_candidate, SurveyConfig()).any()
+    for off in (SurveyConfig(min_height_m=None), SurveyConfig(parallax_height=False)):
+        assert not trees._ground_level_trees(height, diameter, candidate, off).any()
+
+
 def test_combined_height():
     h, sd = combined_height(np.array([2.0, 3.0, np.nan]), np.array([0.1, 0.1, np.nan]))
     assert h == 2.5 and 0.05 <= sd <= 0.1

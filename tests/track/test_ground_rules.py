@@ -257,6 +257,44 @@ def test_an_intermittent_patch_does_not_count_but_a_blurred_flight_does():
     assert dropped2 == []
 
 
+def test_a_flicker_in_plain_view_does_not_count():
+    """A weed clump detected in three frames in a row, in the middle of the 100 or so it is in
+    view: its own span says seen every time, the whole time it was in view says not."""
+    trees = orchard()
+    tv = TrackedVideo(camera=CAM)
+    patch = np.array([[22.0, 3.0, 0.0]])
+
+    def extra(k, C, R):
+        if not 150 <= k < 153:
+            return np.zeros((0, 2)), np.zeros(0)
+        uv, _ = world_to_pixel(patch, C, R, CAM)
+        return uv, np.array([1.0])
+
+    tr, _ = fly(trees, extra=extra, tv=tv, frames=300)
+    tv.tracks = tr.summaries
+    candidates = tr.confirmed()
+    assert len(candidates) == len(trees) + 1
+    kept, dropped = counted_tracks(tv, candidates, 0.6)
+    assert len(kept) == len(trees) and [s.hits for s in dropped] == [3]
+
+
+def test_a_crown_whose_track_broke_in_two_keeps_both_halves():
+    """A crown lost for 20 frames (longer than the tracker coasts) in the middle of its view
+    gets two tracks; each half's view is followed out only to where the other takes over, so
+    neither looks seen half the time."""
+    trees = orchard()
+    tv = TrackedVideo(camera=CAM)
+
+    def hide(k, t):
+        return t == 5 and 180 <= k < 200
+
+    tr, ids = fly(trees, hide=hide, tv=tv, frames=300, ground=False)  # no re-identification
+    assert len(ids[5]) == 2
+    tv.tracks = tr.summaries
+    kept, dropped = counted_tracks(tv, tr.confirmed(), 0.6)
+    assert dropped == [] and len(kept) == len(trees) + 1
+
+
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.tuples(st.integers(0, 30), st.integers(1, 12)), min_size=1, max_size=200))
 def test_relabel_leaves_one_observation_per_track_and_frame(obs):

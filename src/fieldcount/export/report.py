@@ -351,7 +351,9 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
             f"stand up left out: {_text(surv.get('heightless_dropped', 0))}; green without a "
             "height or below the threshold, away from every standing tree or off their "
             "planting grid, left out: "
-            f"{_text(surv.get('away_from_standing_dropped', 0))}.</p>"
+            f"{_text(surv.get('away_from_standing_dropped', 0))}; candidates whose passes "
+            "together put them at ground level left out: "
+            f"{_text(surv.get('ground_level_trees_dropped', 0))}.</p>"
         )
     for k, v in surv.items():
         if isinstance(v, int | float) and not isinstance(v, bool):

@@ -17,6 +17,8 @@ from typing import Protocol
 
 import cv2
 import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import beta
 
 from ..config import Settings
 from ..detect import Detections, detect_canopies, max_reduction
@@ -728,8 +730,9 @@ def summarise_video(tv: TrackedVideo) -> dict[int, TrackSummary]:
 def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarray, np.ndarray]:
     """Per track (K,): the frames it was detected well inside the image, and the frames its
     crown (the median of its full-canopy geotags) was well inside the image by the frames'
-    poses, from its first detection to its last (``in_view``). (K,) int
-    each; a track without a full-canopy geotag gets 0 frames in view."""
+    poses (``in_view``) from its first detection to its last and on, either way, for as long
+    as it stays in view (``_frames_in_view``). (K,) int each; a track without a full-canopy
+    geotag gets 0 frames in view."""
     k = len(tracks)
     hits_in, frames_in = np.zeros(k, int), np.zeros(k, int)
     cam = tv.camera
@@ -739,6 +742,7 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
     ids = np.array([s.track_id for s in tracks], np.int64)
     first = np.array([s.first_frame for s in tracks], np.int64)
     last = np.array([s.last_frame for s in tracks], np.int64)
+    X = np.full((k, 3), np.nan)
     for pick, obs in tv.track_windows(ids, first, last):
         tid, fr, g = obs.track_id, obs.frame, obs.ground_enu
         det_in = in_view(obs.uv, cam.width, cam.height)
@@ -750,15 +754,80 @@ def seen_in_view(tv: TrackedVideo, tracks: list[TrackSummary]) -> tuple[np.ndarr
             rows = srt[np.searchsorted(st_tid, t) : np.searchsorted(st_tid, t, "right")]
             hits_in[j] = len(np.unique(fr[rows[det_in[rows]]]))
             rf = rows[full[rows]]
-            if not len(rf):
-                continue
-            X = np.median(g[rf], axis=0)
-            a, b = np.searchsorted(pf, first[j]), np.searchsorted(pf, last[j], "right")
-            pc = np.einsum("ni,nij->nj", X - C[a:b], R[a:b])  # world_to_camera, pose by pose
-            front = pc[:, 2] > 1e-9
-            if front.any():
-                frames_in[j] = int(in_view(cam.project(pc[front]), cam.width, cam.height).sum())
+            if len(rf):
+                X[j] = np.median(g[rf], axis=0)
+    a = np.searchsorted(pf, first)
+    b = np.searchsorted(pf, last, "right")
+    has = np.flatnonzero(np.isfinite(X[:, 0]))
+    if not len(has):
+        return hits_in, frames_in
+    # the other tracks of the same crown (a track broken and begun again within a pass):
+    # a track's view is followed out no farther than where another one of them takes over
+    d = np.array([tracks[j].diameter_m for j in has], float)
+    radius = np.maximum(np.nan_to_num(d, nan=SAME_CROWN_MIN_M), SAME_CROWN_MIN_M)
+    near = cKDTree(X[has, :2]).query_ball_point(X[has, :2], radius)
+    for q, j in enumerate(has):
+        others = has[[n for n in near[q] if n != q]]
+        lo = max([min(int(b[o]), int(a[j])) for o in others if a[o] < a[j]] + [0])
+        hi = min([max(int(a[o]), int(b[j])) for o in others if b[o] > b[j]] + [len(pf)])
+        frames_in[j] = _frames_in_view(X[j], C, R, cam, int(a[j]), int(b[j]), lo, hi)
     return hits_in, frames_in
+
+
+# tracks whose crowns lie this close (m; or within the crown's diameter, if wider) are taken
+# for one crown when following its view out (see seen_in_view)
+SAME_CROWN_MIN_M = 1.0
+# frames looked at per step while following a crown's view out from its track's span
+VIEW_BLOCK = 64
+
+
+def _frames_in_view(
+    X: np.ndarray,
+    C: np.ndarray,
+    R: np.ndarray,
+    cam: Camera,
+    a: int,
+    b: int,
+    lo_limit: int = 0,
+    hi_limit: int | None = None,
+) -> int:
+    """The frames (of poses ``C`` (F, 3) ENU m, ``R`` (F, 3, 3)) in which the point ``X`` (3,)
+    ENU m is well inside the image (``in_view``): those of the span ``a:b`` and, on each side
+    of it within ``lo_limit:hi_limit``, the unbroken run of them that the span continues. A
+    crown in view for a whole pass but detected in three of its frames is a flicker, not a
+    tree: judged over its span alone it would look seen every time."""
+    hi_limit = len(C) if hi_limit is None else hi_limit
+
+    def seen(lo: int, hi: int) -> np.ndarray:
+        pc = np.einsum("ni,nij->nj", X - C[lo:hi], R[lo:hi])  # world_to_camera, pose by pose
+        out = pc[:, 2] > 1e-9
+        out[out] = in_view(cam.project(pc[out]), cam.width, cam.height)
+        return out
+
+    n = int(seen(a, b).sum())
+    lo = a
+    while lo > lo_limit:  # back from the span's start while the point stays in view
+        s = max(lo_limit, lo - VIEW_BLOCK)
+        v = seen(s, lo)
+        run = len(v) - (int(np.flatnonzero(~v)[-1]) + 1 if (~v).any() else 0)
+        n += run
+        if run < len(v):
+            break
+        lo = s
+    hi = b
+    while hi < hi_limit:  # and on from its end
+        e = min(hi_limit, hi + VIEW_BLOCK)
+        v = seen(hi, e)
+        run = int(np.flatnonzero(~v)[0]) if (~v).any() else len(v)
+        n += run
+        if run < len(v):
+            break
+        hi = e
+    return n
+
+
+# the confidence with which a track's detection rate must be below the flight's to drop it
+SEEN_RATE_CONFIDENCE = 0.8
 
 
 def counted_tracks(
@@ -778,7 +847,16 @@ def counted_tracks(
         return list(candidates), []
     rate = np.minimum(hits_in / np.maximum(frames_in, 1), 1.0)
     normal = float(np.median(rate[judged]))
-    drop = judged & (rate < min_seen_rate * normal)
+    # surely below: the rate's upper confidence bound (Clopper-Pearson), not the rate itself,
+    # so that a crown seen briefly (7 of 24 frames in a blurred flight) is not dropped on
+    # chance, while a flicker (3 of 100) is
+    n_in = np.maximum(frames_in, hits_in)
+    upper = np.where(
+        hits_in < n_in,
+        beta.ppf(SEEN_RATE_CONFIDENCE, hits_in + 1, np.maximum(n_in - hits_in, 1)),
+        1.0,
+    )
+    drop = judged & (upper < min_seen_rate * normal)
     return (
         [s for s, d in zip(candidates, drop, strict=True) if not d],
         [s for s, d in zip(candidates, drop, strict=True) if d],

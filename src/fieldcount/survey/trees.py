@@ -116,6 +116,8 @@ class Inventory:
     outside_dropped: int = 0
     # each kept track's crown plane, m above the reference plane (its geotags' plane)
     plane_of_track: dict[int, float] | None = None
+    # trees whose tracks together put them at ground level (see _ground_level_trees)
+    ground_level_dropped: int = 0
 
     @property
     def count(self) -> int:
@@ -370,6 +372,9 @@ GROUND_SPREAD_M = 0.15
 # a track is ground-level when its parallax is this many times likelier the ground's than a
 # tree's of its size (strong evidence: a young tree among tall ones is kept)
 GROUND_ODDS = 20.0
+# ... and a tree (all its tracks' heights combined, see _ground_level_trees) when its parallax is
+# likelier the ground's than a tree's of its size: the passes together are the whole evidence
+GROUND_ODDS_TREE = 1.0
 
 
 def _ground_like(
@@ -379,6 +384,7 @@ def _ground_like(
     sure: np.ndarray,
     diameter_m: np.ndarray,
     min_height_m: float,
+    odds: float = GROUND_ODDS,
 ) -> np.ndarray:
     """Tracks (K,) whose fitted height ``h`` +- ``sd`` (above the ground, NaN: none) below
     ``min_height_m`` is ``GROUND_ODDS`` times likelier for ground-level green (normal about 0,
@@ -399,7 +405,7 @@ def _ground_like(
     hh, ss = np.where(fitted, h, 0.0), np.where(fitted, sd, 1.0)
     lg = log_normal(hh, 0.0, np.hypot(ss, GROUND_SPREAD_M))
     lt = log_normal(hh, hp, np.hypot(ss, sp))
-    return fitted & (hh < min_height_m) & (lg - lt > np.log(GROUND_ODDS))
+    return fitted & (hh < min_height_m) & (lg - lt > np.log(odds))
 
 
 # a track without a height of its own looks for a determined crown this close (m) to where the
@@ -746,17 +752,25 @@ def build_inventory(
             for m in members
         ]
     ).reshape(-1, 2)
-    heightless = _heightless(t_h, t_sd, members, candidate, gxy, cfg)
-    outside = _away_from_standing(group_h, candidate & ~heightless, gxy, group_obs, cfg)
+    group_d = np.array(
+        [
+            float(np.median(d[np.isfinite(d)])) if np.isfinite(d).any() else np.nan
+            for d in (tt.diameter_m[m] for m in members)
+        ],
+        float,
+    )
+    on_ground = _ground_level_trees(group_h, group_d, candidate, cfg)
+    heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
+    outside = _away_from_standing(
+        group_h, candidate & ~heightless & ~on_ground, gxy, group_obs, cfg
+    )
     tree_id = 0
     for g, m in enumerate(members):
-        if not candidate[g] or heightless[g] or outside[g]:
+        if not candidate[g] or on_ground[g] or heightless[g] or outside[g]:
             continue
         tree_id += 1
         xy.append(gxy[g])
-        d = tt.diameter_m[m]
-        d = d[np.isfinite(d)]
-        diam.append(float(np.median(d)) if len(d) else float("nan"))
+        diam.append(float(group_d[g]))
         nobs.append(int(group_obs[g]))
         ntr.append(len(m))
         ce90.append(
@@ -794,7 +808,30 @@ def build_inventory(
             for t, p in zip(tt.track_id, planes, strict=True)
             if int(t) in tree_of_track
         },
+        int(on_ground.sum()),
     )
+
+
+def _ground_level_trees(
+    height_m: np.ndarray, diameter_m: np.ndarray, candidate: np.ndarray, cfg: SurveyConfig
+) -> np.ndarray:
+    """Candidate trees (G,) bool whose combined crown height (``height_m`` (G, 2): height and
+    deviation, m, NaN: none; see :func:`combined_height`) is ``GROUND_ODDS`` times likelier
+    ground-level green's than a tree's of its diameter (``diameter_m`` (G,), m) in this flight
+    (``_ground_like``, the prior from the candidates shown standing). Each pass of a weed clump
+    alone may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. Off
+    where the ground-level filter is (``cfg.min_height_m`` None or 0, no parallax heights)."""
+    if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
+        return np.zeros(len(candidate), bool)
+    h, sd = height_m[:, 0], height_m[:, 1]
+    sure = candidate & np.isfinite(h) & np.isfinite(sd)
+    like = _ground_like(h, sd, h, sure, diameter_m, cfg.min_height_m, GROUND_ODDS_TREE)
+    if not like.any():
+        return like
+    # and its own fit, two deviations up, still below where a tree of its size stands: a
+    # height too uncertain to tell (0.2 +- 0.8 m) is no evidence either way, and keeps it
+    hp, _ = _height_prior(h, sure & (h >= cfg.min_height_m), diameter_m)
+    return candidate & like & (h + 2.0 * sd < hp)
 
 
 # a candidate without a height is dropped only this many planting distances (the median
