@@ -17,6 +17,8 @@ __all__ = [
     "body_to_enu",
     "mount_to_body",
     "R_MOUNT_CAM",
+    "quat_to_matrix",
+    "slerp_quat",
 ]
 
 #: ENU coordinates of NED axes (x_enu = y_ned, y_enu = x_ned, z_enu = -z_ned); self-inverse.
@@ -75,3 +77,46 @@ def mount_to_body(roll_deg: float, pitch_deg: float, yaw_deg: float) -> np.ndarr
         np.radians(roll_deg), np.radians(pitch_deg), np.radians(yaw_deg)
     )
     return R_body_mount @ R_MOUNT_CAM
+
+
+#: Below this angle between two quaternions slerp is linear interpolation to 1e-12
+SLERP_LINEAR_RAD = 1e-6
+
+
+def quat_to_matrix(q: ArrayLike) -> np.ndarray:
+    """Rotation matrices (N, 3, 3) of quaternions (N, 4), scalar last (x, y, z, w), any norm."""
+    q = np.asarray(q, float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
+            np.stack([2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)], -1),
+            np.stack([2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        -2,
+    )
+
+
+def slerp_quat(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Quaternions (N, 4), scalar last, at times ``t`` (N,) by spherical linear interpolation
+    between the samples around each (``t_samples`` (M,) strictly rising, ``quats`` (M, 4));
+    times outside the samples get the first or last one. The short way round (q and -q are
+    one rotation), as ``scipy.spatial.transform.Slerp``, in a few array operations: building
+    a scipy interpolator cost most of a frame's pose."""
+    if len(t_samples) == 1:
+        return np.repeat(np.asarray(quats[:1], float), len(t), axis=0)
+    i = np.clip(np.searchsorted(t_samples, t, side="right") - 1, 0, len(t_samples) - 2)
+    f = np.clip((t - t_samples[i]) / (t_samples[i + 1] - t_samples[i]), 0.0, 1.0)[:, None]
+    q0 = quats[i] / np.linalg.norm(quats[i], axis=1, keepdims=True)
+    q1 = quats[i + 1] / np.linalg.norm(quats[i + 1], axis=1, keepdims=True)
+    d = (q0 * q1).sum(1, keepdims=True)
+    q1 = np.where(d < 0, -q1, q1)
+    angle = np.arccos(np.clip(np.abs(d), 0.0, 1.0))
+    s = np.sin(angle)
+    near = angle < SLERP_LINEAR_RAD
+    safe = np.where(near, 1.0, s)
+    w0 = np.where(near, 1.0 - f, np.sin((1.0 - f) * angle) / safe)
+    w1 = np.where(near, f, np.sin(f * angle) / safe)
+    q = w0 * q0 + w1 * q1
+    return q / np.linalg.norm(q, axis=1, keepdims=True)

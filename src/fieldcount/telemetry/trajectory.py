@@ -12,11 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from ..errors import TelemetryError
 from ..geo.frames import LocalFrame
-from ..geo.rotation import NED_TO_ENU
+from ..geo.rotation import NED_TO_ENU, quat_to_matrix, slerp_quat
 
 __all__ = [
     "Trajectory",
@@ -186,7 +186,7 @@ class Trajectory:
                 [np.interp(tv, tp, self.vel_enu[a:b, i]) for i in range(3)]
             )
             height[valid] = np.interp(tv, tp, self.height_m[a:b])
-            R[valid] = self._slerp(self.t_att, self.quat_enu_body, tv).as_matrix()
+            R[valid] = self._slerp(self.t_att, self.quat_enu_body, tv)
         h_acc = np.full(n, np.nan)
         if len(self.t_gnss):
             a, b = _around(self.t_gnss, t)
@@ -208,7 +208,7 @@ class Trajectory:
         ok = _gap_ok(self.t_gimbal, t, max_gap_s) & np.isfinite(R_enu_body[:, 0, 0])
         if not ok.any():
             return out
-        r_ned_q = self._slerp(self.t_gimbal, self.quat_gimbal, t[ok]).as_matrix()
+        r_ned_q = self._slerp(self.t_gimbal, self.quat_gimbal, t[ok])
         j = np.clip(np.searchsorted(self.t_gimbal, t[ok]), 0, len(self.t_gimbal) - 1)
         relative = ~self.gimbal_yaw_absolute[j]
         if relative.any():
@@ -220,21 +220,17 @@ class Trajectory:
         return out
 
     @staticmethod
-    def _slerp(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> Rotation:
-        if len(t_samples) == 1:
-            return Rotation.from_quat(np.repeat(quats[:1], len(t), axis=0))
+    def _slerp(t_samples: np.ndarray, quats: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Rotation matrices (N, 3, 3) at times ``t`` (N,), slerp between the samples."""
         # only the samples around the asked times: a frame's pose needs two of the log's
-        # thousands (building the interpolator over all of them cost milliseconds a frame)
+        # thousands
         if len(t):
             lo, hi = _around(t_samples, t)
             t_samples, quats = t_samples[lo:hi], quats[lo:hi]
-        # duplicate sample times break Slerp: keep the last of each
+        # duplicate sample times: keep the last of each
         keep = np.ones(len(t_samples), bool)
         keep[:-1] = np.diff(t_samples) > 0
-        ts, qs = t_samples[keep], quats[keep]
-        if len(ts) == 1:
-            return Rotation.from_quat(np.repeat(qs[:1], len(t), axis=0))
-        return Slerp(ts, Rotation.from_quat(qs))(np.clip(t, ts[0], ts[-1]))
+        return quat_to_matrix(slerp_quat(t_samples[keep], quats[keep], t))
 
     def euler_deg(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Roll, pitch, yaw (degrees, MAVLink convention) of the attitude samples."""
