@@ -3,6 +3,7 @@
     python bench/bench_pipeline.py speed [--seconds 40] [--scenario calm] [--size 1080p|4k]
     python bench/bench_pipeline.py memory [--minutes 10] [--keep DIR]  # peak RSS, 1, 10, 60 minutes
     python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
+    python bench/bench_pipeline.py frames [--scenario calm] [--size 1080p] [--seconds 8]
 
 speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160, and the grass one (most
 of every frame green) at 1920x1080 (``--seconds`` of video each),
@@ -17,6 +18,11 @@ heights: processes the calm orchard at its own 1280x720 and prints what the para
 cost a frame: the ground corners' sums in the frame loop (``parallax`` in ``summary.json``), and
 the per-track fit in the survey, timed in the same process with ``survey.parallax_height`` on
 and off; then the heights' scores against the truth.
+
+frames: the frame work alone, without the decoder beside it: simulates one flight (``--size``,
+``--seconds``), decodes up to 150 frames (40 at 4K) into memory, then runs
+``FrameProcessor.process`` on them with one OpenCV thread, three passes, and prints the best
+pass's ms a frame by stage (the pose included).
 
 memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
 over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and
@@ -294,9 +300,64 @@ def heights(seconds: float) -> None:
     )
 
 
+def frames(name: str, size: str, seconds: float) -> None:
+    import cv2
+    import numpy as np
+
+    from fieldcount.config import Settings
+    from fieldcount.frames.processor import FrameProcessor
+    from fieldcount.pipeline import prepare_flight
+
+    w, h, mbit = SIZES[size]
+    tmp = Path(tempfile.mkdtemp(prefix="bench_frames_"))
+    sim = tmp / "sim"
+    sc = load_scenario(name).replace(
+        video={"width": w, "height": h}, flight={"max_video_s": seconds}
+    )
+    meta = simulate(sc, sim)
+    video = sim / "flight_h264.mp4"
+    h264(sim / "flight.mp4", video, mbit)
+    prep = prepare_flight(
+        video, sim / "flight.tlog", sim / "camera.toml", video_start=meta["video"]["start_utc"]
+    )
+    n_max = 40 if size == "4k" else 150
+    first = min(100, max(prep.info.frame_count - n_max, 0))
+    decoded = list(VideoFile(video).frames(start=first, stop=first + n_max))
+    cv2.setNumThreads(1)
+    st = Settings()
+    best: dict[str, float] = {}
+    for _ in range(3):
+        fp = FrameProcessor(
+            prep.camera, prep.info.fps, prep.trajectory.frame, st, prep.info.frame_count
+        )
+        t_pose = 0.0
+        t0 = time.perf_counter()
+        for k, t_s, frame in decoded:
+            t_utc = prep.sync.video_start_utc + t_s
+            t = time.perf_counter()
+            poses = prep.trajectory.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s)
+            t_pose += time.perf_counter() - t
+            fp.process(k, t_utc, frame, poses)
+        n = len(decoded)
+        run = {
+            "total": (time.perf_counter() - t0) / n,
+            "pose": t_pose / n,
+            "motion": fp.t_mot / n,
+            "detect": fp.t_det / n,
+            "geotag": fp.t_geo / n,
+            "track": fp.t_trk / n,
+            "parallax": fp.t_par / n,
+        }
+        if not best or run["total"] < best["total"]:
+            best = run
+    print(f"{name} {w}x{h}, {len(decoded)} frames decoded first, one OpenCV thread, best of 3:")
+    print("   ms a frame: " + ", ".join(f"{k} {1000 * v:.2f}" for k, v in best.items()))
+    shutil.rmtree(tmp)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("what", choices=["speed", "memory", "heights", "_one", "_stages"])
+    ap.add_argument("what", choices=["speed", "memory", "heights", "frames", "_one", "_stages"])
     ap.add_argument("sim", nargs="?", type=Path, help="(_one: the flight's folder)")
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--scenario", action="append", default=None, help="speed: calm, dense")
@@ -314,6 +375,8 @@ def main() -> None:
         _one(a.sim)
     elif a.what == "_stages":
         _stages(a.sim)
+    elif a.what == "frames":
+        frames((a.scenario or ["calm"])[0], (a.size or ["1080p"])[0], a.seconds or 8.0)
     elif a.what == "heights":
         heights(a.seconds or 200.0)
     else:
