@@ -85,9 +85,9 @@ SLERP_LINEAR_RAD = 1e-6
 
 def quat_to_matrix(q: ArrayLike) -> np.ndarray:
     """Rotation matrices (N, 3, 3) of quaternions (N, 4), scalar last (x, y, z, w), any norm."""
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    qa: np.ndarray = np.asarray(q, float)
+    qa = qa / np.linalg.norm(qa, axis=-1, keepdims=True)
+    x, y, z, w = qa[..., 0], qa[..., 1], qa[..., 2], qa[..., 3]
     return np.stack(
         [
             np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)], -1),
