@@ -165,3 +165,18 @@ def test_training_starts_from_the_shipped_model_exactly():
     np.testing.assert_allclose(got, want, atol=1e-4)
     bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert bns and not any(m.training for m in bns)
+
+
+def test_the_model_loads_and_runs_without_a_word_on_stderr():
+    """OpenCV writes its warnings straight to the process's stderr (not Python's), so a run of
+    ``fieldcount process`` would print them; OpenCV 5 warned on every load when asked for the
+    CPU target. Loaded and run in a child process, whose stderr is all there is."""
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np; from fieldcount.detect.learned import load_model, run_heatmap; "
+        "run_heatmap(load_model(), np.zeros((64, 64, 3), np.uint8))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stderr == ""

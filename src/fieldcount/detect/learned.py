@@ -82,7 +82,8 @@ def _read(path: str) -> cv2.dnn.Net:
     if net.empty():
         raise ModelError(f"{path}: not a readable ONNX model (empty network)")
     net.setPreferableBackend(cv2.dnn.DNN_BACKEND_OPENCV)
-    net.setPreferableTarget(cv2.dnn.DNN_TARGET_CPU)
+    # the CPU is every OpenCV's default target; asking for it anyway makes OpenCV 5's graph
+    # engine warn on stderr in every run ("Targets are not supported")
     return net
 
 
