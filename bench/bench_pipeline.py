@@ -131,7 +131,8 @@ def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
         print(
             "   ms a frame: "
             + ", ".join(f"{k} {v:.2f}" for k, v in ms.items())
-            + f"; outside the frame loop {f['rest_s']:.1f} s"
+            + f"; outside the frame loop {f['rest_s']:.1f} s (the frame loop alone: "
+            + f"x{f['loop_fps'] / f['decode_fps']:.2f} of decode-only)"
         )
         shutil.rmtree(sim)
 
@@ -156,6 +157,7 @@ def _one(sim: Path) -> None:
                 "process_fps": n / wall,
                 "ms_per_frame": tm["ms_per_frame"],
                 "rest_s": wall - tm["frames_s"],
+                "loop_fps": n / tm["frames_s"],
                 "trees": r.summary["counts"]["trees"],
                 "peak_mb": peak / 1024,
             }
