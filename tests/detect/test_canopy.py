@@ -4,9 +4,12 @@ import cv2
 import numpy as np
 import pytest
 from builders import read_csv, scene
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fieldcount.config import DetectionConfig
 from fieldcount.detect import detect_canopies
+from fieldcount.detect.canopy import POWER_BLOCK, power_owner
 from fieldcount.detect.score import score_frame
 from fieldcount.sizes import size_classes
 
@@ -181,3 +184,31 @@ def test_simulated_frames_against_truth(demo_flight, backend):
     assert tp / (tp + fp) >= min_precision and tp / (tp + fn) >= 0.99
     assert float(np.mean(np.abs(np.concatenate(errs)))) <= 0.1
     assert math.isfinite(tp)
+
+
+# the power diagram that splits touching canopies: the same cells as the squared differences
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(1, 3 * POWER_BLOCK),
+    k=st.integers(1, 40),
+    seed=st.integers(0, 2**31),
+)
+def test_cells_are_the_discs_of_least_power(n, k, seed):
+    rng = np.random.default_rng(seed)
+    x, y = rng.integers(0, 640, n), rng.integers(0, 360, n)
+    cx, cy, r = rng.uniform(0, 640, k), rng.uniform(0, 360, k), rng.uniform(0.5, 60, k)
+    got = power_owner(x, y, cx, cy, r)
+    power = (x[:, None] - cx) ** 2 + (y[:, None] - cy) ** 2 - r**2
+    best = power.min(axis=1)
+    # the cell's power is the least one (an exact tie may go to either disc)
+    assert got.shape == (n,)
+    assert np.allclose(power[np.arange(n), got], best, rtol=0, atol=1e-6)
+
+
+def test_a_big_disc_takes_the_pixels_between_it_and_a_small_one():
+    x, y = np.arange(0, 21), np.zeros(21, int)
+    # discs at 0 (r 8) and 20 (r 2): the radical axis is at x = (400 + 64 - 4) / 40 = 11.5
+    owner = power_owner(x, y, np.array([0.0, 20.0]), np.array([0.0, 0.0]), np.array([8.0, 2.0]))
+    assert (owner[:12] == 0).all() and (owner[12:] == 1).all()

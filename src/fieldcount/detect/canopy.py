@@ -204,21 +204,25 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
             continue
         yy, xx = np.nonzero(sub)
         while True:
-            cx_, cy_, cr = centres[:, 0] - x, centres[:, 1] - y, centres[:, 2]
-            power = (xx[:, None] - cx_) ** 2 + (yy[:, None] - cy_) ** 2 - cr**2
-            owner = np.argmin(power, axis=1)
+            owner = power_owner(xx, yy, centres[:, 0] - x, centres[:, 1] - y, centres[:, 2])
             parts = np.bincount(owner, minlength=len(centres))
             small = parts < 0.12 * parts.max()  # a sliver at a neck: not a crown
             if not small.any() or len(centres) - small.sum() < 1:
                 break
             centres = centres[~small]
+        # each part's pixels once, in the order np.nonzero gave them (a mask per part would
+        # read the whole component once per part: a grass blob of a frame's size and its
+        # hundred peaks cost 50 ms a frame that way)
+        by_owner = np.argsort(owner, kind="stable")
+        ends = np.searchsorted(owner[by_owner], np.arange(len(centres) + 1))
         for j in range(len(centres)):
-            mj = owner == j
-            if mj.sum() < 0.25 * math.pi * r_min**2:
+            mj = by_owner[ends[j] : ends[j + 1]]
+            if len(mj) < 0.25 * math.pi * r_min**2:
                 continue
             qx, qy = xx[mj], yy[mj]
-            part = np.zeros_like(sub)
-            part[qy, qx] = True
+            x0, y0 = int(qx.min()), int(qy.min())
+            part = np.zeros((int(qy.max()) - y0 + 1, int(qx.max()) - x0 + 1), bool)
+            part[qy - y0, qx - x0] = True
             circ, sol = _shape(part)
             circ = max(circ, 0.5)  # the cut between crowns is straight: judge the shape less
             gv = grey[y + qy, x + qx].astype(np.float32)
@@ -308,6 +312,27 @@ def _suppress(px: np.ndarray, py: np.ndarray, r: np.ndarray) -> np.ndarray:
         if all((x - kx) ** 2 + (y - ky) ** 2 > (0.75 * max(ri, kr)) ** 2 for kx, ky, kr in kept):
             kept.append((x, y, ri))
     return np.array(kept)
+
+
+# points per block of the power diagram's product: a block's K scores stay in the cache (a
+# frame-sized blob of green ground and its hundred peaks is 15 M scores, 120 MB at once)
+POWER_BLOCK = 8192
+
+
+def power_owner(
+    x: np.ndarray, y: np.ndarray, cx: np.ndarray, cy: np.ndarray, r: np.ndarray
+) -> np.ndarray:
+    """For each point (``x``, ``y``: (N,)) the index of the disc (centres ``cx``, ``cy``,
+    radii ``r``: (K,)) minimising the power |p - c|^2 - r^2: the power diagram's cell (N,) int.
+    |p|^2 is the same for every disc, so the cell minimises -2 p.c + |c|^2 - r^2, one matrix
+    product per block of points (8 times faster than the squared differences for 150,000
+    points and 100 discs, the same cells)."""
+    P = np.column_stack([x, y, np.ones(len(x))]).astype(np.float64)
+    M = np.vstack([-2.0 * cx, -2.0 * cy, cx * cx + cy * cy - r * r]).astype(np.float64)
+    owner = np.empty(len(x), np.int64)
+    for a in range(0, len(x), POWER_BLOCK):
+        owner[a : a + POWER_BLOCK] = np.argmin(P[a : a + POWER_BLOCK] @ M, axis=1)
+    return owner
 
 
 def _shape(sub: np.ndarray) -> tuple[float, float]:
