@@ -203,13 +203,20 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
             )
             continue
         yy, xx = np.nonzero(sub)
+        owner = power_owner(xx, yy, centres[:, 0] - x, centres[:, 1] - y, centres[:, 2])
         while True:
-            owner = power_owner(xx, yy, centres[:, 0] - x, centres[:, 1] - y, centres[:, 2])
             parts = np.bincount(owner, minlength=len(centres))
             small = parts < 0.12 * parts.max()  # a sliver at a neck: not a crown
             if not small.any() or len(centres) - small.sum() < 1:
                 break
+            # only the slivers' pixels change hands: every other pixel's disc of least power
+            # is kept, and stays the least among those kept
+            moved = small[owner]
+            owner = (np.cumsum(~small) - 1)[owner]
             centres = centres[~small]
+            owner[moved] = power_owner(
+                xx[moved], yy[moved], centres[:, 0] - x, centres[:, 1] - y, centres[:, 2]
+            )
         # each part's pixels once, in the order np.nonzero gave them (a mask per part would
         # read the whole component once per part: a grass blob of a frame's size and its
         # hundred peaks cost 50 ms a frame that way)
