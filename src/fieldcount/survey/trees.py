@@ -387,17 +387,39 @@ def _ground_like(
     odds: float = GROUND_ODDS,
 ) -> np.ndarray:
     """Tracks (K,) whose fitted height ``h`` +- ``sd`` (above the ground, NaN: none) below
-    ``min_height_m`` is ``GROUND_ODDS`` times likelier for ground-level green (normal about 0,
+    ``min_height_m`` is ``odds`` times likelier for ground-level green (normal about 0,
     ``GROUND_SPREAD_M``) than for a tree of its diameter in this flight: the prior of the sure
     crowns that stand above ``min_height_m`` (their heights ``tree_h`` against their diameters,
     a line where the wider stand taller, with its robust spread). A green patch three metres
     wide that stays on the ground is no tree, even where its own fit alone cannot say it."""
-    fitted = np.isfinite(h) & np.isfinite(sd) & (sd > 0)
+    prior = _tree_prior(tree_h, sure, diameter_m, min_height_m)
+    if prior is None:
+        return np.zeros(len(h), bool)
+    return _likelier_ground(h, sd, prior[0], prior[1], min_height_m, odds)
+
+
+def _tree_prior(
+    tree_h: np.ndarray, sure: np.ndarray, diameter_m: np.ndarray, min_height_m: float
+) -> tuple[np.ndarray, float] | None:
+    """The height a tree of each diameter has in this flight ((K,) m) and its spread (m),
+    from the sure crowns standing above ``min_height_m``; None with too few of them."""
     trees = sure & np.isfinite(tree_h) & (tree_h >= min_height_m)
-    out = np.zeros(len(h), bool)
-    if trees.sum() < MIN_HEIGHT_POPULATION or not fitted.any():
-        return out
-    hp, sp = _height_prior(tree_h, trees, diameter_m)
+    if trees.sum() < MIN_HEIGHT_POPULATION:
+        return None
+    return _height_prior(tree_h, trees, diameter_m)
+
+
+def _likelier_ground(
+    h: np.ndarray,
+    sd: np.ndarray,
+    hp: np.ndarray,
+    sp: float,
+    min_height_m: float,
+    odds: float,
+) -> np.ndarray:
+    """Where the fit ``h`` +- ``sd`` below ``min_height_m`` is ``odds`` times likelier ground's
+    than that of a tree of height ``hp`` (K,) +- ``sp``: (K,) bool (see :func:`_ground_like`)."""
+    fitted = np.isfinite(h) & np.isfinite(sd) & (sd > 0)
 
     def log_normal(x: np.ndarray, mu: np.ndarray | float, s: np.ndarray) -> np.ndarray:
         return -0.5 * ((x - mu) / s) ** 2 - np.log(s)
@@ -816,21 +838,22 @@ def _ground_level_trees(
     height_m: np.ndarray, diameter_m: np.ndarray, candidate: np.ndarray, cfg: SurveyConfig
 ) -> np.ndarray:
     """Candidate trees (G,) bool whose combined crown height (``height_m`` (G, 2): height and
-    deviation, m, NaN: none; see :func:`combined_height`) is ``GROUND_ODDS`` times likelier
-    ground-level green's than a tree's of its diameter (``diameter_m`` (G,), m) in this flight
-    (``_ground_like``, the prior from the candidates shown standing). Each pass of a weed clump
-    alone may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. Off
-    where the ground-level filter is (``cfg.min_height_m`` None or 0, no parallax heights)."""
+    deviation, m, NaN: none; see :func:`combined_height`) is ``GROUND_ODDS_TREE`` times
+    likelier ground-level green's than a tree's of its diameter (``diameter_m`` (G,), m) in
+    this flight (the prior from the candidates shown standing). Each pass of a weed clump alone
+    may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. Off where the
+    ground-level filter is (``cfg.min_height_m`` None or 0, no parallax heights)."""
     if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
         return np.zeros(len(candidate), bool)
     h, sd = height_m[:, 0], height_m[:, 1]
     sure = candidate & np.isfinite(h) & np.isfinite(sd)
-    like = _ground_like(h, sd, h, sure, diameter_m, cfg.min_height_m, GROUND_ODDS_TREE)
-    if not like.any():
-        return like
+    prior = _tree_prior(h, sure, diameter_m, cfg.min_height_m)
+    if prior is None:
+        return np.zeros(len(candidate), bool)
+    hp, sp = prior
+    like = _likelier_ground(h, sd, hp, sp, cfg.min_height_m, GROUND_ODDS_TREE)
     # and its own fit, two deviations up, still below where a tree of its size stands: a
     # height too uncertain to tell (0.2 +- 0.8 m) is no evidence either way, and keeps it
-    hp, _ = _height_prior(h, sure & (h >= cfg.min_height_m), diameter_m)
     return candidate & like & (h + 2.0 * sd < hp)
 
 
