@@ -98,20 +98,29 @@ SIZES = {"1080p": (1920, 1080, 40.0), "4k": (3840, 2160, 100.0)}  # width, heigh
 RUNS = [("calm", "1080p"), ("dense", "1080p"), ("grass", "1080p"), ("calm", "4k"), ("dense", "4k")]
 
 
+def _simulate_h264(name: str, size: str, seconds: float, sim: Path) -> tuple[dict, Path]:
+    """Scenario ``name`` simulated at ``size`` for ``seconds`` into ``sim`` and re-encoded as a
+    drone's recorder would (``SIZES``' bitrate); the simulator's own file (several GB at 4K)
+    removed. Returns the flight's metadata and the H.264 file."""
+    w, h, mbit = SIZES[size]
+    sc = load_scenario(name).replace(
+        video={"width": w, "height": h}, flight={"max_video_s": seconds}
+    )
+    meta = simulate(sc, sim)
+    video = sim / "flight_h264.mp4"
+    h264(sim / "flight.mp4", video, mbit)
+    (sim / "flight.mp4").unlink()
+    return meta, video
+
+
 def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
     tmp = Path(tempfile.mkdtemp(prefix="bench_pipeline_"))
     for name, size in runs:
-        w, h, mbit = SIZES[size]
+        w, h, _ = SIZES[size]
         sim = tmp / f"{name}_{size}"
-        sc = load_scenario(name).replace(
-            video={"width": w, "height": h}, flight={"max_video_s": seconds}
-        )
         t = time.perf_counter()
-        meta = simulate(sc, sim)
+        meta, video = _simulate_h264(name, size, seconds, sim)
         sim_s = time.perf_counter() - t
-        video = sim / "flight_h264.mp4"
-        h264(sim / "flight.mp4", video, mbit)
-        (sim / "flight.mp4").unlink()  # the simulator's own file: several GB at 4K
         mbps = video.stat().st_size * 8 / meta["video"]["duration_s"] / 1e6
         # decode-only and process in one child process, its peak memory its own
         r = subprocess.run(
@@ -310,15 +319,10 @@ def frames(name: str, size: str, seconds: float) -> None:
     from fieldcount.frames.processor import FrameProcessor
     from fieldcount.pipeline import prepare_flight
 
-    w, h, mbit = SIZES[size]
+    w, h, _ = SIZES[size]
     tmp = Path(tempfile.mkdtemp(prefix="bench_frames_"))
     sim = tmp / "sim"
-    sc = load_scenario(name).replace(
-        video={"width": w, "height": h}, flight={"max_video_s": seconds}
-    )
-    meta = simulate(sc, sim)
-    video = sim / "flight_h264.mp4"
-    h264(sim / "flight.mp4", video, mbit)
+    meta, video = _simulate_h264(name, size, seconds, sim)
     prep = prepare_flight(
         video, sim / "flight.tlog", sim / "camera.toml", video_start=meta["video"]["start_utc"]
     )
