@@ -163,7 +163,7 @@ def test_report_renders_in_headless_chromium(results, tmp_path):
     assert dom.returncode == 0, dom.stderr[-2000:]
     n = json.loads((res / "summary.json").read_text())["counts"]["trees"]
     assert f'id="tree-count">{n}<' in dom.stdout
-    assert dom.stdout.count("<img") == 2 and "large canopies" in dom.stdout
+    assert dom.stdout.count('<svg role="img"') == 2 and "large canopies" in dom.stdout
     shot = tmp_path / "report.png"
     r = subprocess.run(
         [_chromium(), *flags, "--window-size=1000,2600", f"--screenshot={shot}", page.as_uri()],

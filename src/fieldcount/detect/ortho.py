@@ -120,7 +120,9 @@ def _gsd_from_transform(transform, crs, height: int, width: int = 0) -> float:
             from pyproj import CRS, Proj, Transformer
 
             pcrs = CRS.from_user_input(crs.to_wkt())
-            xc, yc = transform * (width / 2.0, height / 2.0)
+            # the image centre, written out: affine's `*` on points is deprecated, `@` new
+            xc = transform.c + transform.a * width / 2.0 + transform.b * height / 2.0
+            yc = transform.f + transform.d * width / 2.0 + transform.e * height / 2.0
             lon, lat = Transformer.from_crs(pcrs, "EPSG:4326", always_xy=True).transform(xc, yc)
             f = Proj(pcrs).get_factors(lon, lat)
             unit = pcrs.axis_info[0].unit_conversion_factor if pcrs.axis_info else 1.0

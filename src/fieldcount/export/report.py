@@ -1,25 +1,24 @@
-"""``report.html``: one self-contained page for the grower (figures drawn with matplotlib).
+"""``report.html``: one self-contained page for the grower.
 
 Counts per size class and per row, a map of the trees coloured by size over the frame
 footprints with the missing trees and the flight path, the density map with the management
 zones, the zones' rates, areas and tree counts, and a summary of the inputs and settings. The
-figures are PNGs embedded as data URIs, so the file can be mailed or opened offline.
+figures are inline SVG (``export.svg``), so the file can be mailed or opened offline and needs
+no plotting library to write.
 """
 
 from __future__ import annotations
 
-import base64
 import html
-import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
 import shapely
 from pyproj import Transformer
 
 from ..outputs import write_text_atomic
 from ..sizes import SIZE_CLASSES
+from .svg import density_svg, map_svg
 
 if TYPE_CHECKING:
     from ..analysis.analyse import Analytics
@@ -27,12 +26,6 @@ if TYPE_CHECKING:
 __all__ = ["write_report"]
 
 CLASS_COLOURS = {"small": "#f2c14e", "young": "#7fb800", "large": "#0b6e4f", "": "#999999"}
-
-
-def _png(fig) -> str:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110, bbox_inches="tight")
-    return "data:image/png;base64," + base64.b64encode(buf.getvalue()).decode("ascii")
 
 
 def _geoms_m(path: Path, to_m: Transformer) -> list:
@@ -48,135 +41,37 @@ def _geoms_m(path: Path, to_m: Transformer) -> list:
         return []  # a damaged side layer costs the report its outline, not the whole page
 
 
-def _draw_polys(ax, geom, **kw) -> None:
-    for g in shapely.get_parts(geom):
-        if g.geom_type == "Polygon":
-            x, y = g.exterior.xy
-            ax.fill(x, y, **kw)
-
-
-def _metre_axes(ax, an: Analytics) -> None:
-    """Equal-scale axes labelled in metres from the grid's south-west corner (UTM numbers of
-    seven digits do not fit under a plot)."""
-    from matplotlib.ticker import FuncFormatter
-
-    x0 = an.grid.x0_m
-    y0 = an.grid.y0_m - an.grid.shape[0] * an.grid.cell_m  # the grid's south edge
-    ax.set_aspect("equal")
-    ax.xaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v - x0:.0f}"))
-    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v - y0:.0f}"))
-    ax.set_xlabel(f"metres east of E {x0:.0f} ({an.crs.name})")
-    ax.set_ylabel(f"metres north of N {y0:.0f}")
-
-
-def _nice_length(span_m: float) -> float:
-    """A round scale-bar length near a fifth of the map's width (1, 2 or 5 x 10^k m)."""
-    target = max(span_m / 5.0, 1e-3)
-    k = 10 ** np.floor(np.log10(target))
-    return float(min((m * k for m in (1, 2, 5, 10)), key=lambda v: abs(v - target)))
-
-
-def _scale_and_north(ax) -> None:
-    """A scale bar (bottom left) and a north arrow (top right) on a map in metres; the axes are
-    UTM, whose grid north is within a degree or two of true north over a field."""
-    from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
-
-    x0, x1 = ax.get_xlim()
-    length = _nice_length(x1 - x0)
-    label = f"{length:g} m" if length < 1000 else f"{length / 1000:g} km"
-    bar = AnchoredSizeBar(
-        ax.transData, length, label, "lower left", pad=0.5, frameon=True, size_vertical=0
-    )
-    bar.patch.set_alpha(0.8)
-    ax.add_artist(bar)
-    ax.annotate(
-        "N",
-        xy=(0.95, 0.96),
-        xytext=(0.95, 0.84),
-        xycoords="axes fraction",
-        ha="center",
-        va="center",
-        fontsize=11,
-        fontweight="bold",
-        arrowprops={"arrowstyle": "-|>", "color": "black", "lw": 1.5},
-    )
-
-
-# the map's lines are simplified to this share of the map's width: well under its 880 pixels,
-# and an hour's flight path (90,000 positions) is not drawn point by point
-MAP_SIMPLIFY = 1.0 / 4000.0
+def _origin_m(an: Analytics) -> tuple[float, float]:
+    """The grid's south-west corner: the maps' ticks count metres from it."""
+    g = an.grid
+    return g.x0_m, g.y0_m - g.shape[0] * g.cell_m
 
 
 def _map_figure(an: Analytics, results: Path, to_m: Transformer) -> str:
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8, 7))
-    _draw_polys(ax, an.surveyed_m, facecolor="#e8eef3", edgecolor="#9fb3c8", lw=0.6, zorder=0)
-    path = _geoms_m(results / "flight_path.geojson", to_m)
-    if path:
-        x0, y0, x1, y1 = shapely.total_bounds(path)
-        path = list(shapely.simplify(path, max(x1 - x0, y1 - y0) * MAP_SIMPLIFY))
-    for line in path:
-        x, y = np.asarray(line.coords)[:, 0], np.asarray(line.coords)[:, 1]
-        ax.plot(x, y, color="#5c7cfa", lw=0.8, alpha=0.7, label="flight path", zorder=1)
-    xy = an.tree_xy_m
-    for c in SIZE_CLASSES:
-        m = an.size_class == c
-        if m.any():
-            ax.scatter(
-                xy[m, 0],
-                xy[m, 1],
-                s=14,
-                c=CLASS_COLOURS[c],
-                label=f"{c} ({m.sum()})",
-                edgecolors="black",
-                linewidths=0.2,
-                zorder=3,
-            )
-    if len(an.missing_xy_m):
-        ax.scatter(
-            an.missing_xy_m[:, 0],
-            an.missing_xy_m[:, 1],
-            marker="x",
-            s=30,
-            c="#d62828",
-            label=f"missing ({len(an.missing_xy_m)})",
-            zorder=4,
-        )
-    _metre_axes(ax, an)
-    _scale_and_north(ax)
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("Trees by size class over the frame footprints")
-    uri = _png(fig)
-    plt.close(fig)
-    return uri
+    return map_svg(
+        tree_xy_m=an.tree_xy_m,
+        tree_class=an.size_class,
+        class_colours={c: CLASS_COLOURS[c] for c in SIZE_CLASSES},
+        missing_xy_m=an.missing_xy_m,
+        surveyed_m=an.surveyed_m,
+        path_lines_m=_geoms_m(results / "flight_path.geojson", to_m),
+        origin_m=_origin_m(an),
+        crs_name=an.crs.name,
+    )
 
 
 def _density_figure(an: Analytics) -> str:
-    import matplotlib.pyplot as plt
-
     g = an.grid
-    ny, nx = g.shape
-    extent = (g.x0_m, g.x0_m + nx * g.cell_m, g.y0_m - ny * g.cell_m, g.y0_m)
-    fig, ax = plt.subplots(figsize=(8, 6.5))
-    img = np.ma.masked_invalid(g.trees_per_ha)
-    im = ax.imshow(img, extent=extent, origin="upper", cmap="YlGn", interpolation="nearest")
-    fig.colorbar(im, ax=ax, shrink=0.8, label=f"trees per ha ({g.cell_m:g} m cells)")
-    for z in an.zones:
-        for p in shapely.get_parts(z.geometry):
-            x, y = p.exterior.xy
-            ax.plot(x, y, color="#3d405b", lw=1.0)
-        c = z.geometry.representative_point()
-        ax.annotate(
-            f"{z.name}\n{z.rate:g} {z.unit}", (c.x, c.y), ha="center", fontsize=7, color="#3d405b"
-        )
-    _metre_axes(ax, an)
-    _scale_and_north(ax)
-    ax.set_title("Density" + (" and management zones" if an.zones else ""))
-    uri = _png(fig)
-    plt.close(fig)
-    return uri
+    return density_svg(
+        per_ha=g.trees_per_ha,
+        x0_m=g.x0_m,
+        y0_m=g.y0_m,
+        cell_m=g.cell_m,
+        zones=[(z.name, f"{z.rate:g} {z.unit}", z.geometry) for z in an.zones],
+        origin_m=_origin_m(an),
+        crs_name=an.crs.name,
+        title="Density" + (" and management zones" if an.zones else ""),
+    )
 
 
 def _text(v: object) -> str:
@@ -235,16 +130,13 @@ h1{font-size:1.6em;margin-bottom:.2em}h2{font-size:1.2em;margin-top:1.6em;border
 #ddd}
 table{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:3px 9px;
 text-align:right}th{background:#f3f5f7}td:first-child,th:first-child{text-align:left}
-.big{font-size:2.2em;font-weight:600}.muted{color:#666;font-size:.9em}img{max-width:100%}
+.big{font-size:2.2em;font-weight:600}.muted{color:#666;font-size:.9em}figure{margin:0}svg{max-width:100%}
 .warn{background:#fff4e5;border-left:4px solid #f0a030;padding:.4em .8em}
 """
 
 
 def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Path:
     """Write ``report.html`` from the summary and the analytics of a results folder."""
-    import matplotlib
-
-    matplotlib.use("Agg")
     to_m = Transformer.from_crs("EPSG:4326", an.crs, always_xy=True)
     a = an.to_dict()
     counts = summary.get("counts", {})
@@ -371,9 +263,9 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
 {warn_html}
 <h2>Size classes</h2>{_table(["class", "meaning", "trees"], cls_rows)}
 {height_html}
-<h2>Map</h2><img alt="map of the trees" src="{_map_figure(an, results, to_m)}">
+<h2>Map</h2><figure>{_map_figure(an, results, to_m)}</figure>
 <h2>Planting grid and missing trees</h2>{grid_html}
-<h2>Density</h2><img alt="density map" src="{_density_figure(an)}">
+<h2>Density</h2><figure>{_density_figure(an)}</figure>
 <p class="muted">{dens["cells_covered"]} cells of {dens["cell_m"]:g} m observed,
 {dens["trees_in_cells"]} trees in them.</p>
 <h2>Management zones</h2>{zone_html}

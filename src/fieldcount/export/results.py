@@ -28,6 +28,7 @@ from ..inputs import read_result_json, read_table
 from ..memory import release_freed_memory
 from ..outputs import points_feature_collection, write_csv_atomic, write_json_atomic
 from ..sizes import SIZE_CLASSES
+from .report import write_report
 from .summary import RunSummary, read_summary
 
 if TYPE_CHECKING:
@@ -379,14 +380,7 @@ def write_results(
         "zones": dataclasses.asdict(st.zones),
     }
     if html if html is not None else "html" in st.output.formats:
-        try:
-            from .report import write_report
-
-            write_report(out / "report.html", summary.to_dict(), an, out)
-        except ImportError:
-            notes.append(
-                "report.html skipped: matplotlib is missing (pip install 'fieldcount[plots]')"
-            )
+        write_report(out / "report.html", summary.to_dict(), an, out)
     names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
     summary.outputs = sorted(names | {"summary.json"})
     return section
