@@ -375,6 +375,8 @@ def density_svg(
         'style="image-rendering:pixelated"/>'
     ]
     for name, rate, geom in zones:
+        if geom is None or geom.is_empty:
+            continue
         body.append(
             f'<path class="zone" d="{_path_d(geom, cv)}" fill="none" stroke="#3d405b" '
             'stroke-width="1.1" fill-rule="evenodd"/>'
