@@ -483,6 +483,7 @@ def finish_flight(
             "heightless_dropped": inv.heightless_dropped,
             "away_from_standing_dropped": inv.outside_dropped,
             "ground_level_trees_dropped": inv.ground_level_dropped,
+            "pieces_of_standing_crowns_dropped": inv.pieces_dropped,
             "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),

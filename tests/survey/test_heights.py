@@ -227,6 +227,135 @@ def test_green_off_the_standing_trees_grid_is_dropped_unless_it_stands():
     assert inv2.outside_dropped == 0 and inv2.count == len(grid) + len(patches) + 1
 
 
+def test_green_at_a_grid_place_beyond_the_orchard_is_dropped_but_an_edge_row_is_not():
+    """The lattice of the standing trees goes on past the orchard: a weed clump two places past
+    a row's last tree, or one in a phantom row beside the orchard, falls on one of its places
+    (noisy geotags, no height). Both are dropped (the one past the row's end by this rule:
+    it stands at a place of the grid and kept before it; the other by whichever rule comes
+    first); a row of four trees beside the orchard that got no height (an edge row the coverage
+    cut) stands in a line and is kept, and so is a tree without a height one place past a row's
+    end (a row's last tree seen badly)."""
+    rng = np.random.default_rng(2)
+    grid = [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+    ]
+    weeds = [(0.0, 19.0, 0.1, 1.2, 0.3), (18.0, 3.0, 0.1, 1.2, 0.3)]
+    edge_row = [(-18.0, y, 3.0, 2.5, 0.5) for y in (-9.0, -5.0, -1.0, 3.0)]
+    row_end = (6.0, 15.0, 3.0, 2.5, 0.5)
+    tv = _flight(grid + weeds + edge_row + [row_end])
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(tv, cfg).heights()[0]
+    assert np.isfinite(h[: len(grid)]).all() and np.isnan(h[len(grid) :]).all()
+    inv = build_inventory(tv, cfg)
+    assert inv.outside_dropped >= 1
+    assert inv.count == len(grid) + len(edge_row) + 1
+    kept = inv.xy_enu
+    for x, y, *_ in weeds:
+        assert np.linalg.norm(kept - [x, y], axis=1).min() > 2.0
+    for x, y, *_ in [*edge_row, row_end]:
+        assert np.linalg.norm(kept - [x, y], axis=1).min() < 1.5
+
+
+def test_off_the_grid_a_height_above_the_threshold_is_not_enough():
+    """Between the rows of a grid of standing trees, a clump fitted at 0.6 +- 0.3 m (above the
+    0.4 m threshold, not shown standing) is dropped; the same fit at a place of the grid (a young
+    replant where a tree is missing) is kept, and so is a crown shown standing between the
+    rows (1.5 +- 0.2 m)."""
+    rng = np.random.default_rng(6)
+    missing = (6.0, 3.0)
+    grid = [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+        if (x, y) != missing
+    ]
+    between = (-3.0, 1.0, 0.7, 1.0, 0.15)
+    replant = (*missing, 0.7, 1.0, 0.15)
+    standing_between = (3.0, -3.0, 1.5, 1.5, 0.05)
+    tv = _flight(grid + [between, replant, standing_between])
+    cfg = SurveyConfig(min_observations=3)
+    h, sd = tracks_to_points(tv, cfg).heights()
+    n = len(grid)
+    assert h[n] > 0.4 and h[n] - 2 * sd[n] < 0.4  # above the threshold, not shown standing
+    assert h[n + 2] - 2 * sd[n + 2] > 0.4
+    inv = build_inventory(tv, cfg)
+    assert inv.count == n + 2 and inv.outside_dropped == 1
+    assert np.linalg.norm(inv.xy_enu - between[:2], axis=1).min() > 1.5
+    for x, y, *_ in (replant, standing_between):
+        assert np.linalg.norm(inv.xy_enu - [x, y], axis=1).min() < 0.5
+
+
+def test_a_piece_of_a_standing_crown_is_not_a_tree():
+    """The detector cut a crown in two for the whole pass (the crown and green ground beside
+    it): a second track 1.1 m from a 2.5 m crown's centre, seen in the same frames (so the merge
+    keeps it apart) and never shown standing, is dropped as a piece of that crown; one 1.1 m
+    from another crown's centre that measures a height above the threshold is kept."""
+    rng = np.random.default_rng(4)
+    grid = [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+    ]
+    piece = (1.1, 3.0, 0.1, 1.0, 0.5)
+    standing = (-6.0 + 1.1, -5.0, 0.8, 1.0)
+    tv = _flight(grid + [piece, standing])
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(tv, cfg).heights()[0]
+    assert np.isnan(h[len(grid)]) and h[len(grid) + 1] > 0.6
+    inv = build_inventory(tv, cfg)
+    assert inv.pieces_dropped == 1 and inv.count == len(grid) + 1
+    assert np.linalg.norm(inv.xy_enu - standing[:2], axis=1).min() < 0.3
+    # with the height filter off every track counts
+    assert (
+        build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=0.0)).count
+        == len(grid) + 2
+    )
+
+
+def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_made():
+    """Two missing places of a standing grid: at one, a small crown cut into two blobs a metre
+    apart for the whole pass (seen in the same frames, so neither the merge nor the lattice
+    pass joins them; neither gets a height) counts once; at the other, a single tree without a
+    height is kept."""
+    rng = np.random.default_rng(7)
+    gaps = [(6.0, 3.0), (-6.0, -5.0)]
+    grid = [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+        if (x, y) not in gaps
+    ]
+    halves = [(6.0, 2.5, 0.1, 0.8, 0.5), (6.0, 3.5, 0.1, 0.8, 0.5)]
+    single = (-6.0, -5.0, 0.1, 0.8, 0.5)
+    tv = _flight(grid + halves + [single])
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(tv, cfg).heights()[0]
+    assert np.isnan(h[len(grid) :]).all()
+    inv = build_inventory(tv, cfg)
+    assert inv.pieces_dropped == 1 and inv.count == len(grid) + 2
+    for x, y in gaps:
+        assert (np.linalg.norm(inv.xy_enu - [x, y], axis=1) < 1.2).sum() == 1
+
+
+def test_beyond_rows_keeps_lines_and_the_places_next_to_a_row():
+    # rows 1-2 of standing points at places 1-5; a row 3 outside with a line at 2, 3, 5 and a
+    # lone point at 9; row 1's place 6 (one past its end) and 8 (three past, 7 empty); row 2's
+    # places 6 and 7 (a row thinning out at the coverage's edge: 7 joined to it through 6)
+    row = np.array([1] * 5 + [2] * 5 + [3, 3, 3, 3, 1, 1, 2, 2])
+    pos = np.array([1, 2, 3, 4, 5] * 2 + [2, 3, 5, 9, 6, 8, 6, 7])
+    stands = np.array([True] * 10 + [False] * 8)
+    out = trees._beyond_rows(row, pos, stands, np.ones(18, bool), rows=2)
+    assert not out[:10].any()  # the orchard itself
+    assert list(out[10:]) == [False, False, False, True, False, True, False, False]
+    # the same line and chain, off the grid (their points not on_grid): nothing keeps them
+    on = np.ones(18, bool)
+    on[[10, 11, 12, 16]] = False
+    off = trees._beyond_rows(row, pos, stands, on, rows=2)
+    assert off[10:13].all() and off[17] and not off[16]
+
+
 def test_an_intermittent_track_counts_where_its_parallax_shows_it_standing():
     """The seen-rate rule's dropped tracks: a 3 m crown among them is counted, a patch of
     grass is not, and with the height filter off neither is."""

@@ -22,7 +22,7 @@ from ..frames.processor import Observations, TrackedVideo
 from ..geo.parallax import fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
 from ..track.tracker import TrackSummary
-from .grid import OFF_GRID, fit_lattice, nearest_places, planting_distance
+from .grid import OFF_GRID, Lattice, fit_lattice, nearest_places, planting_distance
 
 # CE90 of a circular 2D normal error of per-axis sigma s: sqrt(2 ln 10) s
 CE90_PER_SIGMA = 2.1460
@@ -118,6 +118,8 @@ class Inventory:
     plane_of_track: dict[int, float] | None = None
     # trees whose tracks together put them at ground level (see _ground_level_trees)
     ground_level_dropped: int = 0
+    # trees never shown standing whose centre is inside a standing crown (see _pieces_of_crowns)
+    pieces_dropped: int = 0
 
     @property
     def count(self) -> int:
@@ -783,12 +785,13 @@ def build_inventory(
     )
     on_ground = _ground_level_trees(group_h, group_d, candidate, cfg)
     heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
-    outside = _away_from_standing(
-        group_h, candidate & ~heightless & ~on_ground, gxy, group_obs, cfg
-    )
+    judged = candidate & ~heightless & ~on_ground
+    standing = _standing(group_h, judged, gxy, group_obs, cfg)
+    outside = _away_from_standing(standing, judged, gxy)
+    pieces = _pieces_of_crowns(standing, group_d, judged & ~outside, gxy, group_obs)
     tree_id = 0
     for g, m in enumerate(members):
-        if not candidate[g] or on_ground[g] or heightless[g] or outside[g]:
+        if not candidate[g] or on_ground[g] or heightless[g] or outside[g] or pieces[g]:
             continue
         tree_id += 1
         xy.append(gxy[g])
@@ -831,6 +834,7 @@ def build_inventory(
             if int(t) in tree_of_track
         },
         int(on_ground.sum()),
+        int(pieces.sum()),
     )
 
 
@@ -914,46 +918,182 @@ BEST_SEEN = 0.1
 # planted at random, make no grid to judge by)
 GRID_MIN_STANDING = 20
 GRID_ON_SHARE = 0.8
+# ... and at a place of that grid within the orchard the standing trees draw: in one of their
+# rows, at most this many places past the row's first or last standing tree (the lattice goes
+# on for ever, so a weed clump beyond a row's end or in a phantom row outside falls on a place
+# of it by chance), unless it is one of a line of at least LINE_MIN candidates on the grid
+# within LINE_REACH places of each other in one row (an edge row or a row's stretch the
+# coverage cut, whose trees got no height; weeds do not stand in lines)
+ROW_END_SLACK = 1
+LINE_MIN = 3
+LINE_REACH = 2
 
 
-def _away_from_standing(
+@dataclass(frozen=True)
+class _Standing:
+    """The candidates (G,) a flight's rules about green ground judge by: those shown standing
+    (height two deviations down at least ``min_height_m``), those with a height at or above it,
+    the standing trees' planting distance (m), and where they make a planting grid, its
+    lattice and each candidate's nearest place of it (row, position, distance m)."""
+
+    stands: np.ndarray
+    above: np.ndarray
+    spacing_m: float
+    lattice: Lattice | None = None
+    row: np.ndarray | None = None
+    pos: np.ndarray | None = None
+    dist_m: np.ndarray | None = None
+
+
+def _standing(
     height_m: np.ndarray,
     candidate: np.ndarray,
     xy_enu: np.ndarray,
     observations: np.ndarray,
     cfg: SurveyConfig,
-) -> np.ndarray:
-    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
-    (``height_m`` (G, 2): height and deviation, m, NaN: none; see :func:`combined_height`)
-    or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
-    distances from every candidate shown standing (its height two deviations down at least
-    ``cfg.min_height_m``), in a flight with the ground-level filter on (above 0) whose
-    standing trees are at least ``MIN_HEIGHT_POPULATION`` and ``STANDING_SHARE`` of its
-    best-seen candidates (``observations`` (G,) in the top ``BEST_SEEN`` share).
-    A block of young trees away from the old ones, at heights above the threshold however
-    uncertain, is kept."""
-    out = np.zeros(len(candidate), bool)
+) -> _Standing | None:
+    """The standing trees of a flight (see :class:`_Standing`), or None where the rules stand
+    aside: the ground-level filter off (``cfg.min_height_m`` None or 0, no parallax heights),
+    fewer than ``MIN_HEIGHT_POPULATION`` candidates standing, or fewer than ``STANDING_SHARE``
+    of the best-seen ones (``observations`` (G,) in the top ``BEST_SEEN`` share). The
+    candidates' combined heights ``height_m`` (G, 2) (height and deviation, m, NaN: none),
+    positions ``xy_enu`` (G, 2) ENU m."""
     # a threshold of 0 counts every track whatever its height (the user guide's way off)
     if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
-        return out
+        return None
     with np.errstate(invalid="ignore"):
         stands = candidate & (height_m[:, 0] - 2.0 * height_m[:, 1] >= cfg.min_height_m)
         above = height_m[:, 0] >= cfg.min_height_m  # NaN: no height
     if stands.sum() < MIN_HEIGHT_POPULATION:
-        return out
-    spacing = planting_distance(xy_enu[stands])
-    near = cKDTree(xy_enu[stands]).query(xy_enu)[0] <= ORCHARD_MARGIN * spacing
+        return None
     best = candidate & (observations >= np.quantile(observations[candidate], 1.0 - BEST_SEEN))
     if stands[best].mean() < STANDING_SHARE:
-        return out
-    # within the orchard, where its standing trees make a planting grid: off the grid too
-    off_grid = np.zeros(len(candidate), bool)
+        return None
+    spacing = planting_distance(xy_enu[stands])
     lat = fit_lattice(xy_enu[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE)
-    if lat.found:
+    if not lat.found:
+        return _Standing(stands, above, spacing)
+    row, pos, dist = nearest_places(lat, xy_enu)
+    return _Standing(stands, above, spacing, lat, row, pos, dist)
+
+
+def _away_from_standing(
+    st: _Standing | None, candidate: np.ndarray, xy_enu: np.ndarray
+) -> np.ndarray:
+    """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
+    or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
+    distances from every candidate shown standing; and where the standing trees make a
+    planting grid, those not shown standing off it (more than ``OFF_GRID`` of a spacing from
+    its places, or past the orchard's rows: :func:`_beyond_rows`). A block of young trees away
+    from the old ones, at heights above the threshold however uncertain, is kept."""
+    out = np.zeros(len(candidate), bool)
+    if st is None:
+        return out
+    near = cKDTree(xy_enu[st.stands]).query(xy_enu)[0] <= ORCHARD_MARGIN * st.spacing_m
+    off_grid = np.zeros(len(candidate), bool)
+    if st.lattice is not None and st.row is not None and st.pos is not None:
         # one row: its row spacing is NaN, and min() keeps the tree spacing
-        cell = min(lat.tree_spacing_m, lat.row_spacing_m)
-        off_grid = nearest_places(lat, xy_enu)[2] > OFF_GRID * cell
-    return candidate & ~above & (~near | off_grid)
+        cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
+        off_grid = np.asarray(st.dist_m) > OFF_GRID * cell
+        off_grid |= _beyond_rows(st.row, st.pos, st.stands, candidate & ~off_grid, st.lattice.rows)
+    # off the grid, a height above the threshold is not enough, only one shown standing: a
+    # young tree is planted at its place of the grid, and a fit of 0.5 +- 0.3 m there is as
+    # likely a weed clump's (a line of them beyond the rows is kept, see _beyond_rows)
+    return candidate & ((~st.above & ~near) | (~st.stands & off_grid))
+
+
+# a candidate not shown standing whose centre lies within this share of a standing crown's
+# diameter from that crown's centre (inside the inner half of its disc) is a piece of it: the
+# detector cut the crown, or the crown and green ground beside it, in two, and both pieces were
+# seen in the same frames, so the merge kept them apart. Two trees' crowns never overlap that
+# far (a hedgerow's touching crowns stand a diameter apart)
+PIECE_OF_CROWN = 0.5
+
+
+def _pieces_of_crowns(
+    st: _Standing | None,
+    diameter_m: np.ndarray,
+    candidate: np.ndarray,
+    xy_enu: np.ndarray,
+    observations: np.ndarray,
+) -> np.ndarray:
+    """Candidate trees (G,) bool that are pieces of one crown: without a height or below the
+    threshold, with the centre (``xy_enu`` (G, 2) ENU m) within ``PIECE_OF_CROWN`` of the
+    diameter (``diameter_m`` (G,), m) of a candidate shown standing; and where the standing
+    trees make a planting grid, at a place of it (within ``OFF_GRID`` of a spacing) shared
+    only with other candidates not shown standing, all but the best seen of them
+    (``observations`` (G,)): a place holds one tree, and the detector cut a small crown on
+    green ground into two or three blobs seen in the same frames."""
+    out = np.zeros(len(candidate), bool)
+    if st is None:
+        return out
+    loose = candidate & ~st.above
+    idx = np.flatnonzero(st.stands)
+    reach = PIECE_OF_CROWN * np.nan_to_num(diameter_m[idx], nan=0.0)
+    tree = cKDTree(xy_enu[idx])
+    for i in np.flatnonzero(loose):
+        near = np.asarray(tree.query_ball_point(xy_enu[i], float(reach.max())), int)
+        if len(near):
+            d = np.linalg.norm(xy_enu[idx[near]] - xy_enu[i], axis=1)
+            out[i] = bool((d < reach[near]).any())
+    if st.lattice is None or st.row is None or st.pos is None or st.dist_m is None:
+        return out
+    cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
+    at_place = candidate & ~out & (st.dist_m <= OFF_GRID * cell)
+    by_place: dict[tuple[int, int], list[int]] = {}
+    for i in np.flatnonzero(at_place):
+        by_place.setdefault((int(st.row[i]), int(st.pos[i])), []).append(int(i))
+    for members in by_place.values():
+        if len(members) < 2 or st.stands[members].any():
+            continue
+        keep = max(members, key=lambda i: (observations[i], -i))
+        out[[i for i in members if i != keep]] = True
+    return out
+
+
+def _beyond_rows(
+    row: np.ndarray, pos: np.ndarray, stands: np.ndarray, on_grid: np.ndarray, rows: int
+) -> np.ndarray:
+    """Points (N,) bool at lattice places (``row``, ``pos`` (N,) from :func:`nearest_places`)
+    outside the orchard the standing points (``stands`` (N,) bool) draw: outside rows
+    1..``rows``, or more than ``ROW_END_SLACK`` places past the first or last standing point of
+    their row and not joined to it by ``on_grid`` points not standing at the places between;
+    not those in a line of at least ``LINE_MIN`` such points within ``LINE_REACH`` places of
+    one another in one row."""
+    row = np.asarray(row, int)
+    pos = np.asarray(pos, int)
+    loose = on_grid & ~stands
+    taken: dict[int, set[int]] = {}  # the places of each row that hold a loose point
+    for r, q in zip(row[loose].tolist(), pos[loose].tolist(), strict=True):
+        taken.setdefault(r, set()).add(q)
+    ends: dict[int, tuple[int, int]] = {}
+    for r in np.unique(row[stands]).tolist():
+        q = pos[stands & (row == r)]
+        # a row goes on through loose points at places next to each other (its last trees
+        # where the coverage thins out and their heights fail), not across an empty place
+        lo, hi = int(q.min()), int(q.max())
+        got = taken.get(r, set())
+        while lo - 1 in got:
+            lo -= 1
+        while hi + 1 in got:
+            hi += 1
+        ends[r] = (min(lo, int(q.min()) - ROW_END_SLACK), max(hi, int(q.max()) + ROW_END_SLACK))
+    lo_a = np.array([ends.get(int(r), (1, 0))[0] for r in row], int)
+    hi_a = np.array([ends.get(int(r), (1, 0))[1] for r in row], int)
+    inside = (row >= 1) & (row <= rows) & (pos >= lo_a) & (pos <= hi_a) & (hi_a >= lo_a)
+    out = ~inside
+    # a line: the on-grid points of one row not shown standing (the standing trees next to a
+    # weed clump make no line with it), sorted by place; a point is in one when its row has
+    # LINE_MIN of them in a window of 2 * LINE_REACH + 1 places that holds it
+    places = {r: np.sort(np.fromiter(q, int)) for r, q in taken.items()}
+    for i in np.flatnonzero(out & loose):
+        p = places[int(row[i])]
+        for a in range(pos[i] - 2 * LINE_REACH, pos[i] + 1):
+            n = np.searchsorted(p, a + 2 * LINE_REACH, "right") - np.searchsorted(p, a, "left")
+            if n >= LINE_MIN:
+                out[i] = False
+                break
+    return out
 
 
 def combined_height(height_m: np.ndarray, sd_m: np.ndarray) -> tuple[float, float]:
