@@ -51,6 +51,17 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
     return tv
 
 
+def _orchard(rng, gaps=()):
+    """Standing crowns (2.5-3.5 m tall, 2.5 m across) on a grid of 5 rows 6 m apart (east) and
+    6 places 4 m apart (north), less the places in ``gaps``."""
+    return [
+        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
+        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
+        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
+        if (x, y) not in gaps
+    ]
+
+
 TREES = [
     (-6.0, 5.0, 3.0, 3.0),
     (-2.0, 9.0, 2.5, 2.6),
@@ -206,12 +217,7 @@ def test_green_off_the_standing_trees_grid_is_dropped_unless_it_stands():
     by, and everything is kept."""
     rng = np.random.default_rng(1)
     missing = (6.0, 3.0)
-    grid = [
-        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
-        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
-        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
-        if (x, y) != missing
-    ]
+    grid = _orchard(rng, [missing])
     patches = [(-3.0, 0.0, 0.1, 1.5, 2.0), (9.0, 5.0, 0.1, 1.5, 2.0)]
     at_place = (*missing, 3.0, 2.5, 0.5)
     tv = _flight(grid + patches + [at_place])
@@ -236,11 +242,7 @@ def test_green_at_a_grid_place_beyond_the_orchard_is_dropped_but_an_edge_row_is_
     cut) stands in a line and is kept, and so is a tree without a height one place past a row's
     end (a row's last tree seen badly)."""
     rng = np.random.default_rng(2)
-    grid = [
-        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
-        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
-        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
-    ]
+    grid = _orchard(rng)
     weeds = [(0.0, 19.0, 0.1, 1.2, 0.3), (18.0, 3.0, 0.1, 1.2, 0.3)]
     edge_row = [(-18.0, y, 3.0, 2.5, 0.5) for y in (-9.0, -5.0, -1.0, 3.0)]
     row_end = (6.0, 15.0, 3.0, 2.5, 0.5)
@@ -265,12 +267,7 @@ def test_off_the_grid_a_height_above_the_threshold_is_not_enough():
     rows (1.5 +- 0.2 m)."""
     rng = np.random.default_rng(6)
     missing = (6.0, 3.0)
-    grid = [
-        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
-        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
-        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
-        if (x, y) != missing
-    ]
+    grid = _orchard(rng, [missing])
     between = (-3.0, 1.0, 0.7, 1.0, 0.15)
     replant = (*missing, 0.7, 1.0, 0.15)
     standing_between = (3.0, -3.0, 1.5, 1.5, 0.05)
@@ -293,11 +290,7 @@ def test_a_piece_of_a_standing_crown_is_not_a_tree():
     keeps it apart) and never shown standing, is dropped as a piece of that crown; one 1.1 m
     from another crown's centre that measures a height above the threshold is kept."""
     rng = np.random.default_rng(4)
-    grid = [
-        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
-        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
-        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
-    ]
+    grid = _orchard(rng)
     piece = (1.1, 3.0, 0.1, 1.0, 0.5)
     standing = (-6.0 + 1.1, -5.0, 0.8, 1.0)
     tv = _flight(grid + [piece, standing])
@@ -321,12 +314,7 @@ def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_mad
     height is kept."""
     rng = np.random.default_rng(7)
     gaps = [(6.0, 3.0), (-6.0, -5.0)]
-    grid = [
-        (x, y, float(rng.uniform(2.5, 3.5)), 2.5)
-        for x in (-12.0, -6.0, 0.0, 6.0, 12.0)
-        for y in (-9.0, -5.0, -1.0, 3.0, 7.0, 11.0)
-        if (x, y) not in gaps
-    ]
+    grid = _orchard(rng, gaps)
     halves = [(6.0, 2.5, 0.1, 0.8, 0.5), (6.0, 3.5, 0.1, 0.8, 0.5)]
     single = (-6.0, -5.0, 0.1, 0.8, 0.5)
     tv = _flight(grid + halves + [single])
