@@ -383,9 +383,11 @@ def density_svg(
         )
         c = cv.px(np.array(geom.representative_point().coords)[:, :2])[0]
         body.append(
+            # a white halo: the label stays readable over the darkest cells
             f'<text x="{_f(c[0])}" y="{_f(c[1])}" text-anchor="middle" font-size="10" '
-            f'fill="#3d405b">{_esc(name)}<tspan x="{_f(c[0])}" dy="12">{_esc(rate)}</tspan>'
-            "</text>"
+            'fill="#3d405b" stroke="white" stroke-width="3" stroke-opacity="0.85" '
+            f'paint-order="stroke">{_esc(name)}<tspan x="{_f(c[0])}" dy="12">{_esc(rate)}'
+            "</tspan></text>"
         )
     body += _axes(cv, origin_m, crs_name) + _scale_and_north(cv)
     body += _colourbar(cv, vmax, f"trees per ha ({cell_m:g} m cells)")
