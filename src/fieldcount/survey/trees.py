@@ -118,7 +118,8 @@ class Inventory:
     plane_of_track: dict[int, float] | None = None
     # trees whose tracks together put them at ground level (see _ground_level_trees)
     ground_level_dropped: int = 0
-    # trees never shown standing whose centre is inside a standing crown (see _pieces_of_crowns)
+    # trees never shown standing that are pieces of one crown: inside a standing crown, or one
+    # of several at one place of the planting grid (see _pieces_of_crowns)
     pieces_dropped: int = 0
 
     @property
@@ -919,11 +920,12 @@ BEST_SEEN = 0.1
 GRID_MIN_STANDING = 20
 GRID_ON_SHARE = 0.8
 # ... and at a place of that grid within the orchard the standing trees draw: in one of their
-# rows, at most this many places past the row's first or last standing tree (the lattice goes
-# on for ever, so a weed clump beyond a row's end or in a phantom row outside falls on a place
-# of it by chance), unless it is one of a line of at least LINE_MIN candidates on the grid
-# within LINE_REACH places of each other in one row (an edge row or a row's stretch the
-# coverage cut, whose trees got no height; weeds do not stand in lines)
+# rows, at most this many places past the row's first or last standing tree, or farther through
+# candidates at every place between (the row thinning out where the coverage ends); the lattice
+# goes on for ever, so a weed clump beyond a row's end or in a phantom row outside falls on a
+# place of it by chance. Outside that, only one of a line of at least LINE_MIN candidates on
+# the grid within LINE_REACH places of each other in one row counts (an edge row the coverage
+# cut, whose trees got no height; weeds do not stand in lines)
 ROW_END_SLACK = 1
 LINE_MIN = 3
 LINE_REACH = 2
