@@ -246,7 +246,8 @@ def write_report(path: Path, summary: dict, an: Analytics, results: Path) -> Pat
             f"{_text(surv.get('away_from_standing_dropped', 0))}; candidates whose passes "
             "together put them at ground level left out: "
             f"{_text(surv.get('ground_level_trees_dropped', 0))}; candidates never shown to "
-            "stand up whose centre lies inside a standing crown (a piece of it) left out: "
+            "stand up that are pieces of one crown (inside a standing crown, or several at one "
+            "place of the planting grid) left out: "
             f"{_text(surv.get('pieces_of_standing_crowns_dropped', 0))}.</p>"
         )
     for k, v in surv.items():
