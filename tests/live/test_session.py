@@ -24,9 +24,20 @@ from fieldcount.pipeline import process_flight
 
 
 def free_port(kind=socket.SOCK_DGRAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+    return free_ports(1, kind)[0]
+
+
+def free_ports(n: int, kind=socket.SOCK_DGRAM) -> list[int]:
+    """``n`` different free ports: held open together while they are chosen (one after the
+    other, the system may hand out a just-closed port again: two streams on one port)."""
+    socks = [socket.socket(socket.AF_INET, kind) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
 
 
 class Replay(threading.Thread):
@@ -434,7 +445,7 @@ def test_video_stream_lost_and_back(tiny_flight, tmp_path):
     if ffmpeg is None:
         pytest.skip("needs Debian's ffmpeg (.ci/run installs it)")
     out, meta = tiny_flight
-    vport, port = free_port(), free_port()
+    vport, port = free_ports(2)
 
     def stream():
         return subprocess.Popen(
