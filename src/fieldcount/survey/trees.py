@@ -649,6 +649,15 @@ def _group_positions(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, np
     return groups, xy
 
 
+def _by_place(row: np.ndarray, pos: np.ndarray, which: np.ndarray) -> Iterable[list[int]]:
+    """The indices ``which`` grouped by their lattice place (``row``, ``pos``, indexed by
+    them): one list per place, in the order first met."""
+    places: dict[tuple[int, int], list[int]] = {}
+    for i in np.asarray(which, int).tolist():
+        places.setdefault((int(row[i]), int(pos[i])), []).append(i)
+    return places.values()
+
+
 def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, set]:
     """Where the trees stand on a planting grid, two groups at one lattice place (within half a
     spacing) are one tree seen on two passes that the GNSS drift put too far apart for the merge
@@ -671,10 +680,7 @@ def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, 
     }
     new = labels.copy()
     joined = 0
-    by_place: dict[tuple[int, int], list[int]] = {}
-    for i, key in enumerate(zip(row.tolist(), pos.tolist(), strict=True)):
-        by_place.setdefault(key, []).append(i)
-    for members in by_place.values():
+    for members in _by_place(row, pos, np.arange(len(row))):
         if len(members) < 2:
             continue
         members.sort(key=lambda i: dist[i])
@@ -1029,23 +1035,20 @@ def _pieces_of_crowns(
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
-    loose = candidate & ~st.above
+    loose = np.flatnonzero(candidate & ~st.above)
     idx = np.flatnonzero(st.stands)
     reach = PIECE_OF_CROWN * np.nan_to_num(diameter_m[idx], nan=0.0)
-    tree = cKDTree(xy_enu[idx])
-    for i in np.flatnonzero(loose):
-        near = np.asarray(tree.query_ball_point(xy_enu[i], float(reach.max())), int)
-        if len(near):
+    # the standing centres within the largest reach of each loose candidate, in one query
+    nears = cKDTree(xy_enu[idx]).query_ball_point(xy_enu[loose], float(reach.max()))
+    for i, near in zip(loose, nears, strict=True):
+        if near:
             d = np.linalg.norm(xy_enu[idx[near]] - xy_enu[i], axis=1)
             out[i] = bool((d < reach[near]).any())
     if st.lattice is None or st.row is None or st.pos is None or st.dist_m is None:
         return out
     cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
     at_place = candidate & ~out & (st.dist_m <= OFF_GRID * cell)
-    by_place: dict[tuple[int, int], list[int]] = {}
-    for i in np.flatnonzero(at_place):
-        by_place.setdefault((int(st.row[i]), int(st.pos[i])), []).append(int(i))
-    for members in by_place.values():
+    for members in _by_place(st.row, st.pos, np.flatnonzero(at_place)):
         if len(members) < 2 or st.stands[members].any():
             continue
         keep = max(members, key=lambda i: (observations[i], -i))
