@@ -7,13 +7,24 @@ import pytest
 from builders import process_args, read_csv, tlog_until, tlog_without
 from click.testing import CliRunner
 
+from fieldcount import pipeline
 from fieldcount.cli import cli
 from fieldcount.evaluate import evaluate
 from fieldcount.pipeline import process_flight
+from fieldcount.video import source
 
 
-def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
+def test_tiny_flight_end_to_end(tiny_flight, tmp_path, monkeypatch):
     out, meta = tiny_flight
+    probes, real = [], source.probe_video
+
+    def probe(path):
+        probes.append(path)
+        return real(path)
+
+    # the video is probed once (a 4K probe decodes a frame: 0.7 s), not again by the reader
+    monkeypatch.setattr(pipeline, "probe_video", probe)
+    monkeypatch.setattr(source, "probe_video", probe)
     res = process_flight(
         out / "flight.mp4",
         out / "flight.tlog",
@@ -32,6 +43,7 @@ def test_tiny_flight_end_to_end(tiny_flight, tmp_path):
     ]:
         assert (tmp_path / name).exists(), name
     assert not list(tmp_path.glob(".*.part"))
+    assert len(probes) == 1
     gj = json.loads((tmp_path / "trees.geojson").read_text())
     assert gj["type"] == "FeatureCollection" and "crs" not in gj
     assert len(gj["features"]) == res.inventory.count

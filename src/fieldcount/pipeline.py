@@ -175,6 +175,7 @@ def track_flight(
             stride=stride,
             progress=progress,
             observers=() if av is None else (av,),
+            info=prep.info,
         )
         ok = True
     finally:

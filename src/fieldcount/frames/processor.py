@@ -31,7 +31,7 @@ from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
 from ..video.resample import block_factor, shrink
-from ..video.source import VideoFile
+from ..video.source import VideoFile, VideoInfo
 
 __all__ = [
     "FrameObserver",
@@ -875,10 +875,12 @@ def track_video(
     stride: int = 1,
     progress: Callable[[int, int], None] | None = None,
     observers: Sequence[FrameObserver] = (),
+    info: VideoInfo | None = None,
 ) -> TrackedVideo:
-    """Every frame ``start:stop:stride`` of a video file, streamed (see FrameProcessor)."""
+    """Every frame ``start:stop:stride`` of a video file, streamed (see FrameProcessor);
+    ``info``: the file's facts where the caller probed it already."""
     st = settings or Settings()
-    vf = VideoFile(video)
+    vf = VideoFile(video, info)
     info = vf.info
     cam = (
         camera
