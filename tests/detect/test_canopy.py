@@ -40,6 +40,32 @@ def test_touching_crowns_are_separated():
     assert len(none) <= 1  # one green band without separation
 
 
+def mottled_on_cover(crowns, seed=0, size=(720, 1280), leaf_share=0.65):
+    """Crowns (u, v, radius px) whose canopy is a speckle of leaves (``leaf_share`` of its
+    pixels, blotches about a pixel across) over a green cover crop of the same hue as the
+    gaps between them: the crown's index straddles the cover's upper edge."""
+    rng = np.random.default_rng(seed)
+    img = np.empty((*size, 3), np.float32)
+    img[:] = (70, 140, 105)  # the cover, BGR
+    img += rng.normal(0, 5, img.shape)
+    yy, xx = np.mgrid[0 : size[0], 0 : size[1]]
+    blot = cv2.GaussianBlur(rng.normal(0, 1, size).astype(np.float32), (0, 0), 1.0)
+    leaf = blot > np.quantile(blot, 1.0 - leaf_share)
+    for u, v, r in crowns:
+        img[((xx - u) ** 2 + (yy - v) ** 2 <= r * r) & leaf] = (40, 150, 50)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_a_mottled_crown_on_green_cover_is_one_crown():
+    """The mask of a mottled crown is a speckle; it is one canopy, not a dozen 0.8 m pieces."""
+    crowns = [(250, 250, 50), (640, 360, 45), (1000, 250, 55), (400, 560, 40), (900, 560, 50)]
+    det = detect_canopies(mottled_on_cover(crowns), GSD, CLASSICAL)
+    assert len(det) == len(crowns)
+    # the leaves' gaps at the crown's rim are lost to the cover: a little under the truth
+    truth = np.sort([2 * r * GSD for *_, r in crowns])
+    np.testing.assert_allclose(np.sort(det.diameter_m), truth, rtol=0.12)
+
+
 def test_weeds_rejected_by_size_and_flatness_when_asked():
     weeds = [(200, 200, 8), (250, 500, 10), (900, 600, 16)]  # 0.4 m, 0.5 m, 0.8 m, flat
     det = detect_canopies(scene([(640, 360, 50)], weeds=weeds), GSD, CLASSICAL)

@@ -110,6 +110,7 @@ def detect_canopies(
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
+    mask = _majority(mask, MAJORITY_SIGMA * r_min)
     k = max(3, 2 * int(round(0.15 * r_min)) + 1)
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
@@ -119,6 +120,26 @@ def detect_canopies(
     if cfg.separation == "blob":
         return _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, (W, H), gsd_at)
     return _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at)
+
+
+# a crown's leaves, the gaps and shade between them are one canopy: where a crown's index
+# straddles the threshold (a mottled crown on green cover, whose threshold is the cover's
+# upper edge) the mask is a speckle of its sunlit leaves, and the distance peaks cut it into
+# a dozen 0.8 m pieces. Each pixel takes the majority of the mask around it, weighted by a
+# Gaussian of this share of the smallest crown's radius: the speckle closes into the crown,
+# an isolated speck of cover goes, and a solid crown's straight edge stays where it is (the
+# half level of a blurred edge is the edge; a 0.7 m crown's radius shrinks by sigma^2 / 2R,
+# about 0.04 m)
+MAJORITY_SIGMA = 0.5
+
+
+def _majority(mask: np.ndarray, sigma_px: float) -> np.ndarray:
+    """A 0/1 uint8 mask (H, W) where the Gaussian-weighted (``sigma_px`` work pixels) share of
+    ``mask`` around each pixel is at least a half."""
+    if sigma_px < 0.5:  # under a pixel: nothing to smooth
+        return mask
+    share = cv2.GaussianBlur(mask * np.uint8(255), (0, 0), sigma_px)
+    return (share >= 128).astype(np.uint8)
 
 
 def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Detections:
