@@ -110,7 +110,7 @@ def detect_canopies(
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
-    mask = _majority(mask, MAJORITY_SIGMA * r_min)
+    mask = _majority(mask, min(MAJORITY_SIGMA_M / gsd_w, MAJORITY_SHARE * r_min))
     k = max(3, 2 * int(round(0.15 * r_min)) + 1)
     ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, ker)
@@ -126,11 +126,15 @@ def detect_canopies(
 # straddles the threshold (a mottled crown on green cover, whose threshold is the cover's
 # upper edge) the mask is a speckle of its sunlit leaves, and the distance peaks cut it into
 # a dozen 0.8 m pieces. Each pixel takes the majority of the mask around it, weighted by a
-# Gaussian of this share of the smallest crown's radius: the speckle closes into the crown,
-# an isolated speck of cover goes, and a solid crown's straight edge stays where it is (the
-# half level of a blurred edge is the edge; a 0.7 m crown's radius shrinks by sigma^2 / 2R,
-# about 0.04 m)
-MAJORITY_SIGMA = 0.5
+# Gaussian of the gaps' own scale (those between leaves and branches, a property of the
+# foliage, not of the crown's size: at the crowns' scale a palm's sparse fronds would go),
+# and never more than this share of the smallest crown's radius: the speckle closes into the
+# crown, an isolated speck of cover goes, and a solid crown's straight edge stays where it is
+# (the half level of a blurred edge is the edge; a 0.7 m crown's radius shrinks by
+# sigma^2 / 2R, about 0.04 m). 0.175 m: half the default smallest crown's radius, chosen
+# against 0.12 m on the development flights grass 101 and 102
+MAJORITY_SIGMA_M = 0.175
+MAJORITY_SHARE = 0.5
 
 
 def _majority(mask: np.ndarray, sigma_px: float) -> np.ndarray:
