@@ -140,3 +140,14 @@ def test_settings_are_frozen():
     s = Settings()
     with pytest.raises(dataclasses.FrozenInstanceError):
         s.detection = DetectionConfig()  # type: ignore[misc]
+
+
+def test_cover_margin_is_resolved_for_a_video_by_its_height_filter():
+    from fieldcount.config import VIDEO_COVER_MARGIN, DetectionConfig, Settings, SurveyConfig
+
+    assert Settings().detection.cover_margin is None  # stills: the cover's upper edge
+    assert Settings().for_video().detection.cover_margin == VIDEO_COVER_MARGIN
+    for survey in (SurveyConfig(min_height_m=None), SurveyConfig(parallax_height=False)):
+        assert Settings(survey=survey).for_video().detection.cover_margin == 0.0
+    chosen = Settings(detection=DetectionConfig(cover_margin=0.2))
+    assert chosen.for_video() is chosen

@@ -414,6 +414,14 @@ class DetectionConfig(Validated):
         doc="brightness std / mean inside a crown; 0 = off (default: an evenly lit crown, an "
         "overcast day or a low-bitrate video has no texture)",
     )
+    cover_margin: float | None = setting(
+        None,
+        lo=0.0,
+        hi=1.0,
+        doc="classical backend, a frame with a ground cover: how far the threshold reaches from "
+        "the cover's upper edge (0) toward the cover's mean index (1); None: 0.5 in a video "
+        "whose crown heights drop ground-level green (survey.min_height_m), 0 elsewhere",
+    )
     edge_margin_px: int = setting(2, lo=0, hi=200)
 
     def _check(self) -> None:
@@ -613,6 +621,26 @@ class Settings(Validated):
     survey: SurveyConfig = field(default_factory=SurveyConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
     zones: ZoneConfig = field(default_factory=ZoneConfig)
+
+    def for_video(self) -> Settings:
+        """These settings as a video's frames use them: ``detection.cover_margin`` None made
+        ``VIDEO_COVER_MARGIN`` where the crowns' parallax heights drop ground-level green
+        (``survey.parallax_height`` on, ``survey.min_height_m`` above 0), else 0."""
+        if self.detection.cover_margin is not None:
+            return self
+        heights = self.survey.parallax_height and bool(self.survey.min_height_m)
+        margin = VIDEO_COVER_MARGIN if heights else 0.0
+        return dataclasses.replace(
+            self, detection=dataclasses.replace(self.detection, cover_margin=margin)
+        )
+
+
+# the classical threshold on a frame with a ground cover, in a video whose heights judge the
+# tracks: halfway from the cover's upper edge to its mean index. At the upper edge a crown not
+# much greener than the cover is lost (grass 102, classical: recall 0.77); below it the
+# cover's brightest patches become blobs too, which stills cannot tell from crowns (the oil
+# palm tiles: 12,813 -> 22,504 false detections) and a video's crown heights drop
+VIDEO_COVER_MARGIN = 0.5
 
 
 def resource_path(*parts: str) -> Path:

@@ -322,7 +322,7 @@ def process_flight(
         (142, 'ok')
     """
     t_all = time.perf_counter()
-    st = settings or Settings()
+    st = (settings or Settings()).for_video()  # the summary records what the frames used
     rs = ResultSet(out_dir, overwrite)
     rs.check()
     prep = prepare_flight(

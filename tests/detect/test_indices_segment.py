@@ -60,3 +60,15 @@ def test_threshold_without_vegetation_is_high():
     assert vegetation_threshold(field(soil=1.0, trees=0.0), 0.06) >= 0.06
     flat = np.full((100, 100), 0.3, np.float32)
     assert vegetation_threshold(flat, 0.06) > 0.3  # uniform green: nothing stands out
+
+
+def test_cover_margin_reaches_toward_the_cover_only_over_a_cover():
+    covered = field(soil=0.5, grass=0.4, trees=0.06)
+    upper = vegetation_threshold(covered, 0.06)
+    half = vegetation_threshold(covered, 0.06, cover_margin=0.5)
+    cover_mean = 0.1
+    assert cover_mean < half < upper
+    assert half == pytest.approx(upper - 0.5 * (upper - cover_mean), abs=0.02)
+    # a bare-soil frame has no cover to reach toward: its threshold does not move
+    bare = field(soil=0.9, trees=0.1)
+    assert vegetation_threshold(bare, 0.06, cover_margin=0.5) == vegetation_threshold(bare, 0.06)

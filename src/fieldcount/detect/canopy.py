@@ -105,7 +105,11 @@ def detect_canopies(
     H, W = frame.shape[:2]
     idx, grey, s = _prepare(frame, cfg, work_scale(gsd_m, cfg))
     floor = INDEX_FLOOR[cfg.index]
-    thr = cfg.threshold_value if cfg.threshold == "fixed" else vegetation_threshold(idx, floor)
+    thr = (
+        cfg.threshold_value
+        if cfg.threshold == "fixed"
+        else vegetation_threshold(idx, floor, cover_margin=cfg.cover_margin or 0.0)
+    )
     mask: np.ndarray = (idx > thr).astype(np.uint8)
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w

@@ -61,16 +61,23 @@ def otsu3(
 
 
 def vegetation_threshold(
-    index: np.ndarray, floor: float, *, min_fraction: float = 0.002, cover_ratio: float = 2.5
+    index: np.ndarray,
+    floor: float,
+    *,
+    min_fraction: float = 0.002,
+    cover_ratio: float = 2.5,
+    cover_margin: float = 0.0,
 ) -> float:
     """Threshold of an index image (higher = vegetation), never below ``floor``.
 
     A three-class Otsu splits the frame into soil, a middle class and the greenest class. When
     the middle class is much larger than the top one (``cover_ratio``) and green itself, it is a
     ground cover (grass, a cover crop) under the crowns, or with no crowns at all, and the upper
-    threshold is used; otherwise the middle class is the shaded side of the crowns and the lower
-    threshold keeps it. A frame where almost nothing is above the floor (bare soil, black,
-    saturated, uniform) yields the floor or above: nothing stands out.
+    threshold is used, moved ``cover_margin`` of the way down to the cover's mean index (0: the
+    upper threshold; a crown not much greener than the cover is then lost, which only a filter
+    by height can afford to keep); otherwise the middle class is the shaded side of the crowns
+    and the lower threshold keeps it. A frame where almost nothing is above the floor (bare
+    soil, black, saturated, uniform) yields the floor or above: nothing stands out.
     """
     v = index[::2, ::2] if index.size > 200_000 else index
     v = np.ascontiguousarray(v, dtype=np.float32)
@@ -85,5 +92,5 @@ def vegetation_threshold(
         return max(floor, float(v.max()) + 1e-6)  # above everything: nothing stands out
     ta, tb, frac, means = otsu3(v, lo, hi)
     if means[1] > floor and frac[1] > cover_ratio * frac[2]:
-        return max(tb, floor)
+        return max(tb - cover_margin * (tb - means[1]), floor)
     return max(ta, floor)

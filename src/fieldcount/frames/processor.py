@@ -511,7 +511,7 @@ class FrameProcessor:
         frames_total: int = 0,
         observers: Sequence[FrameObserver] = (),
     ):
-        self.st = settings or Settings()
+        self.st = (settings or Settings()).for_video()
         self.cam = camera
         self.tracker = Tracker(self.st.tracking, (camera.width, camera.height), fps, keep_log=False)
         self.out = TrackedVideo(
