@@ -131,7 +131,7 @@ def detect_canopies(
 # upper edge) the mask is a speckle of its sunlit leaves, and the distance peaks cut it into
 # a dozen 0.8 m pieces. Each pixel takes the majority of the mask around it, weighted by a
 # Gaussian of the gaps' own scale (those between leaves and branches, a property of the
-# foliage, not of the crown's size: at the crowns' scale a palm's sparse fronds would go),
+# foliage, not of the crown's size: at the palms' scale the real sets' palms were lost),
 # and never more than this share of the smallest crown's radius: the speckle closes into the
 # crown, an isolated speck of cover goes, and a solid crown's straight edge stays where it is
 # (the half level of a blurred edge is the edge; a 0.7 m crown's radius shrinks by
