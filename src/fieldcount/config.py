@@ -516,6 +516,14 @@ class SurveyConfig(Validated):
         if self.small_max_m >= self.young_max_m:
             raise problem("young_max_m", f"> small_max_m ({self.small_max_m})", self.young_max_m)
 
+    @property
+    def height_filter_m(self) -> float | None:
+        """The threshold (m) where the crowns' parallax heights judge the tracks (ground-level
+        green dropped): ``min_height_m`` with ``parallax_height`` on; None where they do not
+        (``min_height_m`` None or 0: every track counts whatever its height, the user guide's
+        way off)."""
+        return self.min_height_m if self.parallax_height and self.min_height_m else None
+
 
 OUTPUT_FORMATS = ("geojson", "csv", "gpkg", "kml", "geotiff", "html")
 
@@ -628,8 +636,7 @@ class Settings(Validated):
         (``survey.parallax_height`` on, ``survey.min_height_m`` above 0), else 0."""
         if self.detection.cover_margin is not None:
             return self
-        heights = self.survey.parallax_height and bool(self.survey.min_height_m)
-        margin = VIDEO_COVER_MARGIN if heights else 0.0
+        margin = VIDEO_COVER_MARGIN if self.survey.height_filter_m is not None else 0.0
         return dataclasses.replace(
             self, detection=dataclasses.replace(self.detection, cover_margin=margin)
         )

@@ -854,15 +854,16 @@ def _ground_level_trees(
     this flight (the prior from the candidates shown standing). Each pass of a weed clump alone
     may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. Off where the
     ground-level filter is (``cfg.min_height_m`` None or 0, no parallax heights)."""
-    if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
+    min_h = cfg.height_filter_m
+    if min_h is None or not candidate.any():
         return np.zeros(len(candidate), bool)
     h, sd = height_m[:, 0], height_m[:, 1]
     sure = candidate & np.isfinite(h) & np.isfinite(sd)
-    prior = _tree_prior(h, sure, diameter_m, cfg.min_height_m)
+    prior = _tree_prior(h, sure, diameter_m, min_h)
     if prior is None:
         return np.zeros(len(candidate), bool)
     hp, sp = prior
-    like = _likelier_ground(h, sd, hp, sp, cfg.min_height_m, GROUND_ODDS_TREE)
+    like = _likelier_ground(h, sd, hp, sp, min_h, GROUND_ODDS_TREE)
     # and its own fit, two deviations up, still below where a tree of its size stands: a
     # height too uncertain to tell (0.2 +- 0.8 m) is no evidence either way, and keeps it
     return candidate & like & (h + 2.0 * sd < hp)
@@ -967,11 +968,12 @@ def _standing(
     candidates' combined heights ``height_m`` (G, 2) (height and deviation, m, NaN: none),
     positions ``xy_enu`` (G, 2) ENU m."""
     # a threshold of 0 counts every track whatever its height (the user guide's way off)
-    if not cfg.parallax_height or not cfg.min_height_m or not candidate.any():
+    min_h = cfg.height_filter_m
+    if min_h is None or not candidate.any():
         return None
     with np.errstate(invalid="ignore"):
-        stands = candidate & (height_m[:, 0] - 2.0 * height_m[:, 1] >= cfg.min_height_m)
-        above = height_m[:, 0] >= cfg.min_height_m  # NaN: no height
+        stands = candidate & (height_m[:, 0] - 2.0 * height_m[:, 1] >= min_h)
+        above = height_m[:, 0] >= min_h  # NaN: no height
     if stands.sum() < MIN_HEIGHT_POPULATION:
         return None
     best = candidate & (observations >= np.quantile(observations[candidate], 1.0 - BEST_SEEN))

@@ -77,7 +77,7 @@ class VideoFile:
     """Iterate a video's frames: ``for k, t_s, frame in VideoFile(path).frames(...)``."""
 
     def __init__(self, path: str | Path, info: VideoInfo | None = None):
-        # ``info``: the file's probe already made (a 4K probe decodes a frame: 0.7 s measured)
+        # ``info``: the file's probe already made (a 4K probe decodes a frame: 0.5-0.6 s measured)
         self.info = info if info is not None else probe_video(path)
         self.path = Path(path)
         self.undecodable: list[int] = []
