@@ -13,7 +13,7 @@ from ..geo.camera import footprint_polygon
 from ..outputs import feature_collection_writer, write_json_atomic
 from ..timeutil import format_utc
 
-__all__ = ["write_coverage"]
+__all__ = ["simplified_path", "write_coverage"]
 
 
 def _feature_collection(features: list[dict]) -> dict:
@@ -22,6 +22,38 @@ def _feature_collection(features: list[dict]) -> dict:
 
 # footprints joined into the covered area this many at a time
 UNION_BATCH = 2000
+
+# the flight path is kept within this distance (3D, m) of every frame's camera position: as
+# fine as the coverage's outline, and an hour's path is 2,929 positions instead of 90,001
+# (measured), which every GIS copy and the report read again
+PATH_TOLERANCE_M = 0.05
+
+
+def simplified_path(points: np.ndarray, tolerance_m: float) -> np.ndarray:
+    """Which of a polyline's points (N, 3) metres to keep (Douglas-Peucker in 3D): (N,) bool,
+    the ends always kept, every dropped point within ``tolerance_m`` of the kept polyline's
+    segment between its neighbours kept."""
+    pts = np.asarray(points, float)
+    keep = np.zeros(len(pts), bool)
+    if len(pts) == 0:
+        return keep
+    keep[[0, -1]] = True
+    spans = [(0, len(pts) - 1)]
+    while spans:
+        a, b = spans.pop()
+        if b - a < 2:
+            continue
+        seg = pts[b] - pts[a]
+        rel = pts[a + 1 : b] - pts[a]
+        length2 = float(seg @ seg)
+        t = np.clip(rel @ seg / length2, 0.0, 1.0) if length2 > 0 else np.zeros(len(rel))
+        dist = np.linalg.norm(rel - t[:, None] * seg, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] > tolerance_m:
+            m = a + 1 + k
+            keep[m] = True
+            spans += [(a, m), (m, b)]
+    return keep
 
 
 def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict]:
@@ -89,8 +121,9 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
     )
     write_json_atomic(out / "coverage.geojson", coverage)
     if len(centres):
-        P = centres
-        lat, lon, alt = fr.to_geodetic(P)
+        lat, lon, alt_all = fr.to_geodetic(centres)
+        kept = simplified_path(centres, PATH_TOLERANCE_M)
+        lat, lon, alt = lat[kept], lon[kept], alt_all[kept]
         # 2D: a GeoJSON height is read as ellipsoidal (EPSG:4979), and the log's is above
         # mean sea level; the heights are a property instead, named for their datum
         line = {
@@ -102,9 +135,9 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
                 ],
             },
             "properties": {
-                "frames": len(P),
-                "alt_amsl_min_m": round(float(np.min(alt)), 2),
-                "alt_amsl_max_m": round(float(np.max(alt)), 2),
+                "frames": len(centres),
+                "alt_amsl_min_m": round(float(np.min(alt_all)), 2),
+                "alt_amsl_max_m": round(float(np.max(alt_all)), 2),
                 "alt_amsl_m": [round(float(h), 2) for h in alt],
             },
         }

@@ -7,12 +7,14 @@ Earth). Files are written under a temporary name and renamed.
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
 import shutil
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import IO
 
 import numpy as np
 import shapely
@@ -21,6 +23,8 @@ from ..errors import InputFileError
 from ..outputs import atomic_output
 
 __all__ = [
+    "LAYER_PART_FEATURES",
+    "READ_CHARS",
     "Layer",
     "geojson_layers",
     "iter_features",
@@ -33,8 +37,14 @@ __all__ = [
 
 SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg")
 
-# one GIS layer: its name, shapely geometries (N,), property columns (N,) each, geometry type
+# one GIS layer (or a part of one): its name, shapely geometries (N,), property columns (N,)
+# each, geometry type ("... Z" where the geometries have heights)
 Layer = tuple[str, np.ndarray, dict[str, np.ndarray], str]
+
+# features a part of a GIS layer holds when the GeoPackage and KML copies are written: an
+# hour's footprints (18,000 polygons, measured: 35 MB above what the process held while the
+# GeoPackage copy of them was written) go 2,000 at a time
+LAYER_PART_FEATURES = 2000
 
 
 GEOJSON_GEOMETRIES = frozenset(
@@ -67,87 +77,186 @@ def read_feature_collection(path: str | Path) -> dict:
 _BLANK = re.compile(r"[ \t\n\r]*")  # JSON's whitespace
 
 
-def _after_blank(text: str, i: int) -> int:
-    m = _BLANK.match(text, i)
-    return m.end() if m else i
+# characters of a GeoJSON file read at a time by iter_features: an hour's footprints.geojson
+# (12 MB) read whole took 24 MB at once (its bytes and its text)
+READ_CHARS = 1 << 20
 
 
-def iter_features(path: str | Path) -> Iterator[dict]:
-    """The features of a GeoJSON FeatureCollection file one at a time, each geometry already
-    a shapely geometry (as :func:`read_feature_collection`), so only one feature's objects
-    live at a time besides the file's text: the collection's other members are read and
-    passed over. Raises ``json.JSONDecodeError`` (a ``ValueError``) where the text is not a
-    JSON object, naming the character."""
-    text = Path(path).read_text()
+class _Text:
+    """A text file's characters, read ``read_chars`` at a time as the parser asks; what it
+    has passed is let go of (``drop``)."""
+
+    def __init__(self, fh: IO[str], read_chars: int) -> None:
+        self.fh, self.read_chars = fh, max(1, read_chars)
+        self.text, self.eof = "", False
+
+    def more(self) -> bool:
+        """Read on (at least as much again as is held, so one long value costs reads in
+        proportion to its length); False at the end of the file."""
+        if self.eof:
+            return False
+        got = self.fh.read(max(self.read_chars, len(self.text)))
+        self.eof = not got
+        self.text += got
+        return bool(got)
+
+    def drop(self, i: int) -> int:
+        """Let go of the characters before ``i``; returns ``i`` in the text that is left."""
+        if i >= self.read_chars:
+            self.text = self.text[i:]
+            return 0
+        return i
+
+
+def _features_of(src: _Text) -> Iterator[dict]:
+    """The parser of :func:`iter_features` over ``src``; a JSON error's place is in
+    ``src``'s current text."""
     with_geoms = json.JSONDecoder(object_hook=_geometry_hook)
     plain = json.JSONDecoder()
 
+    def blank(i: int) -> int:
+        while True:
+            m = _BLANK.match(src.text, i)
+            j = m.end() if m else i
+            if j < len(src.text) or not src.more():
+                return j
+
     def expect(i: int, chars: str) -> int:
-        i = _after_blank(text, i)
-        if i >= len(text) or text[i] not in chars:
-            raise json.JSONDecodeError(f"expected one of {chars!r}", text, i)
+        i = blank(i)
+        if i >= len(src.text) or src.text[i] not in chars:
+            raise json.JSONDecodeError(f"expected one of {chars!r}", src.text, i)
         return i
 
+    def decode(decoder: json.JSONDecoder, i: int) -> tuple[object, int]:
+        # a value is taken only where it ends before the text read so far does (a number
+        # cut at the end of a read would parse) or the file has ended
+        while True:
+            try:
+                value, j = decoder.raw_decode(src.text, i)
+            except json.JSONDecodeError:
+                if src.more():
+                    continue
+                raise
+            if j < len(src.text) or not src.more():
+                return value, j
+
     i = expect(0, "{") + 1
-    if text[expect(i, '}"')] == "}":
+    i = expect(i, '}"')  # (the text may grow in expect: the index first)
+    if src.text[i] == "}":
         return
     while True:
-        key, i = plain.raw_decode(text, expect(i, '"'))
-        i = _after_blank(text, expect(i, ":") + 1)
-        if key == "features" and text.startswith("[", i):
+        key, i = decode(plain, expect(i, '"'))
+        i = blank(expect(i, ":") + 1)
+        if key == "features" and src.text.startswith("[", i):
             i = expect(i + 1, "]{")
-            if text[i] == "]":
+            if src.text[i] == "]":
                 i += 1
             else:
                 while True:
-                    feature, i = with_geoms.raw_decode(text, expect(i, "{"))
-                    yield feature
+                    feature, i = decode(with_geoms, expect(i, "{"))
+                    yield feature  # type: ignore[misc]
                     del feature  # before the next one is made
-                    i = expect(i, ",]")
-                    i += 1
-                    if text[i - 1] == "]":
+                    i = src.drop(expect(i, ",]")) + 1
+                    if src.text[i - 1] == "]":
                         break
         else:
-            _, i = plain.raw_decode(text, i)
+            _, i = decode(plain, i)
         i = expect(i, ",}") + 1
-        if text[i - 1] == "}":
+        if src.text[i - 1] == "}":
             break
-    if _after_blank(text, i) != len(text):
-        raise json.JSONDecodeError("extra data", text, i)
+    if blank(i) != len(src.text):
+        raise json.JSONDecodeError("extra data", src.text, i)
 
 
-def _geojson_layer(name: str, path: Path) -> Layer | None:
-    """The layer of one GeoJSON file (None: it has no feature), read a feature at a time."""
-    geoms: list[shapely.Geometry] = []
-    values: dict[str, list] = {}  # per property, in the order first met; None where absent
-    for n, f in enumerate(iter_features(path)):
-        geoms.append(f["geometry"])
-        for k, v in (f.get("properties") or {}).items():
-            values.setdefault(k, [None] * n).append(v)
-        for col in values.values():
-            if len(col) == n:
-                col.append(None)
-    if not geoms:
-        return None
-    cols = {
+def iter_features(path: str | Path, read_chars: int = READ_CHARS) -> Iterator[dict]:
+    """The features of a GeoJSON FeatureCollection file one at a time, each geometry already
+    a shapely geometry (as :func:`read_feature_collection`), so only one feature's objects
+    and about ``read_chars`` of the file's text live at a time: the collection's other
+    members are read and passed over. Raises ``json.JSONDecodeError`` (a ``ValueError``)
+    where the text is not a JSON object, naming the character in the file."""
+    with open(path, encoding="utf-8") as fh:
+        try:
+            yield from _features_of(_Text(fh, read_chars))
+            return
+        except json.JSONDecodeError:
+            pass
+    # a broken file: parsed again whole, so that the error names its place in the file
+    text = Path(path).read_text(encoding="utf-8")
+    whole = _Text(io.StringIO(text), len(text) + 1)  # read at once, never let go of
+    for _ in _features_of(whole):
+        pass
+    raise json.JSONDecodeError("not a GeoJSON FeatureCollection", whole.text, 0)
+
+
+def _scalar_columns(values: dict[str, list]) -> dict[str, np.ndarray]:
+    """The typed columns of a layer's property values (see :func:`typed_column`)."""
+    return {
         k: typed_column(k, vals)
         for k, vals in values.items()
         # per-vertex values (the flight's heights) stay in the GeoJSON only
         if not any(isinstance(v, list | dict) for v in vals)
     }
-    return (name, np.array(geoms, dtype=object), cols, geoms[0].geom_type)
 
 
-def iter_geojson_layers(paths: dict[str, Path]) -> Iterator[Layer]:
+def _geojson_layer_parts(name: str, path: Path, part_features: int | None) -> Iterator[Layer]:
+    """The layer of one GeoJSON file in parts of at most ``part_features`` features (None: one
+    part), nothing where it has no feature; read a feature at a time.
+
+    A layer that fits one part is read once. A longer one is read twice: first its
+    properties, so that every part's columns have the whole layer's types and its geometry
+    type the whole layer's dimension, then its geometries a part at a time."""
+    geoms: list[shapely.Geometry] = []
+    values: dict[str, list] = {}  # per property, in the order first met; None where absent
+    gtype, has_z, n = "", False, 0  # n: the features read so far
+    for f in iter_features(path):
+        g = f["geometry"]
+        gtype = gtype or g.geom_type
+        has_z = has_z or bool(shapely.has_z(g))
+        if part_features is None or n < part_features:
+            geoms.append(g)
+        else:
+            geoms.clear()  # too long for one part: its geometries are read again in parts
+        for k, v in (f.get("properties") or {}).items():
+            values.setdefault(k, [None] * n).append(v)
+        n += 1
+        for col in values.values():
+            if len(col) < n:
+                col.append(None)
+    if n == 0:
+        return
+    cols = _scalar_columns(values)
+    del values
+    gtype = f"{gtype} Z" if has_z else gtype
+    if geoms:
+        yield (name, np.array(geoms, dtype=object), cols, gtype)
+        return
+    assert part_features is not None
+    start = 0
+    for f in iter_features(path):
+        geoms.append(f["geometry"])
+        if len(geoms) == part_features or start + len(geoms) == n:
+            stop = start + len(geoms)
+            part = np.array(geoms, dtype=object)
+            geoms.clear()
+            yield (name, part, {k: c[start:stop] for k, c in cols.items()}, gtype)
+            del part  # before the next part is made
+            start = stop
+
+
+def iter_geojson_layers(
+    paths: dict[str, Path], part_features: int | None = None
+) -> Iterator[Layer]:
     """(layer name, shapely geometries, property columns, geometry type) per GeoJSON file
     with a feature, made one at a time as the consumer asks: a consumer that lets go of each
-    layer before the next holds one layer's worth, not a flight's (an hour's footprints are
-    18,000 polygons)."""
+    layer before the next holds one layer's worth, not a flight's.
+
+    With ``part_features`` a layer comes in consecutive parts of at most that many features,
+    each named as its layer, with the whole layer's column types and geometry type (" Z"
+    where any geometry has a height): :func:`write_layers` and ``write_kml`` join them, so
+    the copy holds a part's worth however long the flight (an hour's footprints are 18,000
+    polygons)."""
     for name, path in paths.items():
-        layer = _geojson_layer(name, path)
-        if layer is not None:
-            yield layer
-        del layer  # before the next file is parsed
+        yield from _geojson_layer_parts(name, path, part_features)
 
 
 def geojson_layers(paths: dict[str, Path]) -> list[Layer]:
@@ -241,21 +350,24 @@ def write_shapefile(
 
 def write_layers(path: Path, layers: Iterable[Layer], driver: str) -> int:
     """All layers into one file (``driver`` 'GPKG' or 'KML'), atomically, taking them one at a
-    time (a generator keeps one in memory); returns how many. No layer: no file."""
+    time (a generator keeps one in memory); a part that follows a part of the same name is
+    appended to its layer (:func:`iter_geojson_layers`). Returns how many layers. No layer: no
+    file."""
     write = _raw_write(path, driver)
     it = iter(layers)
     layer = next(it, None)
     if layer is None:
         return 0
-    n = 0
+    n, previous = 0, None
     with atomic_output(path) as tmp:
         while layer is not None:
             name, geoms, cols, gtype = layer
-            layer = None  # each layer is let go of before the next is made
-            if shapely.has_z(geoms).any():
+            layer = None  # each part is let go of before the next is made
+            if not gtype.endswith(" Z") and shapely.has_z(geoms).any():
                 gtype = f"{gtype} Z"
             data, masks = _fields(cols)
-            # a GeoPackage takes each new layer as it is; KML layers are appended to the document
+            # a GeoPackage takes each new layer as it is; KML layers are appended to the
+            # document, and a layer's later parts to the layer
             write(
                 str(tmp),
                 shapely.to_wkb(geoms),
@@ -266,13 +378,14 @@ def write_layers(path: Path, layers: Iterable[Layer], driver: str) -> int:
                 driver=driver,
                 layer=name,
                 geometry_type=gtype,
-                append=driver == "KML" and tmp.exists(),
+                append=name == previous or (driver == "KML" and tmp.exists()),
                 # GeoPackage 1.2: read by every GDAL since 2.2 (1.4 makes GDAL 3.6 warn)
                 dataset_options={"VERSION": "1.2"}
                 if driver == "GPKG" and not tmp.exists()
                 else None,
             )
-            n += 1
+            n += name != previous
+            previous = name
             del geoms, cols, data, masks
             layer = next(it, None)
     return n

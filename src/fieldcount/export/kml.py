@@ -120,14 +120,22 @@ def _style(layer: str, props: dict[str, object], gtype: str) -> str:
 
 
 def _layer_xml(
-    name: str, geoms: np.ndarray, cols: dict[str, np.ndarray], gtype: str
+    name: str,
+    geoms: np.ndarray,
+    cols: dict[str, np.ndarray],
+    gtype: str,
+    *,
+    first: int = 0,
 ) -> Iterator[str]:
-    """One layer's ``<Schema>`` and ``<Folder>``, a placemark at a time."""
+    """One layer's placemarks, a placemark at a time; the first part (``first`` 0: the index
+    of its first feature in the layer) opens the layer with its ``<Schema>`` and ``<Folder>``,
+    which the caller closes."""
     keys = [k for k in cols if not k.endswith("utc")]
-    yield f'<Schema name="{name}" id="{name}">'
-    for k in keys:
-        yield f'<SimpleField type="{_kml_type(np.asarray(cols[k]))}" name="{k}"/>'
-    yield f"</Schema><Folder><name>{escape(name)}</name>"
+    if first == 0:
+        yield f'<Schema name="{name}" id="{name}">'
+        for k in keys:
+            yield f'<SimpleField type="{_kml_type(np.asarray(cols[k]))}" name="{k}"/>'
+        yield f"</Schema><Folder><name>{escape(name)}</name>"
     for i, g in enumerate(geoms):
         props = {}
         for k, c in cols.items():
@@ -146,22 +154,22 @@ def _layer_xml(
         )
         ts = f"<TimeStamp><when>{when.replace(' ', 'T')}Z</when></TimeStamp>" if when else ""
         yield (
-            f"<Placemark><name>{escape(_name(name, props, i))}</name>{ts}"
+            f"<Placemark><name>{escape(_name(name, props, first + i))}</name>{ts}"
             f"<styleUrl>#{_style(name, props, gtype)}</styleUrl>"
             f'<ExtendedData><SchemaData schemaUrl="#{name}">{data}</SchemaData></ExtendedData>'
             f"{_geometry_xml(g)}</Placemark>"
         )
-    yield "</Folder>"
 
 
 def write_kml(path: Path, layers: Iterable[Layer]) -> int:
     """Layers of (name, shapely geometries, property columns, geometry type) as one KML;
-    returns how many layers it holds.
+    returns how many layers it holds. A part that follows a part of the same name continues
+    its layer (``gis.iter_geojson_layers``).
 
-    The text goes to the file a placemark at a time and ``layers`` is taken one layer at a
-    time, so a generator keeps one layer in memory: an hour's KML (19 MB, 18,000 footprints)
+    The text goes to the file a placemark at a time and ``layers`` is taken one part at a
+    time, so a generator keeps one part in memory: an hour's KML (19 MB, 18,000 footprints)
     held as one string and its parts took 58 MB above the layers themselves (measured)."""
-    n = 0
+    n, previous, first = 0, None, 0
     with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8") as fh:
         fh.write('<?xml version="1.0" encoding="UTF-8"?>\n')
         fh.write(
@@ -170,9 +178,16 @@ def write_kml(path: Path, layers: Iterable[Layer]) -> int:
         for sid, spec in _STYLES.items():
             fh.write("\n" + _style_xml(sid, *spec))
         for layer in layers:
-            for part in _layer_xml(*layer):
+            name = layer[0]
+            if name != previous:
+                if previous is not None:
+                    fh.write("\n</Folder>")
+                n, previous, first = n + 1, name, 0
+            for part in _layer_xml(*layer, first=first):
                 fh.write("\n" + part)
-            n += 1
-            del layer  # before the next layer is made
+            first += len(layer[1])
+            del layer  # before the next part is made
+        if previous is not None:
+            fh.write("\n</Folder>")
         fh.write("\n</Document></kml>")
     return n

@@ -234,7 +234,7 @@ def _floats_or_nan(cells: np.ndarray) -> np.ndarray:
 
 def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: Settings) -> list:
     """The analytics files of ``an`` into ``out``; returns notes on what was not written."""
-    from .gis import iter_geojson_layers, write_layers, write_shapefile
+    from .gis import LAYER_PART_FEATURES, iter_geojson_layers, write_layers, write_shapefile
     from .kml import write_kml
 
     notes: list[str] = []
@@ -289,9 +289,9 @@ def write_analytics(out: Path, trees: dict[str, np.ndarray], an: Analytics, st: 
         extra = [("zones", *zone_layer, "MultiPolygon")] if zone_layer is not None else []
 
         def layers() -> Iterator[Layer]:
-            # made afresh for each file, one layer at a time: an hour's flight does not hold
-            # its footprints twice over (parsed, and as the GeoPackage's or KML's text)
-            return itertools.chain(iter_geojson_layers(paths), extra)
+            # made afresh for each file, one part of a layer at a time: an hour's flight does
+            # not hold its footprints (parsed, and as the GeoPackage's or KML's text)
+            return itertools.chain(iter_geojson_layers(paths, LAYER_PART_FEATURES), extra)
 
         for fmt, driver in (("gpkg", "GPKG"), ("kml", "KML")):
             if fmt not in st.output.formats:
