@@ -224,3 +224,28 @@ def test_the_geopackage_holds_one_layer_at_a_time(tmp_path):
     # no layer: no file (the caller notes why)
     assert write_layers(tmp_path / "none.gpkg", iter(()), "GPKG") == 0
     assert not (tmp_path / "none.gpkg").exists()
+
+
+def test_a_long_file_is_read_a_bounded_piece_at_a_time(tmp_path, monkeypatch):
+    """Only about ``read_chars`` of the text is held while the features go by (an hour's
+    footprints file is 12 MB)."""
+    import fieldcount.export.gis as gis
+
+    feats = [
+        {"type": "Feature", "geometry": {"type": "Point", "coordinates": [k, 1.0]},
+         "properties": {"frame": k}}
+        for k in range(3000)
+    ]  # fmt: skip
+    path = tmp_path / "long.geojson"
+    path.write_text(json.dumps({"type": "FeatureCollection", "features": feats}))
+    held: list[int] = []
+    more = gis._Text.more
+
+    def watched(self):
+        got = more(self)
+        held.append(len(self.text))
+        return got
+
+    monkeypatch.setattr(gis._Text, "more", watched)
+    assert sum(1 for _ in iter_features(path, 4096)) == 3000
+    assert path.stat().st_size > 100_000 and max(held) <= 3 * 4096
