@@ -42,8 +42,9 @@ SHAPEFILE_PARTS = (".shp", ".shx", ".dbf", ".prj", ".cpg")
 Layer = tuple[str, np.ndarray, dict[str, np.ndarray], str]
 
 # features a part of a GIS layer holds when the GeoPackage and KML copies are written: an
-# hour's footprints (18,000 polygons, measured: 35 MB above what the process held while the
-# GeoPackage copy of them was written) go 2,000 at a time
+# hour's footprints (18,000 polygons) go 2,000 at a time, so what a copy holds does not grow
+# with the flight (the hour's GeoPackage copy rose 35 MB above where it began, its footprints
+# made into one layer at once and its flight path a line through every frame: measured)
 LAYER_PART_FEATURES = 2000
 
 
@@ -77,8 +78,8 @@ def read_feature_collection(path: str | Path) -> dict:
 _BLANK = re.compile(r"[ \t\n\r]*")  # JSON's whitespace
 
 
-# characters of a GeoJSON file read at a time by iter_features: an hour's footprints.geojson
-# (12 MB) read whole took 24 MB at once (its bytes and its text)
+# characters of a GeoJSON file read at a time by iter_features: read whole, an hour's
+# footprints.geojson (12 MB) is held as bytes and then as text, for every copy that reads it
 READ_CHARS = 1 << 20
 
 
