@@ -9,10 +9,11 @@ speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160, and the
 of every frame green) at 1920x1080 (``--seconds`` of video each),
 re-encodes each with Debian's ffmpeg (libx264, 40 and 100 Mbit/s, 1 s GOP, like a drone's
 recorder), then in one child process per flight times (1) decoding every frame with the
-pipeline's reader (OpenCV, default threads) and nothing else, (2) ``process_flight`` on every
-frame; prints frames per second, the ratio to decode-only, the frame loop's cost a frame by
-stage (``decode_wait``: the frame loop waiting for the decoder thread) and the child's peak
-RSS (VmHWM).
+pipeline's reader and nothing else (PyAV where installed, default threads, no colour
+conversion: the decoder alone), (2) ``process_flight`` on every frame; prints frames per
+second, the ratio to (1), decode-only with PyAV making every frame a whole BGR image and with
+OpenCV's reader beside it, the frame loop's cost a frame by stage (``decode_wait``: the frame
+loop waiting for the decoder thread) and the child's peak RSS (VmHWM).
 
 heights: processes the calm orchard at its own 1280x720 and prints what the parallax heights
 cost a frame: the ground corners' sums in the frame loop (``parallax`` in ``summary.json``), and
@@ -20,7 +21,8 @@ the per-track fit in the survey, timed in the same process with ``survey.paralla
 and off; then the heights' scores against the truth.
 
 frames: the frame work alone, without the decoder beside it: simulates one flight (``--size``,
-``--seconds``), decodes up to 150 frames (40 at 4K) into memory, then runs
+``--seconds``), decodes up to 150 frames (40 at 4K) into memory as the pipeline's reader gives
+them (PyAV: the decoder's planes, made into BGR by the frame work), then runs
 ``FrameProcessor.process`` on them with one OpenCV thread, three passes, and prints the best
 pass's ms a frame by stage (the pose included).
 
@@ -44,7 +46,7 @@ from pathlib import Path
 
 from fieldcount.pipeline import process_flight
 from fieldcount.sim import load_scenario, simulate
-from fieldcount.video.source import VideoFile
+from fieldcount.video.source import Decoder, VideoFile, pyav_available
 
 
 def h264(src: Path, dst: Path, mbit: float = 40.0) -> None:
@@ -133,10 +135,14 @@ def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
         ms = f["ms_per_frame"]
         print(
             f"{name} {w}x{h} H.264 {mbps:.0f} Mbit/s, {f['frames']} frames (simulated in "
-            f"{sim_s:.0f} s): decode only {f['decode_fps']:.1f} fps, process "
+            f"{sim_s:.0f} s): decode only ({f['decoder']}) {f['decode_fps']:.1f} fps, process "
             f"{f['process_fps']:.1f} fps = x{f['process_fps'] / f['decode_fps']:.2f}; "
             f"{f['trees']} trees; peak RSS {f['peak_mb']:.0f} MB"
         )
+        beside = [f"OpenCV's reader {f['opencv_fps']:.1f} fps"]
+        if f["decode_bgr_fps"]:
+            beside.insert(0, f"PyAV to whole BGR frames {f['decode_bgr_fps']:.1f} fps")
+        print("   decode only, beside it: " + ", ".join(beside))
         print(
             "   ms a frame: "
             + ", ".join(f"{k} {v:.2f}" for k, v in ms.items())
@@ -146,12 +152,26 @@ def speed(seconds: float, runs: list[tuple[str, str]]) -> None:
         shutil.rmtree(sim)
 
 
+def _decode_fps(video: Path, decoder: Decoder, whole: bool) -> tuple[int, float]:
+    """Frames and frames a second of reading every frame of ``video`` with ``decoder``;
+    ``whole``: each made into a whole BGR image (OpenCV's reader always does)."""
+    t = time.perf_counter()
+    n = 0
+    for _, _, frame in VideoFile(video, decoder=decoder).decoded():
+        if whole:
+            frame.bgr()
+        n += 1
+    return n, n / (time.perf_counter() - t)
+
+
 def _one(sim: Path) -> None:
     """Child of ``speed``: decode-only, then ``process_flight``, on one flight; one JSON line."""
     video = sim / "flight_h264.mp4"
-    t = time.perf_counter()
-    n = sum(1 for _ in VideoFile(video).frames())
-    dec = n / (time.perf_counter() - t)
+    # the pipeline's reader decoding every frame and nothing else (PyAV: no colour conversion)
+    n, dec = _decode_fps(video, "auto", whole=False)
+    # beside it: every frame made whole in BGR by PyAV, and OpenCV's reader (its BGR frames)
+    _, dec_bgr = _decode_fps(video, "pyav", whole=True) if pyav_available() else (n, 0.0)
+    _, dec_cv = _decode_fps(video, "opencv", whole=True)
     t = time.perf_counter()
     r = _process_sim(sim, sim / "out", video)
     wall = time.perf_counter() - t
@@ -162,7 +182,10 @@ def _one(sim: Path) -> None:
         json.dumps(
             {
                 "frames": n,
+                "decoder": "pyav" if VideoFile(video).uses_pyav() else "opencv",
                 "decode_fps": dec,
+                "decode_bgr_fps": dec_bgr,
+                "opencv_fps": dec_cv,
                 "process_fps": n / wall,
                 "ms_per_frame": tm["ms_per_frame"],
                 "rest_s": wall - tm["frames_s"],
@@ -328,7 +351,9 @@ def frames(name: str, size: str, seconds: float) -> None:
     )
     n_max = 40 if size == "4k" else 150
     first = min(100, max(prep.info.frame_count - n_max, 0))
-    decoded = list(VideoFile(video).frames(start=first, stop=first + n_max))
+    # the frames as the pipeline's reader gives them (PyAV: not yet made into BGR); the
+    # first ones read and dropped, so that the reading starts at frame 0 as the pipeline's does
+    decoded = [f for f in VideoFile(video).decoded(stop=first + n_max) if f[0] >= first]
     cv2.setNumThreads(1)
     st = Settings()
     best: dict[str, float] = {}
@@ -343,7 +368,7 @@ def frames(name: str, size: str, seconds: float) -> None:
             t = time.perf_counter()
             poses = prep.trajectory.poses_at(np.array([t_utc]), st.geolocation.max_pose_gap_s)
             t_pose += time.perf_counter() - t
-            fp.process(k, t_utc, frame, poses)
+            fp.process(k, t_utc, frame.uncached(), poses)
         n = len(decoded)
         run = {
             "total": (time.perf_counter() - t0) / n,

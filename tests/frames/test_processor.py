@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 from builders import read_csv
 
 from fieldcount.config import Settings, load_camera
@@ -11,6 +12,9 @@ from fieldcount.frames.processor import track_video
 from fieldcount.geo import Camera
 from fieldcount.survey import build_inventory
 from fieldcount.telemetry import read_log
+from fieldcount.video.source import pyav_available
+
+needs_pyav = pytest.mark.skipif(not pyav_available(), reason="needs PyAV (av)")
 
 
 def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
@@ -51,16 +55,22 @@ def test_tiny_flight_tracks_and_outputs(tiny_flight, tmp_path):
     assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.45
 
 
-def test_reduced_frames_give_the_same_trees(demo_flight, monkeypatch):
+@pytest.mark.parametrize("pyav", [pytest.param(True, marks=needs_pyav), False])
+def test_reduced_frames_give_the_same_trees(demo_flight, monkeypatch, pyav):
     """Detection and image motion from one whole-block average of each frame (the default;
     the demo's 960x540 frames halved) find the same trees, in the same places and sizes, as
-    from the full-resolution frames."""
+    from the full-resolution frames: the average made by PyAV from the decoder's planes, or
+    from the whole frame where OpenCV's reader decodes."""
     import fieldcount.frames.processor as proc
+    import fieldcount.video.source as source
 
     out, meta = demo_flight
     traj = read_log(out / "flight.tlog")
     cam = Camera.from_config(load_camera(out / "camera.toml"))
     st = Settings()
+    if not pyav:
+        monkeypatch.setattr(source, "pyav_available", lambda: False)
+    assert source.VideoFile(out / "flight.mp4").uses_pyav() == pyav
     runs = {}
     for reduce in (True, False):
         monkeypatch.setattr(proc, "REDUCE_FRAMES", reduce)

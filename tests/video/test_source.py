@@ -1,14 +1,34 @@
-"""Video frames as a stream: seeking, prefetching, damaged stretches."""
+"""Video frames as a stream: seeking, prefetching, damaged stretches, the two decoders."""
 
 import shutil
 import subprocess
 import threading
 
+import cv2
 import numpy as np
 import pytest
 
+import fieldcount.video.source as source
 from fieldcount.errors import VideoError
-from fieldcount.video.source import VideoFile, probe_video
+from fieldcount.video.resample import shrink
+from fieldcount.video.source import DecodedFrame, VideoFile, probe_video
+
+needs_pyav = pytest.mark.skipif(not source.pyav_available(), reason="needs PyAV (av)")
+DECODERS = [pytest.param("pyav", marks=needs_pyav), "opencv"]
+
+
+def _h264(tmp_path, name="h264.mp4", size="320x240", frames=40, extra=()):
+    ffmpeg = shutil.which("ffmpeg")
+    if ffmpeg is None:
+        pytest.skip("needs Debian's ffmpeg (.ci/run installs it)")
+    path = tmp_path / name
+    subprocess.run(
+        [ffmpeg, "-v", "error", "-y", "-f", "lavfi", "-i", f"testsrc2=size={size}:rate=25"]
+        + ["-frames:v", str(frames), *extra, "-c:v", "libx264", "-pix_fmt", "yuv420p"]
+        + ["-g", "10", str(path)],
+        check=True,
+    )
+    return path
 
 
 def test_prefetch_gives_the_same_frames_and_seeking_is_exact(tiny_flight):
@@ -34,18 +54,75 @@ def test_stopping_early_ends_the_reader_thread(tiny_flight):
     assert threading.active_count() == before
 
 
-def test_damaged_stretch_is_skipped(tiny_flight, tmp_path):
+@needs_pyav
+def test_both_decoders_give_the_same_frames_and_times(tiny_flight, tmp_path):
+    """PyAV and OpenCV's reader run the same FFmpeg decoders and colour conversion: every
+    whole frame to the bit, every time, on the simulator's MPEG-4 file and on H.264 with
+    B-frames."""
+    for path in (tiny_flight[0] / "flight.mp4", _h264(tmp_path)):
+        a = list(VideoFile(path, decoder="pyav").frames())
+        b = list(VideoFile(path, decoder="opencv").frames())
+        assert [k for k, _, _ in a] == [k for k, _, _ in b] == list(range(len(b)))
+        np.testing.assert_allclose([t for _, t, _ in a], [t for _, t, _ in b], atol=1e-9)
+        assert all(np.array_equal(fa, fb) for (_, _, fa), (_, _, fb) in zip(a, b, strict=True))
+
+
+@needs_pyav
+def test_a_reduced_frame_is_the_block_mean_of_the_whole_one(tiny_flight, tmp_path):
+    """From PyAV a reduced frame is scaled from the decoder's planes, never made whole. On
+    the simulator's frames it is the whole frame's block mean within two levels on average
+    (1.2-1.7 measured; 270 rows do not divide by 4 or 8); on a test card of hard colour edges
+    within a level in grey, and in colour by up to 5.4 on average (the colour planes have
+    half the resolution, and such edges differ most)."""
+    cases = [(tiny_flight[0] / "flight.mp4", 2.0, 1.6), (_h264(tmp_path, size="640x360"), 6.0, 1.0)]
+    for path, colour_tol, grey_tol in cases:
+        for _, _, fr in VideoFile(path, decoder="pyav").decoded(stop=3):
+            h, w = fr.height, fr.width
+            for n in (2, 4, 8):
+                fresh = fr.uncached()
+                red = fresh.reduced(n)
+                assert red.shape == (h // n, w // n, 3) and red.dtype == np.uint8
+                assert fresh.reduced(n) is red  # made once
+                ref = DecodedFrame(fresh.bgr()).reduced(n)
+                assert np.array_equal(ref, shrink(fresh.bgr(), (w // n, h // n)))
+                assert np.abs(red.astype(int) - ref).mean() < colour_tol
+                grey = [cv2.cvtColor(x, cv2.COLOR_BGR2GRAY).astype(int) for x in (red, ref)]
+                assert np.abs(grey[0] - grey[1]).mean() < grey_tol
+            assert fr.reduced(1) is fr.bgr()
+
+
+def test_decoder_choice(tiny_flight, monkeypatch):
+    path = tiny_flight[0] / "flight.mp4"
+    assert not VideoFile(path, decoder="opencv").uses_pyav()
+    assert not VideoFile(path).uses_pyav(start=5)  # a seek by index: OpenCV's reader
+    with pytest.raises(ValueError, match="decoder"):
+        VideoFile(path, decoder="gstreamer")  # type: ignore[arg-type]
+    monkeypatch.setattr(source, "pyav_available", lambda: False)
+    v = VideoFile(path)
+    assert not v.uses_pyav()
+    assert len(list(v.frames(stop=3))) == 3  # OpenCV's reader stands in
+    with pytest.raises(VideoError, match="flight.mp4.*PyAV"):
+        VideoFile(path, decoder="pyav")
+
+
+@pytest.mark.parametrize("decoder", DECODERS)
+def test_damaged_stretch_is_skipped(tiny_flight, tmp_path, decoder):
     data = bytearray((tiny_flight[0] / "flight.mp4").read_bytes())
     start = data.find(b"mdat") + int(0.45 * (len(data) - data.find(b"mdat")))
     n = len(data) // 12
     data[start : start + n] = np.random.default_rng(1).integers(0, 256, n, np.uint8).tobytes()
     bad = tmp_path / "bad.mp4"
     bad.write_bytes(bytes(data))
-    v = VideoFile(bad)
-    ks = [k for k, _, _ in v.frames()]
+    v = VideoFile(bad, decoder=decoder)
+    got = list(v.frames())
+    ks = [k for k, _, _ in got]
     assert v.undecodable and ks[-1] == v.info.frame_count - 1
     assert len(ks) + len(v.undecodable) == v.info.frame_count
     assert not set(ks) & set(v.undecodable)
+    # past the damage each frame keeps its own time and pixels
+    clean = {k: (t, f) for k, t, f in VideoFile(tiny_flight[0] / "flight.mp4").frames()}
+    k, t, f = got[-1]
+    assert t == pytest.approx(clean[k][0]) and np.array_equal(f, clean[k][1])
 
 
 def test_not_a_video(tmp_path):
@@ -55,7 +132,8 @@ def test_not_a_video(tmp_path):
         probe_video(p)
 
 
-def test_variable_frame_rate_gets_its_presentation_times(tmp_path):
+@pytest.mark.parametrize("decoder", DECODERS)
+def test_variable_frame_rate_gets_its_presentation_times(tmp_path, decoder):
     """A recorder that drops frames (here one slot in every ten is left empty) writes a
     variable-frame-rate file: each frame keeps its own time, not index / fps."""
     ffmpeg = shutil.which("ffmpeg")
@@ -86,7 +164,7 @@ def test_variable_frame_rate_gets_its_presentation_times(tmp_path):
         ],
         check=True,
     )
-    v = VideoFile(path)
+    v = VideoFile(path, decoder=decoder)
     got = np.array([t for _, t, _ in v.frames()])
     n = np.arange(len(got))
     assert len(got) == 60

@@ -31,7 +31,7 @@ from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
 from ..video.resample import block_factor, shrink
-from ..video.source import VideoFile, VideoInfo
+from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
 __all__ = [
     "FrameObserver",
@@ -545,9 +545,11 @@ class FrameProcessor:
         self.prev_pose = None
         self.corners.points = self.corners.ids = None
 
-    def process(self, k: int, t_utc: float, frame: np.ndarray, poses: Poses) -> int:
-        """One frame with its pose (``Poses`` of length 1); returns the detections tracked."""
+    def process(self, k: int, t_utc: float, frame: np.ndarray | DecodedFrame, poses: Poses) -> int:
+        """One frame (BGR uint8, or as decoded: made into pixels at the resolution each step
+        takes) with its pose (``Poses`` of length 1); returns the detections tracked."""
         st, cam, out = self.st, self.cam, self.out
+        img = frame if isinstance(frame, DecodedFrame) else DecodedFrame(frame)
         if not poses.valid[0]:
             self.skip(k, "no_pose")
             return 0
@@ -570,10 +572,10 @@ class FrameProcessor:
         n = self.reduce_by
         n_det = n if n <= max_reduction(gsd, st.detection) else 1
         image_motion = motion in ("image", "both")
-        small = frame
-        if n > 1 and (image_motion or n_det > 1):
-            small = shrink(frame, (frame.shape[1] // n, frame.shape[0] // n))
+        small = img.reduced(n) if n > 1 and (image_motion or n_det > 1) else None
         if image_motion:
+            if small is None:
+                small = img.bgr()
             g = shrink(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), self.grey_size)
             if self.prev_grey is not None:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
@@ -585,10 +587,10 @@ class FrameProcessor:
         def gsd_here(uv: np.ndarray) -> np.ndarray:  # metres per pixel at pixels (N, 2)
             return gsd_at_pixels(uv, C, R, cam, crown_z)
 
-        if n_det > 1:
+        if n_det > 1 and small is not None:
             det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n_det)
         else:
-            det = detect_canopies(frame, gsd, st.detection, gsd_at=gsd_here)
+            det = detect_canopies(img.bgr(), gsd, st.detection, gsd_at=gsd_here)
         t_detected = time.perf_counter()
         ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
@@ -634,7 +636,7 @@ class FrameProcessor:
         out.frame_poses.append(pose)
         self.prev_pose = (C, R)
         if self.observers:
-            result = FrameResult(frame, pose, det, fa.track_id, ground)
+            result = FrameResult(img.bgr(), pose, det, fa.track_id, ground)
             for obs in self.observers:
                 obs.frame_done(result)
         return len(det)
@@ -890,7 +892,7 @@ def track_video(
     fp = FrameProcessor(cam, info.fps / stride, traj.frame, st, info.frame_count, observers)
     fp.out.spill_to()  # a flight's observations on disk: memory flat in its length
     n_expected = len(range(start, stop if stop is not None else info.frame_count, stride))
-    frames = vf.frames(start=start, stop=stop, stride=stride)
+    frames = vf.decoded(start=start, stop=stop, stride=stride)
     done = 0
     try:
         while True:

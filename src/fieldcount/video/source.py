@@ -4,10 +4,18 @@ A frame's time is its presentation timestamp in seconds from the stream's start,
 variable-frame-rate file (phones, some drone recorders, a dropped-frame recording) gets its
 true frame times, not ``k / fps``; with a sync (``video_start_utc``) that becomes UTC on the
 vehicle clock. A stream without usable timestamps falls back to ``k / fps``.
+
+Two decoders, the same FFmpeg underneath: PyAV (where installed) reads a file from its start,
+and a frame is made into BGR only as its user asks, whole or already averaged down
+(:class:`DecodedFrame`): a 4K frame the pipeline uses at 480x270 is never made whole, which
+was most of the frame work at 4K. OpenCV's reader seeks (``start`` > 0) and stands in where
+PyAV is missing. Whole frames are the same pixels from both (YUV 4:2:0 H.264 and MPEG-4 files
+checked to the bit, ``tests/video``).
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 import os
 import queue
@@ -15,6 +23,7 @@ import threading
 from collections.abc import Generator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Literal
 
 # FFmpeg's own messages about a damaged stream would flood stderr; damage is counted instead
 os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
@@ -23,8 +32,70 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..errors import InputFileError, VideoError
+from .resample import shrink
 
-__all__ = ["VideoInfo", "VideoFile", "probe_video"]
+__all__ = ["VideoInfo", "VideoFile", "DecodedFrame", "Decoder", "probe_video", "pyav_available"]
+
+# "auto": PyAV where installed and the reading starts at the first frame, OpenCV otherwise
+Decoder = Literal["auto", "pyav", "opencv"]
+
+
+def pyav_available() -> bool:
+    """Whether PyAV (``av``) can be imported."""
+    try:
+        import av  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+class DecodedFrame:
+    """One decoded frame, made into BGR uint8 only when asked: :meth:`bgr` the whole frame,
+    :meth:`reduced` it averaged over blocks of n x n pixels; each made once. From PyAV the
+    reduced copy is scaled from the decoder's YUV planes by FFmpeg's area filter (2.5 ms for
+    a 4K frame to 480x270 on one core, against 15 ms to make it whole and 9 ms more to
+    shrink that, measured); it is the whole frame's block mean within 0.8-1.7 levels on
+    average on the simulator's frames (more in colour at hard colour edges, where the colour
+    planes have half the resolution; ``tests/video``)."""
+
+    __slots__ = ("width", "height", "_bgr", "_av", "_reduced")
+
+    def __init__(self, bgr: np.ndarray | None = None, av_frame: Any = None):
+        if bgr is None and av_frame is None:
+            raise ValueError("a DecodedFrame needs pixels or a decoder's frame")
+        self._bgr = bgr
+        self._av = av_frame
+        self._reduced: dict[int, np.ndarray] = {}
+        if bgr is not None:
+            self.height, self.width = int(bgr.shape[0]), int(bgr.shape[1])
+        else:
+            self.width, self.height = int(av_frame.width), int(av_frame.height)
+
+    def uncached(self) -> DecodedFrame:
+        """The same decoded frame without the conversions made so far (a bench's passes)."""
+        return DecodedFrame(self._bgr if self._av is None else None, self._av)
+
+    def bgr(self) -> np.ndarray:
+        """The whole frame (H, W, 3) BGR uint8."""
+        if self._bgr is None:
+            self._bgr = self._av.to_ndarray(format="bgr24")
+        return self._bgr
+
+    def reduced(self, n: int) -> np.ndarray:
+        """The frame averaged over n x n blocks: (H // n, W // n, 3) BGR uint8."""
+        if n <= 1:
+            return self.bgr()
+        got = self._reduced.get(n)
+        if got is None:
+            size = (self.width // n, self.height // n)
+            if self._av is not None and self._bgr is None:
+                got = self._av.reformat(
+                    width=size[0], height=size[1], format="bgr24", interpolation="AREA"
+                ).to_ndarray()
+            else:
+                got = shrink(self.bgr(), size)
+            self._reduced[n] = got
+        return got
 
 
 @dataclass(frozen=True)
@@ -74,13 +145,26 @@ def probe_video(path: str | Path) -> VideoInfo:
 
 
 class VideoFile:
-    """Iterate a video's frames: ``for k, t_s, frame in VideoFile(path).frames(...)``."""
+    """Iterate a video's frames: ``for k, t_s, frame in VideoFile(path).frames(...)``, or
+    ``decoded(...)`` for frames made into pixels only as asked (:class:`DecodedFrame`)."""
 
-    def __init__(self, path: str | Path, info: VideoInfo | None = None):
+    def __init__(self, path: str | Path, info: VideoInfo | None = None, decoder: Decoder = "auto"):
         # ``info``: the file's probe already made (a 4K probe decodes a frame: 0.5-0.6 s measured)
         self.info = info if info is not None else probe_video(path)
         self.path = Path(path)
         self.undecodable: list[int] = []
+        if decoder not in ("auto", "pyav", "opencv"):
+            raise ValueError(f"decoder must be auto, pyav or opencv, got {decoder!r}")
+        if decoder == "pyav" and not pyav_available():
+            raise VideoError(f"{self.path}: the pyav decoder was asked for; PyAV is not installed")
+        self.decoder = decoder
+
+    def uses_pyav(self, start: int = 0) -> bool:
+        """Whether a reading from frame ``start`` goes through PyAV (it reads from the first
+        frame only: a seek by frame index is exact only in OpenCV's reader)."""
+        if self.decoder == "opencv" or start > 0:
+            return False
+        return self.decoder == "pyav" or pyav_available()
 
     def frames(
         self,
@@ -90,15 +174,33 @@ class VideoFile:
         max_bad_run: int = 250,
         prefetch: int = 3,
     ) -> Generator[tuple[int, float, np.ndarray], None, None]:
-        """Frames ``start, start + stride, ...`` below ``stop``: (index in decoding order,
-        presentation time in seconds from the stream's start, BGR uint8 image). A frame that
-        fails to decode is skipped and listed in ``undecodable``; past a damaged stretch the
-        reader seeks on to the next frame that decodes, and gives up after ``max_bad_run`` bad
-        frames in a row (the end of a truncated file). With ``prefetch`` > 0 a reader thread
-        decodes up to that many frames ahead (the decoder releases the GIL, so decoding
-        overlaps the caller's work on another core)."""
+        """Frames ``start, start + stride, ...`` below ``stop``: (index in presentation
+        order, presentation time in seconds from the stream's start, BGR uint8 image); see
+        :meth:`decoded`."""
+        for k, t_s, frame in self.decoded(start, stop, stride, max_bad_run, prefetch):
+            yield k, t_s, frame.bgr()
+
+    def decoded(
+        self,
+        start: int = 0,
+        stop: int | None = None,
+        stride: int = 1,
+        max_bad_run: int = 250,
+        prefetch: int = 3,
+    ) -> Generator[tuple[int, float, DecodedFrame], None, None]:
+        """Frames ``start, start + stride, ...`` below ``stop``: (index in presentation order,
+        presentation time in seconds from the stream's start, the frame). A frame that fails
+        to decode (or that the decoder marks corrupt) is skipped and listed in
+        ``undecodable``; OpenCV's reader seeks on past a damaged stretch, and either gives up
+        after ``max_bad_run`` bad frames in a row (the end of a truncated file). With
+        ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the decoders
+        release the GIL, so decoding overlaps the caller's work on another core)."""
         self.undecodable = []
-        gen = self._decode(start, stop, stride, max_bad_run)
+        gen: Generator[tuple[int, float, DecodedFrame], None, None]
+        if self.uses_pyav(start):
+            gen = self._decode_av(stop, stride, max_bad_run)
+        else:
+            gen = self._decode(start, stop, stride, max_bad_run)
         if prefetch <= 0:
             yield from gen
             return
@@ -142,9 +244,89 @@ class VideoFile:
                 except queue.Empty:
                     th.join(0.05)
 
+    def _decode_av(
+        self, stop: int | None, stride: int, max_bad_run: int
+    ) -> Generator[tuple[int, float, DecodedFrame], None, None]:
+        """PyAV from the first frame. The index of a frame is its place in presentation
+        order among the stream's packets: a packet whose frame never comes out (a decoding
+        error, or a frame marked corrupt) is found as the frames after it come out, by its
+        timestamp, and listed as undecodable; a stream without packet timestamps counts the
+        frames that come out."""
+        import av
+
+        n = self.info.frame_count
+        end = stop if stop is not None else (n if n > 0 else None)
+        try:
+            container = av.open(str(self.path))
+            stream = container.streams.video[0]
+        except (av.FFmpegError, IndexError) as exc:
+            raise VideoError(f"{self.path}: not a video PyAV can decode ({exc})") from None
+        try:
+            # frame threads, FFmpeg's count (2 threads and the default alternately on this
+            # 2-core machine: the default as fast at 1080p, 5 % faster at 4K)
+            stream.thread_type = "AUTO"
+            tb = float(stream.time_base) if stream.time_base else 0.0
+            t0_pts = stream.start_time or 0
+            pending: list[int] = []  # timestamps of packets sent whose frames have not come out
+            k = bad_run = 0
+            t_prev = -math.inf
+
+            def lost() -> bool:  # one frame lost at index k; True: give up (a dead stream)
+                nonlocal k, bad_run
+                self.undecodable.append(k)
+                k += 1
+                bad_run += 1
+                return bad_run >= max_bad_run
+
+            def packets() -> Generator[Any, None, None]:
+                it = container.demux(stream)
+                while True:
+                    try:
+                        yield next(it)  # the last, empty, packet flushes the decoder
+                    except StopIteration:
+                        return
+                    except av.FFmpegError:  # a damaged container: what was read is decoded
+                        yield None
+                        return
+
+            for packet in packets():
+                if packet is not None and packet.size and packet.pts is not None:
+                    heapq.heappush(pending, packet.pts)
+                try:
+                    out = packet.decode() if packet is not None else stream.codec_context.decode()
+                except av.FFmpegError:  # a damaged packet: its frame is missed below
+                    out = []
+                for fr in out:
+                    pts = fr.pts
+                    if pts is not None:
+                        while pending and pending[0] < pts:  # frames before this one never came
+                            heapq.heappop(pending)
+                            if (end is not None and k >= end) or lost():
+                                return
+                        if pending and pending[0] == pts:
+                            heapq.heappop(pending)
+                    if end is not None and k >= end:
+                        return
+                    if fr.is_corrupt:
+                        if lost():
+                            return
+                        continue
+                    t = (pts - t0_pts) * tb if pts is not None and tb > 0 else math.nan
+                    t = t_prev = self._rising(t, k, t_prev)
+                    bad_run = 0
+                    if k % stride == 0:
+                        yield k, t, DecodedFrame(av_frame=fr)
+                    k += 1
+            while pending and (end is None or k < end):  # the last frames never came
+                heapq.heappop(pending)
+                self.undecodable.append(k)
+                k += 1
+        finally:
+            container.close()
+
     def _decode(
         self, start: int, stop: int | None, stride: int, max_bad_run: int
-    ) -> Generator[tuple[int, float, np.ndarray], None, None]:
+    ) -> Generator[tuple[int, float, DecodedFrame], None, None]:
         n = self.info.frame_count
         end = stop if stop is not None else (n if n > 0 else None)
         cap = _open(self.path)
@@ -170,7 +352,7 @@ class VideoFile:
                     ok, frame = cap.retrieve()
                     if ok and frame is not None:
                         bad_run = 0
-                        yield k, t_s, frame
+                        yield k, t_s, DecodedFrame(frame)
                     else:
                         bad_run += 1
                         self.undecodable.append(k)
@@ -181,9 +363,12 @@ class VideoFile:
             cap.release()
 
     def _time_of(self, cap: cv2.VideoCapture, k: int, t_prev: float) -> float:
-        """The grabbed frame's presentation time (s from the stream's start); where the
-        stream has none that rises, one nominal frame after the last (or ``k / fps``)."""
-        t = cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0
+        """The grabbed frame's presentation time (s from the stream's start), see ``_rising``."""
+        return self._rising(cap.get(cv2.CAP_PROP_POS_MSEC) / 1000.0, k, t_prev)
+
+    def _rising(self, t: float, k: int, t_prev: float) -> float:
+        """Frame ``k``'s time ``t`` (s from the stream's start) where it is one and rises past
+        the frame before's; else one nominal frame after that (or ``k / fps``)."""
         if math.isfinite(t) and t > t_prev and (t > 0 or k == 0):
             return t
         return t_prev + 1.0 / self.info.fps if math.isfinite(t_prev) else k / self.info.fps
