@@ -17,15 +17,27 @@ needs_pyav = pytest.mark.skipif(not source.pyav_available(), reason="needs PyAV 
 DECODERS = [pytest.param("pyav", marks=needs_pyav), "opencv"]
 
 
-def _h264(tmp_path, name="h264.mp4", size="320x240", frames=40, extra=()):
+def _encoded(tmp_path, name="h264.mp4", size="320x240", frames=40, codec=("-c:v", "libx264")):
+    """A test card encoded by Debian's ffmpeg (skips without it); ``codec``: its arguments."""
     ffmpeg = shutil.which("ffmpeg")
     if ffmpeg is None:
         pytest.skip("needs Debian's ffmpeg (.ci/run installs it)")
     path = tmp_path / name
     subprocess.run(
         [ffmpeg, "-v", "error", "-y", "-f", "lavfi", "-i", f"testsrc2=size={size}:rate=25"]
-        + ["-frames:v", str(frames), *extra, "-c:v", "libx264", "-pix_fmt", "yuv420p"]
-        + ["-g", "10", str(path)],
+        + ["-frames:v", str(frames), *codec, "-g", "10", str(path)],
+        check=True,
+    )
+    return path
+
+
+def _rotated(tmp_path):
+    """An H.264 file whose frames are to be shown turned a quarter (a phone held upright)."""
+    plain = _encoded(tmp_path, "plain.mp4", frames=10)
+    path = tmp_path / "rotated.mp4"
+    subprocess.run(
+        ["ffmpeg", "-v", "error", "-y", "-i", str(plain), "-c", "copy"]
+        + ["-metadata:s:v:0", "rotate=90", str(path)],
         check=True,
     )
     return path
@@ -54,17 +66,35 @@ def test_stopping_early_ends_the_reader_thread(tiny_flight):
     assert threading.active_count() == before
 
 
+FILES = {
+    "h264": ("-c:v", "libx264", "-pix_fmt", "yuv420p"),  # with B-frames
+    "h264-full-range": ("-c:v", "libx264", "-pix_fmt", "yuvj420p"),
+    "hevc-10-bit": ("-c:v", "libx265", "-pix_fmt", "yuv420p10le", "-x265-params", "log-level=0"),
+}
+
+
 @needs_pyav
-def test_both_decoders_give_the_same_frames_and_times(tiny_flight, tmp_path):
+@pytest.mark.parametrize("kind", ["simulator", *FILES, "rotated"])
+def test_both_decoders_give_the_same_frames_and_times(tiny_flight, tmp_path, kind):
     """PyAV and OpenCV's reader run the same FFmpeg decoders and colour conversion: every
-    whole frame to the bit, every time, on the simulator's MPEG-4 file and on H.264 with
-    B-frames."""
-    for path in (tiny_flight[0] / "flight.mp4", _h264(tmp_path)):
-        a = list(VideoFile(path, decoder="pyav").frames())
-        b = list(VideoFile(path, decoder="opencv").frames())
-        assert [k for k, _, _ in a] == [k for k, _, _ in b] == list(range(len(b)))
-        np.testing.assert_allclose([t for _, t, _ in a], [t for _, t, _ in b], atol=1e-9)
-        assert all(np.array_equal(fa, fb) for (_, _, fa), (_, _, fb) in zip(a, b, strict=True))
+    whole frame to the bit, and every time, on the simulator's MPEG-4 file, on H.264 (with
+    B-frames, and in full range), on 10-bit HEVC (a drone's high-quality mode), and on a file
+    whose frames are stored turned (PyAV hands it to OpenCV's reader, which turns them)."""
+    if kind == "simulator":
+        path = tiny_flight[0] / "flight.mp4"
+    elif kind == "rotated":
+        path = _rotated(tmp_path)
+    else:
+        path = _encoded(tmp_path, f"{kind}.mp4", codec=FILES[kind])
+    v = VideoFile(path, decoder="pyav")
+    a = list(v.frames())
+    b = list(VideoFile(path, decoder="opencv").frames())
+    assert [k for k, _, _ in a] == [k for k, _, _ in b] == list(range(len(b)))
+    np.testing.assert_allclose([t for _, t, _ in a], [t for _, t, _ in b], atol=1e-9)
+    assert all(np.array_equal(fa, fb) for (_, _, fa), (_, _, fb) in zip(a, b, strict=True))
+    assert a[0][2].shape == (v.info.height, v.info.width, 3)
+    if kind == "rotated":
+        assert (v.info.width, v.info.height) == (240, 320)
 
 
 @needs_pyav
@@ -74,7 +104,10 @@ def test_a_reduced_frame_is_the_block_mean_of_the_whole_one(tiny_flight, tmp_pat
     (1.2-1.7 measured; 270 rows do not divide by 4 or 8); on a test card of hard colour edges
     within a level in grey, and in colour by up to 5.4 on average (the colour planes have
     half the resolution, and such edges differ most)."""
-    cases = [(tiny_flight[0] / "flight.mp4", 2.0, 1.6), (_h264(tmp_path, size="640x360"), 6.0, 1.0)]
+    cases = [
+        (tiny_flight[0] / "flight.mp4", 2.0, 1.6),
+        (_encoded(tmp_path, size="640x360"), 6.0, 1.0),
+    ]
     for path, colour_tol, grey_tol in cases:
         for _, _, fr in VideoFile(path, decoder="pyav").decoded(stop=3):
             h, w = fr.height, fr.width

@@ -78,7 +78,9 @@ class DecodedFrame:
     def bgr(self) -> np.ndarray:
         """The whole frame (H, W, 3) BGR uint8."""
         if self._bgr is None:
-            self._bgr = self._av.to_ndarray(format="bgr24")
+            # OpenCV's reader converts with bicubic chroma: the same pixels (a 10-bit file
+            # differed by up to 114 levels with PyAV's default, bilinear)
+            self._bgr = self._av.reformat(format="bgr24", interpolation="BICUBIC").to_ndarray()
         return self._bgr
 
     def reduced(self, n: int) -> np.ndarray:
@@ -142,6 +144,12 @@ def probe_video(path: str | Path) -> VideoInfo:
         return VideoInfo(str(p), w, h, fps, n, codec)
     finally:
         cap.release()
+
+
+def _needs_turning(fr: Any, info: VideoInfo) -> bool:
+    """Whether a PyAV frame is stored turned from how the file says to show it (a display
+    matrix: phones held upright), or is not of the probed size; PyAV does not turn it."""
+    return bool(getattr(fr, "rotation", 0)) or (fr.width, fr.height) != (info.width, info.height)
 
 
 class VideoFile:
@@ -247,7 +255,17 @@ class VideoFile:
     def _decode_av(
         self, stop: int | None, stride: int, max_bad_run: int
     ) -> Generator[tuple[int, float, DecodedFrame], None, None]:
-        """PyAV from the first frame. The index of a frame is its place in presentation
+        """PyAV from the first frame (see ``_av_frames``); a file whose frames are stored
+        turned goes to OpenCV's reader, which turns them upright as the probe saw them."""
+        turned = yield from self._av_frames(stop, stride, max_bad_run)
+        if turned:
+            yield from self._decode(0, stop, stride, max_bad_run)
+
+    def _av_frames(
+        self, stop: int | None, stride: int, max_bad_run: int
+    ) -> Generator[tuple[int, float, DecodedFrame], None, bool]:
+        """PyAV from the first frame; returns True, having given no frame, where the frames
+        are stored turned (``_needs_turning``). The index of a frame is its place in presentation
         order among the stream's packets: a packet whose frame never comes out (a decoding
         error, or a frame marked corrupt) is found as the frames after it come out, by its
         timestamp, and listed as undecodable; a stream without packet timestamps counts the
@@ -297,19 +315,21 @@ class VideoFile:
                 except av.FFmpegError:  # a damaged packet: its frame is missed below
                     out = []
                 for fr in out:
+                    if k == 0 and not self.undecodable and _needs_turning(fr, self.info):
+                        return True
                     pts = fr.pts
                     if pts is not None:
                         while pending and pending[0] < pts:  # frames before this one never came
                             heapq.heappop(pending)
                             if (end is not None and k >= end) or lost():
-                                return
+                                return False
                         if pending and pending[0] == pts:
                             heapq.heappop(pending)
                     if end is not None and k >= end:
-                        return
+                        return False
                     if fr.is_corrupt:
                         if lost():
-                            return
+                            return False
                         continue
                     t = (pts - t0_pts) * tb if pts is not None and tb > 0 else math.nan
                     t = t_prev = self._rising(t, k, t_prev)
@@ -323,6 +343,7 @@ class VideoFile:
                 k += 1
         finally:
             container.close()
+        return False
 
     def _decode(
         self, start: int, stop: int | None, stride: int, max_bad_run: int
