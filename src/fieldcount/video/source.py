@@ -276,7 +276,10 @@ class VideoFile:
         end = stop if stop is not None else (n if n > 0 else None)
         try:
             container = av.open(str(self.path))
-            stream = container.streams.video[0]
+            # FFmpeg's best video stream, as OpenCV's reader takes (not a cover picture)
+            stream: Any = container.streams.best("video")
+            if stream is None:
+                raise IndexError("no video stream")
         except (av.FFmpegError, IndexError) as exc:
             raise VideoError(f"{self.path}: not a video PyAV can decode ({exc})") from None
         try:
