@@ -98,6 +98,25 @@ def test_both_decoders_give_the_same_frames_and_times(tiny_flight, tmp_path, kin
 
 
 @needs_pyav
+@pytest.mark.parametrize("kind", ["simulator", "h264"])
+def test_pyav_seeks_to_the_asked_frame(tiny_flight, tmp_path, kind):
+    """In a file of constant frame rate PyAV seeks to the key frame before the asked one and
+    decodes on: the asked frames, their times and pixels, as read from the start."""
+    if kind == "simulator":
+        path = tiny_flight[0] / "flight.mp4"
+    else:
+        path = _encoded(tmp_path, codec=FILES["h264"], frames=60)
+    v = VideoFile(path, decoder="pyav")
+    whole = {k: (t, f) for k, t, f in v.frames()}
+    for start, stop, stride in [(1, 4, 1), (13, 14, 1), (37, 55, 4), (len(whole) - 2, None, 1)]:
+        got = list(v.frames(start=start, stop=stop, stride=stride))
+        assert [k for k, _, _ in got] == list(range(start, stop or len(whole), stride))
+        for k, t, f in got:
+            assert t == pytest.approx(whole[k][0], abs=1e-9) and np.array_equal(f, whole[k][1])
+        assert not v.undecodable
+
+
+@needs_pyav
 def test_a_reduced_frame_is_the_block_mean_of_the_whole_one(tiny_flight, tmp_path):
     """From PyAV a reduced frame is scaled from the decoder's planes, never made whole. On
     the simulator's frames it is the whole frame's block mean within two levels on average
@@ -127,7 +146,6 @@ def test_a_reduced_frame_is_the_block_mean_of_the_whole_one(tiny_flight, tmp_pat
 def test_decoder_choice(tiny_flight, monkeypatch):
     path = tiny_flight[0] / "flight.mp4"
     assert not VideoFile(path, decoder="opencv").uses_pyav()
-    assert not VideoFile(path).uses_pyav(start=5)  # a seek by index: OpenCV's reader
     with pytest.raises(ValueError, match="decoder"):
         VideoFile(path, decoder="gstreamer")  # type: ignore[arg-type]
     monkeypatch.setattr(source, "pyav_available", lambda: False)

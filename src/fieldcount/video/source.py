@@ -167,10 +167,9 @@ class VideoFile:
             raise VideoError(f"{self.path}: the pyav decoder was asked for; PyAV is not installed")
         self.decoder = decoder
 
-    def uses_pyav(self, start: int = 0) -> bool:
-        """Whether a reading from frame ``start`` goes through PyAV (it reads from the first
-        frame only: a seek by frame index is exact only in OpenCV's reader)."""
-        if self.decoder == "opencv" or start > 0:
+    def uses_pyav(self) -> bool:
+        """Whether the frames go through PyAV (but for the files ``_decode_av`` names)."""
+        if self.decoder == "opencv":
             return False
         return self.decoder == "pyav" or pyav_available()
 
@@ -205,8 +204,8 @@ class VideoFile:
         release the GIL, so decoding overlaps the caller's work on another core)."""
         self.undecodable = []
         gen: Generator[tuple[int, float, DecodedFrame], None, None]
-        if self.uses_pyav(start):
-            gen = self._decode_av(stop, stride, max_bad_run)
+        if self.uses_pyav():
+            gen = self._decode_av(start, stop, stride, max_bad_run)
         else:
             gen = self._decode(start, stop, stride, max_bad_run)
         if prefetch <= 0:
@@ -253,23 +252,27 @@ class VideoFile:
                     th.join(0.05)
 
     def _decode_av(
-        self, stop: int | None, stride: int, max_bad_run: int
+        self, start: int, stop: int | None, stride: int, max_bad_run: int
     ) -> Generator[tuple[int, float, DecodedFrame], None, None]:
-        """PyAV from the first frame (see ``_av_frames``); a file whose frames are stored
-        turned goes to OpenCV's reader, which turns them upright as the probe saw them."""
-        turned = yield from self._av_frames(stop, stride, max_bad_run)
-        if turned:
-            yield from self._decode(0, stop, stride, max_bad_run)
+        """PyAV (see ``_av_frames``); where it cannot give the frames as OpenCV's reader
+        would (frames stored turned; a seek in a variable-frame-rate file, or in one without
+        timestamps) OpenCV's reader does, before any frame is given."""
+        handed_over = yield from self._av_frames(start, stop, stride, max_bad_run)
+        if handed_over:
+            yield from self._decode(start, stop, stride, max_bad_run)
 
     def _av_frames(
-        self, stop: int | None, stride: int, max_bad_run: int
+        self, start: int, stop: int | None, stride: int, max_bad_run: int
     ) -> Generator[tuple[int, float, DecodedFrame], None, bool]:
-        """PyAV from the first frame; returns True, having given no frame, where the frames
-        are stored turned (``_needs_turning``). The index of a frame is its place in presentation
-        order among the stream's packets: a packet whose frame never comes out (a decoding
-        error, or a frame marked corrupt) is found as the frames after it come out, by its
-        timestamp, and listed as undecodable; a stream without packet timestamps counts the
-        frames that come out."""
+        """PyAV; returns True, having given no frame, where OpenCV's reader must read instead.
+
+        From the first frame, the index of a frame is its place in presentation order among
+        the stream's packets: a packet whose frame never comes out (a decoding error, or a
+        frame marked corrupt) is found as the frames after it come out, by its timestamp, and
+        listed as undecodable; a stream without packet timestamps counts the frames that come
+        out. From a later frame (a file of constant frame rate only: its timestamps are
+        index / fps) the reader seeks to the key frame at or before it and decodes on, and a
+        frame's index is its time times the frame rate."""
         import av
 
         n = self.info.frame_count
@@ -288,8 +291,17 @@ class VideoFile:
             stream.thread_type = "AUTO"
             tb = float(stream.time_base) if stream.time_base else 0.0
             t0_pts = stream.start_time or 0
+            rate = stream.average_rate
+            seeking = start > 0
+            if seeking:
+                if not (tb > 0 and rate and rate == stream.base_rate):
+                    return True  # variable frame rate: an index is not a time
+                fps_stream = float(rate)
+                container.seek(t0_pts + int(start / fps_stream / tb), stream=stream, backward=True)
             pending: list[int] = []  # timestamps of packets sent whose frames have not come out
-            k = bad_run = 0
+            k = start
+            bad_run = 0
+            first = True
             t_prev = -math.inf
 
             def lost() -> bool:  # one frame lost at index k; True: give up (a dead stream)
@@ -311,17 +323,28 @@ class VideoFile:
                         return
 
             for packet in packets():
-                if packet is not None and packet.size and packet.pts is not None:
+                if packet is not None and packet.size and packet.pts is not None and not seeking:
                     heapq.heappush(pending, packet.pts)
                 try:
                     out = packet.decode() if packet is not None else stream.codec_context.decode()
                 except av.FFmpegError:  # a damaged packet: its frame is missed below
                     out = []
                 for fr in out:
-                    if k == 0 and not self.undecodable and _needs_turning(fr, self.info):
-                        return True
                     pts = fr.pts
-                    if pts is not None:
+                    if first:
+                        if _needs_turning(fr, self.info) or (seeking and pts is None):
+                            return True
+                        first = False
+                    if seeking:
+                        if pts is None:
+                            continue
+                        at = round((pts - t0_pts) * tb * fps_stream)
+                        if at < k:  # before the asked frame (decoded from the key frame)
+                            continue
+                        while k < at:  # frames between that never came
+                            if (end is not None and k >= end) or lost():
+                                return False
+                    elif pts is not None:
                         while pending and pending[0] < pts:  # frames before this one never came
                             heapq.heappop(pending)
                             if (end is not None and k >= end) or lost():
@@ -337,7 +360,7 @@ class VideoFile:
                     t = (pts - t0_pts) * tb if pts is not None and tb > 0 else math.nan
                     t = t_prev = self._rising(t, k, t_prev)
                     bad_run = 0
-                    if k % stride == 0:
+                    if (k - start) % stride == 0:
                         yield k, t, DecodedFrame(av_frame=fr)
                     k += 1
             while pending and (end is None or k < end):  # the last frames never came
