@@ -5,11 +5,11 @@ variable-frame-rate file (phones, some drone recorders, a dropped-frame recordin
 true frame times, not ``k / fps``; with a sync (``video_start_utc``) that becomes UTC on the
 vehicle clock. A stream without usable timestamps falls back to ``k / fps``.
 
-Two decoders, the same FFmpeg underneath: PyAV (where installed) reads a file from its start,
-and a frame is made into BGR only as its user asks, whole or already averaged down
-(:class:`DecodedFrame`): a 4K frame the pipeline uses at 480x270 is never made whole, which
-was most of the frame work at 4K. OpenCV's reader seeks (``start`` > 0) and stands in where
-PyAV is missing. Whole frames are the same pixels from both (YUV 4:2:0 H.264 and MPEG-4 files
+Two decoders, the same FFmpeg underneath: PyAV (where installed) reads a file, and a frame is
+made into BGR only as its user asks, whole or already averaged down (:class:`DecodedFrame`): a
+4K frame the pipeline uses at 480x270 is never made whole, which was most of the frame work at
+4K. OpenCV's reader stands in where PyAV is missing, and reads the files PyAV cannot give as
+it would: frames stored turned, and seeks in a variable-frame-rate file. Whole frames are the same pixels from both (YUV 4:2:0 H.264 and MPEG-4 files
 checked to the bit, ``tests/video``).
 """
 
