@@ -9,8 +9,8 @@ Two decoders, the same FFmpeg underneath: PyAV (where installed) reads a file, a
 made into BGR only as its user asks, whole or already averaged down (:class:`DecodedFrame`): a
 4K frame the pipeline uses at 480x270 is never made whole, which was most of the frame work at
 4K. OpenCV's reader stands in where PyAV is missing, and reads the files PyAV cannot give as
-it would: frames stored turned, and seeks in a variable-frame-rate file. Whole frames are the same pixels from both (YUV 4:2:0 H.264 and MPEG-4 files
-checked to the bit, ``tests/video``).
+it would: frames stored turned, and seeks in a variable-frame-rate file. Whole frames are the
+same pixels from both (H.264, MPEG-4 and 10-bit HEVC files checked to the bit, ``tests/video``).
 """
 
 from __future__ import annotations
