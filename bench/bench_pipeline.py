@@ -182,7 +182,7 @@ def _one(sim: Path) -> None:
         json.dumps(
             {
                 "frames": n,
-                "decoder": "pyav" if VideoFile(video).uses_pyav() else "opencv",
+                "decoder": "pyav" if pyav_available() else "opencv",
                 "decode_fps": dec,
                 "decode_bgr_fps": dec_bgr,
                 "opencv_fps": dec_cv,

@@ -71,6 +71,8 @@ FILES = {
     "h264-full-range": ("-c:v", "libx264", "-pix_fmt", "yuvj420p"),
     "hevc-10-bit": ("-c:v", "libx265", "-pix_fmt", "yuv420p10le", "-x265-params", "log-level=0"),
 }
+CONTAINERS = {"h264-mov": "mov", "h264-mkv": "mkv"}  # the rest MP4
+FILES |= {"h264-mov": FILES["h264"], "h264-mkv": FILES["h264"]}
 
 
 @needs_pyav
@@ -78,14 +80,15 @@ FILES = {
 def test_both_decoders_give_the_same_frames_and_times(tiny_flight, tmp_path, kind):
     """PyAV and OpenCV's reader run the same FFmpeg decoders and colour conversion: every
     whole frame to the bit, and every time, on the simulator's MPEG-4 file, on H.264 (with
-    B-frames, and in full range), on 10-bit HEVC (a drone's high-quality mode), and on a file
-    whose frames are stored turned (PyAV hands it to OpenCV's reader, which turns them)."""
+    B-frames, and in full range; in MP4, MOV and Matroska), on 10-bit HEVC (a drone's
+    high-quality mode), and on a file whose frames are stored turned (PyAV hands it to
+    OpenCV's reader, which turns them)."""
     if kind == "simulator":
         path = tiny_flight[0] / "flight.mp4"
     elif kind == "rotated":
         path = _rotated(tmp_path)
     else:
-        path = _encoded(tmp_path, f"{kind}.mp4", codec=FILES[kind])
+        path = _encoded(tmp_path, f"{kind}.{CONTAINERS.get(kind, 'mp4')}", codec=FILES[kind])
     v = VideoFile(path, decoder="pyav")
     a = list(v.frames())
     b = list(VideoFile(path, decoder="opencv").frames())

@@ -36,7 +36,7 @@ from .resample import shrink
 
 __all__ = ["VideoInfo", "VideoFile", "DecodedFrame", "Decoder", "probe_video", "pyav_available"]
 
-# "auto": PyAV where installed and the reading starts at the first frame, OpenCV otherwise
+# "auto": PyAV where installed (but for the files ``VideoFile._decode_av`` names), OpenCV otherwise
 Decoder = Literal["auto", "pyav", "opencv"]
 
 
@@ -198,8 +198,8 @@ class VideoFile:
         """Frames ``start, start + stride, ...`` below ``stop``: (index in presentation order,
         presentation time in seconds from the stream's start, the frame). A frame that fails
         to decode (or that the decoder marks corrupt) is skipped and listed in
-        ``undecodable``; OpenCV's reader seeks on past a damaged stretch, and either gives up
-        after ``max_bad_run`` bad frames in a row (the end of a truncated file). With
+        ``undecodable``; OpenCV's reader seeks on past a damaged stretch; either reader gives
+        up after ``max_bad_run`` bad frames in a row (the end of a truncated file). With
         ``prefetch`` > 0 a reader thread decodes up to that many frames ahead (the decoders
         release the GIL, so decoding overlaps the caller's work on another core)."""
         self.undecodable = []
@@ -287,7 +287,7 @@ class VideoFile:
             raise VideoError(f"{self.path}: not a video PyAV can decode ({exc})") from None
         try:
             # frame threads, FFmpeg's count (2 threads and the default alternately on this
-            # 2-core machine: the default as fast at 1080p, 5 % faster at 4K)
+            # 2-core machine: the default 5 % faster at 4K, within the spread at 1080p)
             stream.thread_type = "AUTO"
             tb = float(stream.time_base) if stream.time_base else 0.0
             t0_pts = stream.start_time or 0
