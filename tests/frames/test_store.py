@@ -166,3 +166,30 @@ def test_the_pose_log_gives_back_every_pose_as_added(frames):
     order = np.argsort(frames, kind="stable")
     np.testing.assert_array_equal(f, np.asarray(frames, np.int64)[order])
     np.testing.assert_array_equal(C, np.array([p.C_enu for p in poses]).reshape(-1, 3)[order])
+    # compacted: the same poses in columns no longer than the log, the table built afresh
+    before, old_c = [a.copy() for a in log.arrays()], log._C
+    tv.pose_table()  # a table of views of the old columns, which must not outlive them
+    tv.compact_poses()
+    assert all(len(a) == len(poses) for a in (log._frame, log._t, log._C, log._R, log._gz))
+    for a, b in zip(log.arrays(), before, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.shares_memory(tv.pose_table()[1], old_c)
+    np.testing.assert_array_equal(tv.pose_table()[0], np.asarray(frames, np.int64)[order])
+    if poses:
+        log.append(poses[0])  # and it grows again
+        assert len(log) == len(poses) + 1 and log[-1].frame == poses[0].frame
+
+
+def test_a_compacted_pose_log_holds_no_room_and_no_stale_table():
+    # frames in order: the pose table is views of the log's columns, so it must be rebuilt
+    rng = np.random.default_rng(3)
+    log = proc.PoseLog(
+        proc.FramePose(k, k / 25.0, rng.normal(size=3), np.eye(3), 0.0) for k in range(600)
+    )
+    assert len(log._C) == 1024  # grown by doubling
+    tv = TrackedVideo(frame_poses=log)
+    old = tv.pose_table()[1]
+    assert np.shares_memory(old, log._C)
+    tv.compact_poses()
+    assert len(log._C) == 600 and not np.shares_memory(tv.pose_table()[1], old)
+    np.testing.assert_array_equal(tv.pose_table()[1], old)

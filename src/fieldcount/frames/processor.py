@@ -182,6 +182,18 @@ class PoseLog:
         for p in poses:
             self.append(p)
 
+    def compact(self) -> None:
+        """Give back the room kept for more poses (the columns grow by doubling, so up to half
+        of them is room): for a log that is complete. Views taken earlier keep the old
+        columns alive (see ``TrackedVideo.compact_poses``)."""
+        n = self._n
+        self._frame, self._t, self._gz = (
+            self._frame[:n].copy(),
+            self._t[:n].copy(),
+            self._gz[:n].copy(),
+        )
+        self._C, self._R = self._C[:n].copy(), self._R[:n].copy()
+
     def __len__(self) -> int:
         return self._n
 
@@ -304,6 +316,12 @@ class TrackedVideo:
                 f, C, R, gz = f[o], C[o], R[o], gz[o]
             self._poses = (f, C, R, gz)
         return self._poses
+
+    def compact_poses(self) -> None:
+        """Every frame's pose is in: the pose log's spare room given back, and the pose table
+        (views of the old columns) built again when next asked."""
+        self.frame_poses.compact()
+        self._poses, self._poses_key = None, (0, -1)
 
     def cameras_at(self, frames: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The camera centre (N, 3) ENU m and the ground's height under it (N,) for frame
@@ -913,4 +931,5 @@ def track_video(
     for k in vf.undecodable:
         if (k - start) % stride == 0:
             fp.skip(k, "undecodable")
+    fp.out.compact_poses()  # the file's frames are all in
     return fp.result()

@@ -147,6 +147,7 @@ def stitch(
     if refs:
         f0, f1, h = (np.concatenate([getattr(r, f) for r in refs]) for f in GROUND_FIELDS)
         out.ground_reference = GroundReference(f0, f1, h, refs[0].fps)
+    out.compact_poses()  # every segment's poses are in
     out.frames_processed = len(out.frame_poses)
     reasons = Counter(r for _, r in out.skipped_frames)
     out.skipped = {k: int(reasons.get(k, 0)) for k in ("no_pose", "no_ground")} | {
