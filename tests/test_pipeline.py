@@ -373,3 +373,30 @@ def test_freed_memory_goes_back_to_the_system():
     release_freed_memory()
     assert rss_kb() - before < 0.2 * (held - before)
     assert keep
+
+
+def test_the_outputs_need_only_the_logs_facts(tiny_flight, tmp_path):
+    # process_flight lets the log's samples go once the frames have their poses: every file
+    # finish_flight writes is the same without them
+    out, meta = tiny_flight
+    prep = pipeline.prepare_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        video_start=meta["video"]["start_utc"],
+    )
+    lean = prep.for_outputs()
+    traj, facts = prep.trajectory, lean.trajectory
+    assert len(traj.t_att) > 2 and len(facts.t_att) == len(facts.pos_enu) == 2
+    assert (facts.t_start, facts.t_end, facts.home) == (traj.t_start, traj.t_end, traj.home)
+    np.testing.assert_array_equal(facts.h_acc_m, traj.h_acc_m)
+    tv = pipeline.track_flight(prep)
+    sums = []
+    for name, p in (("full", prep), ("facts", lean)):
+        pipeline.finish_flight(p, tv, tmp_path / name)
+        s = json.loads((tmp_path / name / "summary.json").read_text())
+        s.pop("timings")
+        sums.append(s)
+    assert sums[0] == sums[1]
+    for f in ("trees.csv", "tracks.csv", "flight_path.geojson", "coverage.geojson"):
+        assert (tmp_path / "full" / f).read_bytes() == (tmp_path / "facts" / f).read_bytes(), f

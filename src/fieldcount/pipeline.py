@@ -101,6 +101,11 @@ class PreparedFlight:
     log_warnings: tuple[str, ...]
     timings: dict[str, float]
 
+    def for_outputs(self) -> PreparedFlight:
+        """This flight once its frames are tracked: the log's facts without its samples
+        (:meth:`Trajectory.facts_only`), all that :func:`finish_flight` reads of it."""
+        return dataclasses.replace(self, trajectory=self.trajectory.facts_only())
+
 
 def prepare_flight(
     video: str | Path,
@@ -353,7 +358,8 @@ def process_flight(
             annotated_video=annotated_video,
         )
         frames_s = time.perf_counter() - t
-        release_freed_memory()  # the frame loop's per-frame arrays
+        prep = prep.for_outputs()  # every frame has its pose: the log's samples go
+        release_freed_memory()  # the frame loop's per-frame arrays and the log's samples
         res = finish_flight(
             prep,
             tv,

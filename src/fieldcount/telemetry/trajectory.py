@@ -8,6 +8,7 @@ bracketing samples are further apart than the gap limit (or outside the log) get
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -147,6 +148,31 @@ class Trajectory:
             raise TelemetryError(f"{self.source}: no valid position (no GNSS fix in the log)")
         if len(self.t_att) == 0:
             raise TelemetryError(f"{self.source}: no attitude messages (ATTITUDE or quaternion)")
+
+    def facts_only(self) -> Trajectory:
+        """This log with only the first and last of its position, attitude and gimbal
+        samples: its source, clock, home, time span, GNSS quality, counts and warnings, for
+        what is written after every frame has its pose (an hour's samples are 10 MB). Its
+        poses between the ends are no longer the flight's."""
+
+        def ends(a: np.ndarray) -> np.ndarray:
+            return a[[0, -1]] if len(a) > 2 else a
+
+        return dataclasses.replace(
+            self,
+            t_pos=ends(self.t_pos),
+            lat_deg=ends(self.lat_deg),
+            lon_deg=ends(self.lon_deg),
+            alt_amsl_m=ends(self.alt_amsl_m),
+            height_m=ends(self.height_m),
+            pos_enu=ends(self.pos_enu),
+            vel_enu=ends(self.vel_enu),
+            t_att=ends(self.t_att),
+            quat_enu_body=ends(self.quat_enu_body),
+            t_gimbal=ends(self.t_gimbal),
+            quat_gimbal=ends(self.quat_gimbal),
+            gimbal_yaw_absolute=ends(self.gimbal_yaw_absolute),
+        )
 
     @property
     def home(self) -> tuple[float, float, float]:
