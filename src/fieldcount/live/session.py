@@ -454,6 +454,7 @@ class LiveSession:
             self.say("live: no frame was geotagged; nothing more to write")
             return {"live": live_status}
         tv = self.fp.result()
+        tv.compact_poses()  # the frames have stopped
         traj = self.link.trajectory(max_age_s=0.0)
         # the whole recorded log (the window may have moved on); a damaged record costs nothing:
         # the window's trajectory is still right
@@ -472,7 +473,7 @@ class LiveSession:
             info,
             self.cam_cfg,
             self.cam,
-            traj,
+            traj.facts_only(),  # the outputs read the log's facts, not its samples
             SyncResult(
                 self.first_frame_utc or 0.0, "live", detail=f": clock {self.link.clock.method}"
             ),
