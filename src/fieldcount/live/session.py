@@ -480,6 +480,7 @@ class LiveSession:
             (),
             {},
         )
+        del traj  # its samples: the outputs need only the facts
 
         def live_sections(summary: RunSummary) -> None:
             summary.extra["live"] = live_status
