@@ -31,6 +31,34 @@ def test_poses_match_the_true_poses(tiny_flight):
     assert np.abs(ps.height_m - true[:, 2]).max() < 0.3
 
 
+def test_the_logs_facts_keep_its_ends_and_everything_but_its_samples(tiny_flight):
+    out, _ = tiny_flight
+    tr = read_log(out / "flight.tlog")
+    facts = tr.facts_only()
+    assert len(tr.t_pos) > 2 and len(tr.t_att) > 2
+    for name in ("t_pos", "lat_deg", "pos_enu", "vel_enu", "t_att", "quat_enu_body"):
+        a, b = getattr(tr, name), getattr(facts, name)
+        assert len(b) == 2, name
+        np.testing.assert_array_equal(b, a[[0, -1]])
+    for name in ("t_gnss", "h_acc_m", "hdop", "satellites", "fix_type", "t_events"):
+        np.testing.assert_array_equal(getattr(facts, name), getattr(tr, name))
+    assert (facts.t_start, facts.t_end, facts.home) == (tr.t_start, tr.t_end, tr.home)
+    assert (facts.source, facts.kind, facts.sysid, facts.clock) == (
+        tr.source,
+        tr.kind,
+        tr.sysid,
+        tr.clock,
+    )
+    assert (facts.skipped, facts.warnings, facts.message_counts) == (
+        tr.skipped,
+        tr.warnings,
+        tr.message_counts,
+    )
+    # and no poses: its two samples lie further apart than the gap limit, so none is guessed
+    t = np.linspace(tr.t_start, tr.t_end, 7)
+    assert tr.poses_at(t).valid.all() and not facts.poses_at(t).valid.any()
+
+
 def test_attitude_matches_within_005_deg_of_the_simulated_report(tiny_flight):
     """The reader and slerp reproduce what the simulated autopilot reported (true attitude with
     its bias and noise, without the airframe vibration no log carries) to within 0.05 deg."""

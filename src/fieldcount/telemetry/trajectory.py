@@ -152,8 +152,9 @@ class Trajectory:
     def facts_only(self) -> Trajectory:
         """This log with only the first and last of its position, attitude and gimbal
         samples: its source, clock, home, time span, GNSS quality, counts and warnings, for
-        what is written after every frame has its pose (an hour's samples are 10 MB). Its
-        poses between the ends are no longer the flight's."""
+        what is written after every frame has its pose (an hour's samples are 10 MB). It
+        gives no poses where its ends lie further apart than the gap limit (``poses_at``
+        guesses none across a gap)."""
 
         def ends(a: np.ndarray) -> np.ndarray:
             return a[[0, -1]] if len(a) > 2 else a
