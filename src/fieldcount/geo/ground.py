@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from scipy.ndimage import map_coordinates
@@ -18,7 +18,16 @@ from ..errors import GeometryError, InputFileError
 from .camera import Camera, pixel_to_ray_enu
 from .frames import LocalFrame
 
-__all__ = ["FlatGround", "DemGround", "ray_to_ground", "pixel_to_terrain"]
+__all__ = ["FlatGround", "DemGround", "GroundModel", "ray_to_ground", "pixel_to_terrain"]
+
+
+class GroundModel(Protocol):
+    """Anything that gives the ground's height under points: a flat ground, a DEM, a
+    simulated terrain."""
+
+    def height_enu(self, xy_enu: np.ndarray) -> np.ndarray:
+        """The ground's height (ENU z, m) under ENU points (N, 2) -> (N,); NaN where unknown."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,7 @@ class DemGround:
 def ray_to_ground(
     C_enu: np.ndarray,
     d_enu: np.ndarray,
-    ground: FlatGround | DemGround,
+    ground: GroundModel,
     iterations: int = 30,
     tol_m: float = 1e-3,
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -127,7 +136,7 @@ def pixel_to_terrain(
     C_enu: np.ndarray,
     R_enu_cam: np.ndarray,
     camera: Camera,
-    ground: FlatGround | DemGround,
+    ground: GroundModel,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) to points on a ground model (see :func:`ray_to_ground`)."""
     return ray_to_ground(C_enu, pixel_to_ray_enu(uv, R_enu_cam, camera), ground)

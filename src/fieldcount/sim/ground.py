@@ -16,6 +16,7 @@ import numpy as np
 from ..errors import ScenarioError
 from .orchard import Orchard, outline_polygon
 from .scenario import Look, OrchardConfig, SunConfig
+from .terrain import FLAT, Terrain
 
 __all__ = ["CrownSprite", "GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
 
@@ -25,7 +26,7 @@ _SHIFT = 4  # fixed-point bits for sub-pixel polygon filling
 
 @dataclass(frozen=True)
 class CrownSprite:
-    """One crown as a picture on its own horizontal plane ``z_m`` above the ground: BGRA uint8
+    """One crown as a picture on its own horizontal plane at ENU height ``z_m``: BGRA uint8
     levels (colour premultiplied by alpha; level n is 2^n texels per pixel), the ENU point of
     level 0's first texel centre, and the texel size."""
 
@@ -43,14 +44,16 @@ class CrownSprite:
 
 @dataclass(frozen=True)
 class GroundTexture:
-    """BGR uint8 image pyramid (level 0 full resolution) and its placement in ENU, and the
-    crowns, which stand above it (a frame sees the ground behind a crown move against it)."""
+    """BGR uint8 image pyramid (level 0 full resolution) and its placement in ENU, draped over
+    the terrain, and the crowns, which stand above it (a frame sees the ground behind a crown
+    move against it)."""
 
     levels: tuple[np.ndarray, ...]
     x0: float
     y0: float
     res_m: float
     crowns: tuple[CrownSprite, ...] = ()  # drawn above the ground, each on its own plane
+    terrain: Terrain = FLAT  # the texture's pixel (i, j) lies at this height
 
     def texture_to_enu(self, level: int = 0) -> np.ndarray:
         """3x3 matrix from level-``level`` pixel (j, i, 1) to ground ENU (x, y, 1)."""
@@ -198,9 +201,10 @@ def render_ground(
     res_m: float,
     rng: np.random.Generator,
     look: Look | None = None,
+    terrain: Terrain = FLAT,
 ) -> GroundTexture:
     """Render the field over ``extent`` = (xmin, xmax, ymin, ymax) ENU metres at ``res_m``,
-    with the flight's drawn ``look`` (None: the default look)."""
+    with the flight's drawn ``look`` (None: the default look), on ``terrain``."""
     xmin, xmax, ymin, ymax = extent
     w = int(math.ceil((xmax - xmin) / res_m)) + 1
     h = int(math.ceil((ymax - ymin) / res_m)) + 1
@@ -304,8 +308,8 @@ def render_ground(
     levels: list[np.ndarray] = [out]
     while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
         levels.append(cv2.pyrDown(levels[-1]))
-    crowns = _crown_sprites(orchard, tex, sun, look, rng, gain, len(levels))
-    return GroundTexture(tuple(levels), xmin, ymax, res_m, crowns)
+    crowns = _crown_sprites(orchard, tex, sun, look, rng, gain, len(levels), terrain)
+    return GroundTexture(tuple(levels), xmin, ymax, res_m, crowns, terrain)
 
 
 def _crown_sprites(
@@ -316,9 +320,12 @@ def _crown_sprites(
     rng: np.random.Generator,
     gain_bgr: np.ndarray,
     n_levels: int,
+    terrain: Terrain = FLAT,
 ) -> tuple[CrownSprite, ...]:
-    """Each crown as a sprite on its own plane: dome shading toward the sun, leafy texture,
-    soft anti-aliased edge, the look's exposure and white balance."""
+    """Each crown as a sprite on its own plane (its height above the terrain under it): dome
+    shading toward the sun, leafy texture, soft anti-aliased edge, the look's exposure and
+    white balance."""
+    ground_z = terrain.height_enu(orchard.xy_enu)
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
     to_sun = np.array([math.sin(az), math.cos(az)])
     overcast = look is not None and look.overcast
@@ -360,5 +367,6 @@ def _crown_sprites(
             levels.append(cv2.pyrDown(levels[-1]))
         x0 = tex.x0 + j0 * tex.res_m
         y0 = tex.y0 - i0 * tex.res_m
-        sprites.append(CrownSprite(tuple(levels), x0, y0, tex.res_m, float(orchard.crown_z_m[k])))
+        z = float(ground_z[k] + orchard.crown_z_m[k])
+        sprites.append(CrownSprite(tuple(levels), x0, y0, tex.res_m, z))
     return tuple(sprites)

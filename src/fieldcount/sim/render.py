@@ -1,7 +1,8 @@
 """Frames from the ground texture with the TRUE pose, and each frame's tree truth.
 
 A frame is the perspective warp of the ground texture through the ground-to-image homography
-of the true pose (with the camera's distortion applied by remapping when it has any), then each
+of the true pose (with the camera's distortion applied by remapping when it has any; over a
+sloping terrain, a remap from where each pixel's ray meets the terrain), then each
 crown in view warped from its own plane at its height (lowest first, so a taller crown hides
 a lower one and every crown hides the ground behind it: true parallax), then the camera's own
 faults: motion blur, exposure drift, vignetting and sensor noise.
@@ -16,12 +17,24 @@ import cv2
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geo.camera import Camera, ground_to_pixel_homography, pixel_to_ground, world_to_pixel
+from ..geo.camera import (
+    Camera,
+    ground_to_pixel_homography,
+    pixel_to_ground,
+    pixel_to_ray_enu,
+    world_to_pixel,
+)
+from ..geo.ground import ray_to_ground
 from .ground import CrownSprite, GroundTexture
 from .orchard import Orchard, polygon_area_centroid
 from .scenario import VideoSimConfig
+from .terrain import FLAT, Terrain
 
 __all__ = ["FrameRenderer", "FrameTruth", "TreeProjector"]
+
+# over a terrain, each pixel's ray is intersected with it on a grid this many pixels apart and
+# the texture coordinates interpolated between (the terrain is smooth over a few pixels)
+TERRAIN_GRID_PX = 8
 
 
 @dataclass
@@ -38,10 +51,35 @@ class FrameRenderer:
     _ideal: np.ndarray | None = field(init=False, repr=False)
     _crown_kd: cKDTree | None = field(init=False, repr=False)
     _crown_reach_m: float = field(init=False, repr=False)
+    _low_z: float = field(init=False, repr=False)
+    # the terrain grid's pixels (G, 2), its shape, and each output pixel's place on it (H, W) x2
+    _grid: tuple[np.ndarray, tuple[int, int], np.ndarray, np.ndarray] | None = field(
+        init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         cam = self.camera
         h, w = cam.height, cam.width
+        tex = self.texture
+        th, tw = tex.levels[0].shape[:2]
+        # the lowest ground in the texture: the widest footprint a frame can have
+        self._low_z = tex.terrain.range_m(
+            (tex.x0, tex.x0 + tw * tex.res_m, tex.y0 - th * tex.res_m, tex.y0)
+        )[0]
+        self._grid = None
+        if not tex.terrain.flat:
+            gu = np.linspace(0.0, w - 1.0, int(math.ceil((w - 1) / TERRAIN_GRID_PX)) + 1)
+            gv = np.linspace(0.0, h - 1.0, int(math.ceil((h - 1) / TERRAIN_GRID_PX)) + 1)
+            GU, GV = np.meshgrid(gu, gv)
+            # every output pixel's place on the grid, for cv2.remap of the grid's maps
+            fu = (np.arange(w, dtype=np.float32) * ((len(gu) - 1) / max(w - 1.0, 1.0)))[None, :]
+            fv = (np.arange(h, dtype=np.float32) * ((len(gv) - 1) / max(h - 1.0, 1.0)))[:, None]
+            self._grid = (
+                np.column_stack([GU.ravel(), GV.ravel()]),
+                GU.shape,
+                np.ascontiguousarray(np.broadcast_to(fu, (h, w))),
+                np.ascontiguousarray(np.broadcast_to(fv, (h, w))),
+            )
         yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
         r2 = ((xx - cam.cx) ** 2 + (yy - cam.cy) ** 2) / float(cam.cx**2 + cam.cy**2)
         vig = np.clip(255.0 * (1.0 - self.cfg.vignetting * r2), 0, 255).astype(np.uint8)
@@ -87,7 +125,10 @@ class FrameRenderer:
         level = self._level(gsd_m)
         M = ground_to_pixel_homography(C_enu, R_enu_cam, cam) @ self.texture.texture_to_enu(level)
         src = self.texture.levels[level]
-        if self._ideal is None:
+        if self._grid is not None:
+            mx, my = self._terrain_maps(C_enu, R_enu_cam, level)
+            frame = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        elif self._ideal is None:
             frame = cv2.warpPerspective(
                 src,
                 M,
@@ -123,6 +164,26 @@ class FrameRenderer:
             frame = cv2.subtract(cv2.add(frame, pos), neg)
         return frame
 
+    def _terrain_maps(
+        self, C_enu: np.ndarray, R_enu_cam: np.ndarray, level: int
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Texture coordinates (H, W) float32 x and y at ``level`` of the terrain point each
+        (distorted) pixel sees: exact on the grid, bilinear between."""
+        assert self._grid is not None
+        grid_uv, (gh, gw), fu, fv = self._grid
+        cam = self.camera
+        pts, ok = ray_to_ground(
+            C_enu, pixel_to_ray_enu(grid_uv, R_enu_cam, cam), self.texture.terrain
+        )
+        inv = np.linalg.inv(self.texture.texture_to_enu(level))
+        t = np.column_stack([pts[:, :2], np.ones(len(pts))]) @ inv.T
+        far = -1e6  # a ray that misses the terrain: outside the texture (its border colour)
+        tx = np.where(ok, t[:, 0] / t[:, 2], far).astype(np.float32).reshape(gh, gw)
+        ty = np.where(ok, t[:, 1] / t[:, 2], far).astype(np.float32).reshape(gh, gw)
+        mx = cv2.remap(tx, fu, fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        my = cv2.remap(ty, fu, fv, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return mx, my
+
     def _draw_crowns(
         self, frame: np.ndarray, C_enu: np.ndarray, R_enu_cam: np.ndarray, level: int
     ) -> None:
@@ -130,7 +191,7 @@ class FrameRenderer:
         if self._crown_kd is None:
             return
         cam = self.camera
-        disc = footprint_disc(C_enu, R_enu_cam, cam)
+        disc = footprint_disc(C_enu, R_enu_cam, cam, self._low_z)
         if disc is None:
             return
         centre, radius = disc
@@ -141,13 +202,14 @@ class FrameRenderer:
 
 
 def footprint_disc(
-    C_enu: np.ndarray, R_enu_cam: np.ndarray, cam: Camera
+    C_enu: np.ndarray, R_enu_cam: np.ndarray, cam: Camera, ground_z: float = 0.0
 ) -> tuple[np.ndarray, float] | None:
-    """A disc (centre (2,) ENU m, radius m) holding the ground the frame sees (its corners'
-    footprint), or None when a corner's ray misses the ground."""
+    """A disc (centre (2,) ENU m, radius m) holding what the frame sees of the plane
+    ``ground_z`` (its corners' footprint; the lowest ground gives the widest), or None when a
+    corner's ray misses it."""
     w, h = cam.width - 1.0, cam.height - 1.0
     corners = np.array([[0, 0], [w, 0], [w, h], [0, h]], float)
-    ground, ok = pixel_to_ground(corners, C_enu, R_enu_cam, cam)
+    ground, ok = pixel_to_ground(corners, C_enu, R_enu_cam, cam, ground_z)
     if not ok.all():
         return None
     centre = ground[:, :2].mean(axis=0)
@@ -221,9 +283,14 @@ class FrameTruth:
 class TreeProjector:
     """Projects the orchard's true canopies into frames, quickly (KD-tree preselection)."""
 
-    def __init__(self, orchard: Orchard, camera: Camera):
+    def __init__(self, orchard: Orchard, camera: Camera, terrain: Terrain = FLAT):
         self.orchard = orchard
         self.camera = camera
+        # each crown's plane in ENU: its height above the terrain under it
+        ground_z = terrain.height_enu(orchard.xy_enu)
+        self._crown_z = ground_z + orchard.crown_z_m
+        # the lowest ground under a tree: the widest footprint that holds one
+        self._low_z = float(ground_z.min()) if orchard.n_trees else 0.0
         self._kd = cKDTree(orchard.xy_enu) if orchard.n_trees else None
         self._rmax = (
             float(np.max(np.linalg.norm(orchard.outlines - orchard.xy_enu[:, None], axis=2)))
@@ -237,7 +304,7 @@ class TreeProjector:
         if self._kd is None:
             return empty
         cam = self.camera
-        disc = footprint_disc(C_enu, R_enu_cam, cam)
+        disc = footprint_disc(C_enu, R_enu_cam, cam, self._low_z)
         if disc is None:
             return empty
         centre, radius = disc
@@ -246,7 +313,7 @@ class TreeProjector:
             return empty
         o = self.orchard
         # each crown is seen on its own plane (parallax: not where its ground point projects)
-        pts = np.column_stack([o.xy_enu[idx], o.crown_z_m[idx]])
+        pts = np.column_stack([o.xy_enu[idx], self._crown_z[idx]])
         uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
         inside = (
             front
@@ -261,7 +328,7 @@ class TreeProjector:
         V = o.outlines.shape[1]
         ring = o.outlines[idx].reshape(-1, 2)
         ring_uv, ring_front = world_to_pixel(
-            np.column_stack([ring, np.repeat(o.crown_z_m[idx], V)]), C_enu, R_enu_cam, cam
+            np.column_stack([ring, np.repeat(self._crown_z[idx], V)]), C_enu, R_enu_cam, cam
         )
         ring_uv = ring_uv.reshape(len(idx), V, 2)
         ring_ok = ring_front.reshape(len(idx), V).all(axis=1)

@@ -26,6 +26,7 @@ __all__ = [
     "OrchardConfig",
     "SunConfig",
     "AppearanceConfig",
+    "TerrainConfig",
     "Look",
     "draw_look",
     "FlightConfig",
@@ -141,6 +142,29 @@ class AppearanceConfig(Validated):
 
     def _check(self) -> None:
         for name in ("crown_texture", "ground_cover", "cover_greenness", "exposure"):
+            lo, hi = getattr(self, name)
+            if lo > hi:
+                raise problem(name, "[min, max] with min <= max", [lo, hi])
+
+
+@dataclass(frozen=True)
+class TerrainConfig(Validated):
+    """The ground's shape (a DEM), drawn once per flight from these ranges (its own random
+    stream) and recorded in ``scenario.json``: a plane rising ``slope_percent`` toward a drawn
+    azimuth, plus smooth hills about ``undulation_m`` high and ``undulation_wavelength_m`` long.
+    Home, where the flight's altitudes are measured from, stays at height 0. Default: flat."""
+
+    slope_percent: tuple[float, float] = setting(
+        (0.0, 0.0), lo=0.0, hi=30.0, doc="the mean slope, rise per 100 m of run"
+    )
+    slope_azimuth_deg: tuple[float, float] = setting(
+        (0.0, 360.0), lo=0.0, hi=360.0, doc="the direction the ground rises toward"
+    )
+    undulation_m: tuple[float, float] = setting((0.0, 0.0), lo=0.0, hi=30.0)
+    undulation_wavelength_m: float = setting(100.0, lo=10.0, hi=5000.0)
+
+    def _check(self) -> None:
+        for name in ("slope_percent", "slope_azimuth_deg", "undulation_m"):
             lo, hi = getattr(self, name)
             if lo > hi:
                 raise problem(name, "[min, max] with min <= max", [lo, hi])
@@ -274,8 +298,8 @@ class VideoSimConfig(Validated):
 
 @dataclass(frozen=True)
 class Scenario(Validated):
-    """A whole simulated flight: orchard, flight, camera, telemetry, sun, look and video, from a
-    scenario TOML (``sim_logs/``); validated like a settings file."""
+    """A whole simulated flight: orchard, flight, camera, telemetry, sun, look, terrain and
+    video, from a scenario TOML (``sim_logs/``); validated like a settings file."""
 
     name: str = "unnamed"
     description: str = ""
@@ -287,6 +311,7 @@ class Scenario(Validated):
     orchard: OrchardConfig = field(default_factory=OrchardConfig)
     sun: SunConfig = field(default_factory=SunConfig)
     appearance: AppearanceConfig = field(default_factory=AppearanceConfig)
+    terrain: TerrainConfig = field(default_factory=TerrainConfig)
     flight: FlightConfig = field(default_factory=FlightConfig)
     gnss: GnssConfig = field(default_factory=GnssConfig)
     telemetry: TelemetrySimConfig = field(default_factory=TelemetrySimConfig)

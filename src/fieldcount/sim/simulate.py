@@ -5,7 +5,8 @@ states on the vehicle clock, receive times with link latency), ``camera.toml``,
 ``scenario.toml`` and ``scenario.json`` (video start in UTC and boot ms, seed, parameters,
 figures), and the truth: ``truth.csv``/``truth.geojson`` (trees), ``gaps.csv``/``gaps.geojson``
 (missing trees at their lattice places), ``frames_truth.csv`` (every visible tree per frame),
-``poses.csv`` (true pose per frame). Files are written under temporary names and renamed.
+``poses.csv`` (true pose per frame), and over a sloping terrain ``dem.tif`` (its heights AMSL,
+UTM, 1 m cells; needs rasterio). Files are written under temporary names and renamed.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from .ground import GroundTexture, render_ground
 from .orchard import Orchard, make_orchard
 from .render import FrameRenderer, TreeProjector
 from .scenario import AppearanceConfig, Scenario, draw_look, load_scenario, scenario_path
+from .terrain import FLAT, Terrain, draw_terrain
 from .tlog import TlogStats, write_tlog
 
 __all__ = ["SimulatedFlight", "simulate", "prepare", "resolve_camera"]
@@ -58,6 +60,7 @@ class SimulatedFlight:
     boot_utc: float
     frame_t_boot_s: np.ndarray
     passes: int
+    terrain: Terrain = FLAT
 
     @property
     def video_start_utc(self) -> float:
@@ -103,6 +106,10 @@ def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
     """Plan the orchard, the flight and the telemetry errors of a scenario (no rendering)."""
     seeds = np.random.SeedSequence(sc.seed).spawn(8)
     rngs = [np.random.default_rng(s) for s in seeds]
+    # the tenth stream draws the terrain (the ninth the look): every earlier flight unchanged
+    terrain = draw_terrain(
+        sc.terrain, np.random.default_rng(np.random.SeedSequence(sc.seed).spawn(10)[9])
+    )
     cam_cfg = resolve_camera(sc, base_dir)
     camera = Camera.from_config(cam_cfg)
     frame = LocalFrame(sc.home_lat_deg, sc.home_lon_deg, sc.home_alt_amsl_m)
@@ -130,11 +137,27 @@ def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
         parse_utc(sc.telemetry.boot_utc),
         frame_t,
         passes,
+        terrain,
     )
 
 
 def _texture_extent(
     flight: SimulatedFlight, C: np.ndarray, R: np.ndarray
+) -> tuple[float, float, float, float]:
+    """The ground every frame sees (ENU m: xmin, xmax, ymin, ymax), with a margin; over a
+    terrain, what the frames see of its lowest ground near them (the widest footprints)."""
+    extent = _extent_on(flight, C, R, 0.0)
+    if flight.terrain.flat:
+        return extent
+    # the lowest ground a little beyond what the frames see of the plane z = 0
+    xmin, xmax, ymin, ymax = extent
+    pad = 0.5 * max(xmax - xmin, ymax - ymin)
+    low, _ = flight.terrain.range_m((xmin - pad, xmax + pad, ymin - pad, ymax + pad))
+    return _extent_on(flight, C, R, min(low, 0.0))
+
+
+def _extent_on(
+    flight: SimulatedFlight, C: np.ndarray, R: np.ndarray, ground_z: float
 ) -> tuple[float, float, float, float]:
     cam = flight.camera
     w, h = cam.width - 1.0, cam.height - 1.0
@@ -143,7 +166,7 @@ def _texture_extent(
     )
     lo, hi = np.full(2, np.inf), np.full(2, -np.inf)
     for k in range(len(C)):
-        pts, ok = pixel_to_ground(border, C[k], R[k], cam)
+        pts, ok = pixel_to_ground(border, C[k], R[k], cam, ground_z)
         if not ok.all():
             raise ScenarioError(
                 f"scenario {flight.scenario.name}: frame {k} sees the horizon; lower the gusts or "
@@ -205,6 +228,7 @@ def simulate(
         gsd_nominal / sc.video.texture_oversample,
         rngs[2],
         look if sc.appearance != AppearanceConfig() else None,
+        flight.terrain,
     )
     timings["ground_s"] = time.perf_counter() - t
 
@@ -234,6 +258,7 @@ def simulate(
 
     meta = _write_truth(flight, out, frames_rows, pose_rows, tree_frames, tstats, texture, timings)
     meta["appearance"] = look.as_dict()
+    meta["terrain"] = _terrain_meta(flight, out, extent)
     meta["video"]["codec"] = codec
     write_text_atomic(out / "scenario.json", json.dumps(meta, indent=2))
     return meta
@@ -277,7 +302,7 @@ def _render_frames(
     vcfg = sc.video
     n = len(C)
     renderer = FrameRenderer(cam, texture, vcfg, rng) if render_video else None
-    project = TreeProjector(flight.orchard, cam)
+    project = TreeProjector(flight.orchard, cam, flight.terrain)
     # exposure: slow log-gain drift (OU, 4 s), blurred frames at random
     a = math.exp(-1.0 / (4.0 * vcfg.fps))
     gain = np.empty(n)
@@ -414,6 +439,7 @@ def _write_truth(
     sc, o, fr = flight.scenario, flight.orchard, flight.frame
     lat, lon, _ = fr.to_geodetic(np.column_stack([o.xy_enu, np.zeros(o.n_trees)]))
     ids = np.arange(1, o.n_trees + 1)
+    ground_z = flight.terrain.height_enu(o.xy_enu)  # the terrain under each tree, above home
     header = [
         "id",
         "lat",
@@ -426,6 +452,7 @@ def _write_truth(
         "pos",
         "height_m",
         "crown_height_m",
+        "ground_z_m",
         "frames_full",
         "frames_visible",
         "first_frame",
@@ -444,6 +471,7 @@ def _write_truth(
             int(o.pos[i]) + 1,
             round(float(o.height_m[i]), 3),
             round(float(o.crown_z_m[i]), 3),
+            round(float(ground_z[i]), 3),
             *map(int, tree_frames[i]),
         )
         for i in range(o.n_trees)
@@ -570,6 +598,78 @@ def _write_truth(
         "parameters": dataclasses.asdict(sc),
     }
     write_text_atomic(out / "scenario.json", json.dumps(meta, indent=2))
+    return meta
+
+
+# the simulated DEM's cell (m), and how far it reaches beyond the orchard (m)
+DEM_CELL_M = 1.0
+DEM_MARGIN_M = 20.0
+
+
+def _terrain_meta(
+    flight: SimulatedFlight, out: Path, extent: tuple[float, float, float, float]
+) -> dict:
+    """The drawn terrain for ``scenario.json``; over a sloping one, ``dem.tif`` written too
+    (heights AMSL in the home's UTM zone, where rasterio is installed: ``dem`` says which),
+    over what the frames see and the whole orchard."""
+    terrain = flight.terrain
+    low, high = terrain.range_m(extent)
+    meta = {**terrain.as_dict(), "lowest_m": low, "highest_m": high, "dem": None}
+    if terrain.flat:
+        return meta
+    try:
+        import rasterio
+        from rasterio.transform import Affine
+    except ImportError:
+        meta["dem_missing"] = "rasterio is not installed: pip install 'fieldcount[gis]'"
+        return meta
+    from pyproj import Transformer
+
+    from ..geo.frames import utm_crs_for
+
+    fr = flight.frame
+    crs = utm_crs_for(fr.lat0_deg, fr.lon0_deg)
+    to_utm = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
+    from_utm = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
+    xmin, xmax, ymin, ymax = extent
+    o = flight.orchard
+    if o.n_trees:
+        lo_xy = o.outlines.reshape(-1, 2).min(axis=0) - DEM_MARGIN_M
+        hi_xy = o.outlines.reshape(-1, 2).max(axis=0) + DEM_MARGIN_M
+        xmin, ymin = min(xmin, lo_xy[0]), min(ymin, lo_xy[1])
+        xmax, ymax = max(xmax, hi_xy[0]), max(ymax, hi_xy[1])
+    lat, lon, _ = fr.to_geodetic(
+        np.array([[xmin, ymin, 0.0], [xmax, ymin, 0.0], [xmax, ymax, 0.0], [xmin, ymax, 0.0]])
+    )
+    E, N = (np.asarray(v) for v in to_utm.transform(lon, lat))
+    e0, n1 = math.floor(E.min()) - DEM_CELL_M, math.ceil(N.max()) + DEM_CELL_M
+    w = int(math.ceil((E.max() + DEM_CELL_M - e0) / DEM_CELL_M)) + 1
+    h = int(math.ceil((n1 - N.min() + DEM_CELL_M) / DEM_CELL_M)) + 1
+    ee = e0 + (np.arange(w) + 0.5) * DEM_CELL_M
+    nn = n1 - (np.arange(h) + 0.5) * DEM_CELL_M
+    EE, NN = np.meshgrid(ee, nn)
+    glon, glat = from_utm.transform(EE.ravel(), NN.ravel())
+    xy = fr.to_enu(np.asarray(glat), np.asarray(glon))[:, :2]
+    # AMSL: home's altitude plus the terrain's height above it (the local frame's curvature is
+    # a millimetre over a field)
+    z = (flight.scenario.home_alt_amsl_m + terrain.height_enu(xy)).reshape(h, w)
+    with (
+        atomic_output(out / "dem.tif") as tmp,
+        rasterio.open(
+            tmp,
+            "w",
+            driver="GTiff",
+            width=w,
+            height=h,
+            count=1,
+            dtype="float32",
+            crs=crs.to_wkt(),
+            transform=Affine(DEM_CELL_M, 0.0, e0, 0.0, -DEM_CELL_M, n1),
+            nodata=np.nan,
+        ) as ds,
+    ):
+        ds.write(z.astype(np.float32), 1)
+    meta["dem"] = "dem.tif"
     return meta
 
 
