@@ -3,8 +3,9 @@
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.spatial import cKDTree
 
-from fieldcount.geo.parallax import fit_crown_heights, group_median
+from fieldcount.geo.parallax import GroundReference, fit_crown_heights, group_median
 
 
 def _pass(X, h, H, cam_y, cam_x=0.0):
@@ -141,3 +142,66 @@ def test_ground_corners_read_the_camera_height_error():
     assert (sd > 0).all() and (sd < 0.2).all()
     empty = GroundParallax().reference()
     assert len(empty) == 0 and np.isnan(empty.at(np.array([0]), np.array([5]))[0]).all()
+
+
+def test_the_ground_beside_a_crown_on_a_slope():
+    """Corners on ground rising 8 % to the east, a camera reporting 1 m too little height: each
+    corner's fit reads its own ground (its height above the reference plane, less 1 m), and
+    the reference beside a crown is that crown's ground within a few centimetres, where the
+    whole view's median would be a metre off at the swath's edge."""
+    from fieldcount.geo.parallax import GroundParallax
+
+    rng = np.random.default_rng(11)
+    H, dH, slope = 30.0, -1.0, 0.08
+    pts = np.column_stack([rng.uniform(-20, 20, 3000), rng.uniform(-20, 140, 3000)])
+    z = slope * pts[:, 0]
+    ground = GroundParallax(fps=25.0)
+    for k in range(400):
+        C = np.array([0.0, 0.25 * k])
+        vis = np.flatnonzero((np.abs(pts[:, 1] - C[1]) < 10) & (np.abs(pts[:, 0]) < 16))
+        # where each corner's ray meets the reference plane, with the height error
+        q = (pts[vis] - C) / (H - z[vis])[:, None]
+        g = pts[vis] + z[vis, None] * q
+        g = C + (g - C) * (H + dH) / H + rng.normal(0, 0.03, 2)
+        ground.add(k, vis, g, C, H + dH)
+    ref = ground.reference()
+    assert ref.xy_enu is not None and len(ref) > 500
+    # each corner's position and height are its own point's (less the height error)
+    near = cKDTree(pts).query(ref.xy_enu)[0]
+    assert np.median(near) < 0.1
+    crowns = np.array([[-12.0, 40.0], [0.0, 60.0], [12.0, 80.0]])
+    first, last = np.array([140, 220, 300]), np.array([180, 260, 340])
+    local, sd = ref.at(first, last, crowns)
+    np.testing.assert_allclose(local, slope * crowns[:, 0] + dH, atol=0.08)
+    assert (sd > 0).all() and (sd < 0.1).all()
+    whole, _ = ref.at(first, last)
+    assert abs(whole[0] - (slope * crowns[0, 0] + dH)) > 0.6
+    # without positions (a reference of an earlier version) the whole view's median
+    bare = GroundReference(ref.first_frame, ref.last_frame, ref.height_m, ref.fps)
+    np.testing.assert_array_equal(bare.at(first, last, crowns)[0], whole)
+
+
+def test_the_ground_in_each_frames_view_follows_a_slope_along_the_track():
+    """Ground rising 6 % to the north under a flight north: the corners in each frame's view
+    read the ground there (less the camera's height error), and frames with no corners in
+    view read nothing."""
+    from fieldcount.geo.parallax import GroundParallax
+
+    rng = np.random.default_rng(5)
+    H, dH, slope = 30.0, 0.5, 0.06
+    pts = np.column_stack([rng.uniform(-15, 15, 2500), rng.uniform(-20, 120, 2500)])
+    z = slope * pts[:, 1]
+    ground = GroundParallax(fps=25.0)
+    for k in range(400):
+        C = np.array([0.0, 0.25 * k])
+        vis = np.flatnonzero(np.abs(pts[:, 1] - C[1]) < 8)
+        q = (pts[vis] - C) / (H - z[vis])[:, None]
+        g = pts[vis] + z[vis, None] * q
+        g = C + (g - C) * (H + dH) / H + rng.normal(0, 0.03, 2)
+        ground.add(k, vis, g, C, H + dH)
+    ref = ground.reference()
+    frames = np.arange(40, 400, 7)
+    seen = ref.in_view(frames)
+    np.testing.assert_allclose(seen, slope * 0.25 * frames + dH, atol=0.12)
+    far = ref.in_view(np.array([2000]))
+    assert np.isnan(far).all()

@@ -59,12 +59,19 @@ def simplified_path(points: np.ndarray, tolerance_m: float) -> np.ndarray:
 def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict]:
     """``footprints.geojson`` (every ``every``-th processed frame), ``coverage.geojson`` and
     ``flight_path.geojson``; returns the area covered (m^2, the union of all processed frames'
-    footprints) and the coverage as written (a GeoJSON FeatureCollection, lon/lat)."""
+    footprints) and the coverage as written (a GeoJSON FeatureCollection, lon/lat). Each
+    footprint lies on the ground its frame's corners measured (where they did; else the
+    home altitude's plane)."""
 
     fr = tv.local_frame
     polys: list = []
     merged, n_polys = shapely.Polygon(), 0
     frames, t_utc, centres, axes, ground_z = tv.frame_poses.arrays()
+    ref = tv.ground_reference
+    if ref is not None and len(ref) and len(frames):
+        # the ground each frame saw, from its corners' parallax: on a slope not the home
+        # altitude's plane (a frame over ground 10 m higher sees a smaller patch of it)
+        ground_z = ground_z + np.nan_to_num(ref.in_view(frames))
     # the footprints go to their file as they come (an hour's 18,000 were held to the end)
     with feature_collection_writer(out / "footprints.geojson") as add_footprint:
         for i, (k, t, C, R, gz) in enumerate(

@@ -25,7 +25,8 @@ of ``+dH`` exactly (a consumer GNSS or barometer drifts by metres): so the groun
 fitted too. :class:`GroundParallax` follows the image corners that the camera-motion step
 tracks from frame to frame (off the detected crowns: mostly the ground), fits each corner's
 track the same way, and the crowns' heights are taken against the median of the ground
-corners seen over the same frames (:class:`GroundReference`). Every error common to a frame
+corners seen over the same frames near the crown (:class:`GroundReference`): on a slope the
+ground beside a crown, not the ground of the whole frame. Every error common to a frame
 (height, attitude, sync) then cancels; the positions keep the fitted height, which is what puts
 the crown where its rays meet under the reported poses.
 """
@@ -188,6 +189,15 @@ def group_median(group: np.ndarray, x: np.ndarray, k: int) -> np.ndarray:
 
 # a ground corner's track is used when followed over this many frames
 MIN_CORNER_FRAMES = 8
+# the ground beside a crown: a plane fitted (robustly) to the corners within this radius (m)
+# of it over its frames, the radius doubled (up to LOCAL_MAX_RADIUS_M) until LOCAL_MIN_CORNERS
+# are in it; otherwise the median of the corners over its frames wherever they are. A plane,
+# not a median: a crown at the edge of a pass has corners on one side only, and on a slope
+# their median is the ground beside it, not under it. Two or three planting distances: enough
+# corners that their noise averages out, near enough that a hill (1 m over 100 m) is a plane
+LOCAL_RADIUS_M = 12.0
+LOCAL_MAX_RADIUS_M = 48.0
+LOCAL_MIN_CORNERS = 30
 # the ground reference needs this many corner tracks over a crown's frames; otherwise wider
 MIN_REFERENCE_CORNERS = 5
 # corners followed over the same frames share those frames' pose errors: about one in this
@@ -204,24 +214,61 @@ MIN_REFERENCE_HALF_S = 15.0
 @dataclass(frozen=True)
 class GroundReference:
     """Fitted heights of the ground corners' tracks (C): first and last frame (C,) int, height
-    above the reference plane (C,) m. A crown's height above the ground is its own fitted
-    height less :meth:`at` over its frames."""
+    above the reference plane (C,) m and the fitted position (C, 2) ENU m (None: not kept). A
+    crown's height above the ground is its own fitted height less :meth:`at` over its frames
+    and beside it."""
 
     first_frame: np.ndarray
     last_frame: np.ndarray
     height_m: np.ndarray
     fps: float = 25.0  # the video's frame rate (frames per second), for the window
+    xy_enu: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.height_m)
 
-    def at(self, first: np.ndarray, last: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def take(self, which: np.ndarray) -> GroundReference:
+        """The corners ``which`` (a mask or indices)."""
+        return GroundReference(
+            self.first_frame[which],
+            self.last_frame[which],
+            self.height_m[which],
+            self.fps,
+            None if self.xy_enu is None else self.xy_enu[which],
+        )
+
+    @staticmethod
+    def concat(refs: list[GroundReference]) -> GroundReference:
+        """One reference of several (a batch's segments), positions kept where all have them."""
+        xy = [r.xy_enu for r in refs]
+        return GroundReference(
+            np.concatenate([r.first_frame for r in refs]),
+            np.concatenate([r.last_frame for r in refs]),
+            np.concatenate([r.height_m for r in refs]),
+            refs[0].fps,
+            None if any(x is None for x in xy) else np.concatenate(xy),  # type: ignore[arg-type]
+        )
+
+    def in_view(self, frames: np.ndarray) -> np.ndarray:
+        """The ground's apparent height (F,) m in the view of each of ``frames`` (F,) int: the
+        median of the corner tracks followed through that frame (at least
+        ``MIN_REFERENCE_CORNERS``), taken every ``IN_VIEW_STRIDE`` frames and interpolated
+        between; NaN more than two strides from a frame with enough. On a slope, where each
+        frame's footprint lies; elsewhere the camera's height error."""
+        return _in_view(self, frames)
+
+    def at(
+        self, first: np.ndarray, last: np.ndarray, xy_enu: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
         """The ground's apparent height (K,) m over each span of frames [first, last] (K,) and
         its standard deviation (K,) m: the median over the corner tracks overlapping it (at
         least ``MIN_REFERENCE_HALF_S`` either side of its middle), the span widened (x2, up
         to 8 times) until ``MIN_REFERENCE_CORNERS`` overlap; the deviation from their robust
         spread over the independent ones (corners seen together share their frames' errors:
-        one in ``CORNERS_PER_INDEPENDENT``); NaN where none overlap."""
+        one in ``CORNERS_PER_INDEPENDENT``); NaN where none overlap. With ``xy_enu`` (K, 2),
+        where each crown stands, a plane through the overlapping corners beside it instead
+        (see :func:`_plane_beside`), where there are enough: the ground under a crown on a
+        slope is not the ground of the whole view."""
         first = np.asarray(first, float)
         last = np.asarray(last, float)
         out = np.full(len(first), np.nan)
@@ -230,6 +277,10 @@ class GroundReference:
             return out, sd
         order = np.argsort(self.first_frame, kind="stable")
         f0, f1, h = self.first_frame[order], self.last_frame[order], self.height_m[order]
+        pos = None
+        if xy_enu is not None and self.xy_enu is not None:
+            pos = self.xy_enu[order]
+            where = np.asarray(xy_enu, float).reshape(-1, 2)
         longest = float((f1 - f0).max())
         for i in range(len(first)):
             half = max(0.5 * (last[i] - first[i]), MIN_REFERENCE_HALF_S * self.fps)
@@ -241,13 +292,99 @@ class GroundReference:
                 j1 = np.searchsorted(f0, b, "right")
                 sel = np.flatnonzero(f1[j0:j1] >= a) + j0
                 if len(sel) >= MIN_REFERENCE_CORNERS:
-                    hs = h[sel]
-                    out[i] = float(np.median(hs))
-                    spread = 1.4826 * float(np.median(np.abs(hs - out[i])))
-                    sd[i] = spread / np.sqrt(max(len(hs) / CORNERS_PER_INDEPENDENT, 1.0))
+                    local = None
+                    if pos is not None and np.isfinite(where[i]).all():
+                        local = _plane_beside(sel, pos, h, where[i])
+                    if local is not None:
+                        out[i], spread, m = local
+                    else:
+                        hs = h[sel]
+                        out[i] = float(np.median(hs))
+                        spread = 1.4826 * float(np.median(np.abs(hs - out[i])))
+                        m = len(hs)
+                    sd[i] = spread / np.sqrt(max(m / CORNERS_PER_INDEPENDENT, 1.0))
                     break
                 half *= 2.0
         return out, sd
+
+
+# the local plane's fit: passes, each dropping corners this many robust sigmas off the last
+LOCAL_PASSES = 3
+LOCAL_OUTLIER_SIGMAS = 3.0
+
+
+# the ground in each frame's view is taken every this many frames and interpolated between
+IN_VIEW_STRIDE = 5
+
+
+def _in_view(ref: GroundReference, frames: np.ndarray) -> np.ndarray:
+    """See :meth:`GroundReference.in_view`."""
+    frames = np.asarray(frames, np.int64)
+    out = np.full(len(frames), np.nan)
+    if not len(ref) or not len(frames):
+        return out
+    order = np.argsort(ref.first_frame, kind="stable")
+    f0, f1, h = ref.first_frame[order], ref.last_frame[order], ref.height_m[order]
+    longest = int((f1 - f0).max())
+    lo, hi = int(frames.min()), int(frames.max())
+    at = np.arange(lo, hi + 1, IN_VIEW_STRIDE)
+    if at[-1] != hi:
+        at = np.r_[at, hi]
+    val = np.full(len(at), np.nan)
+    for i, k in enumerate(at.tolist()):
+        j0 = np.searchsorted(f0, k - longest, "left")
+        j1 = np.searchsorted(f0, k, "right")
+        alive = np.flatnonzero(f1[j0:j1] >= k) + j0
+        if len(alive) >= MIN_REFERENCE_CORNERS:
+            val[i] = float(np.median(h[alive]))
+    ok = np.isfinite(val)
+    if ok.any():
+        # between the sampled frames (and across a stretch without corners) interpolated
+        good = at[ok]
+        out = np.interp(frames.astype(float), good.astype(float), val[ok])
+        # no corners for a while: the ground there is not known
+        j = np.clip(np.searchsorted(good, frames), 1, len(good)) if len(good) > 1 else None
+        if j is None:
+            near = np.abs(frames - good[0])
+        else:
+            near = np.minimum(
+                np.abs(frames - good[j - 1]), np.abs(good[np.minimum(j, len(good) - 1)] - frames)
+            )
+        out[near > 2 * IN_VIEW_STRIDE] = np.nan
+    return out
+
+
+def _plane_beside(
+    sel: np.ndarray, pos: np.ndarray, h: np.ndarray, xy: np.ndarray
+) -> tuple[float, float, int] | None:
+    """The ground's height at ``xy`` (2,) from the corners ``sel`` (positions ``pos`` (C, 2),
+    heights ``h`` (C,)) within the smallest local radius holding ``LOCAL_MIN_CORNERS``: a
+    least-squares plane, corners off it by ``LOCAL_OUTLIER_SIGMAS`` dropped and refitted.
+    Returns (height m, robust spread of the corners about the plane m, corners used), or None
+    where no radius up to ``LOCAL_MAX_RADIUS_M`` holds enough."""
+    d = pos[sel] - xy
+    d2 = (d * d).sum(1)
+    r = LOCAL_RADIUS_M
+    while r <= LOCAL_MAX_RADIUS_M:
+        near = d2 <= r * r
+        if near.sum() >= LOCAL_MIN_CORNERS:
+            break
+        r *= 2.0
+    else:
+        return None
+    A = np.column_stack([np.ones(int(near.sum())), d[near]])
+    z = h[sel[near]]
+    keep = np.ones(len(z), bool)
+    coef = np.zeros(3)
+    spread = 0.0
+    for _ in range(LOCAL_PASSES):
+        if keep.sum() < LOCAL_MIN_CORNERS // 2:
+            return None
+        coef = np.linalg.lstsq(A[keep], z[keep], rcond=None)[0]
+        res = z - A @ coef
+        spread = 1.4826 * float(np.median(np.abs(res[keep])))
+        keep = np.abs(res) <= max(LOCAL_OUTLIER_SIGMAS * spread, MIN_OUTLIER_M)
+    return float(coef[0]), spread, int(keep.sum())
 
 
 # the finished corner fits are joined this many frames' at a time (an hour's frames would
@@ -272,7 +409,7 @@ class GroundParallax:
         # each corner's first geotag: its rays' runs are taken to it, not to each frame's own
         # noisy geotag (which would read a frame's pose error as height: errors in variables)
         self._anchor = np.zeros((0, 2))
-        self._done: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self._done: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = []
 
     def add(
         self,
@@ -295,9 +432,9 @@ class GroundParallax:
         if not keep.all():
             if (done := self._fit(~keep)) is not None:
                 self._done.append(done)
-                if len(self._done) >= JOIN_DONE:  # a frame's three small arrays cost more
-                    first, last, h = (np.concatenate(c) for c in zip(*self._done, strict=True))
-                    self._done = [(first, last, h)]
+                if len(self._done) >= JOIN_DONE:  # a frame's four small arrays cost more
+                    first, last, h, xy = (np.concatenate(c) for c in zip(*self._done, strict=True))
+                    self._done = [(first, last, h, xy)]
             self._ids, self._sums = self._ids[keep], self._sums[keep]
             self._first, self._last = self._first[keep], self._last[keep]
             self._anchor = self._anchor[keep]
@@ -329,8 +466,11 @@ class GroundParallax:
         )
         self._last[at] = frame
 
-    def _fit(self, which: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """(first frame, last frame, height) of the corners ``which`` long and wide enough."""
+    def _fit(
+        self, which: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+        """(first frame, last frame, height, position (., 2)) of the corners ``which`` long and
+        wide enough."""
         s = self._sums[which]
         n = s[:, 0]
         long_enough = (self._last[which] - self._first[which] + 1 >= MIN_CORNER_FRAMES) & (
@@ -348,7 +488,17 @@ class GroundParallax:
         # own: the slope is h H / (H - h); undone here (H the mean camera height)
         H = s[good, 7] / n[good]
         h = h_anchor * H / (H + h_anchor)
-        return self._first[which][long_enough][good], self._last[which][long_enough][good], h
+        # and the intercept is X - c (a - X) with c = h / (H - h) = h_anchor / H (a: the anchor)
+        nn = n[good][:, None]
+        icpt = sg[good] / nn - h_anchor[:, None] * sq[good] / nn
+        c = (h_anchor / H)[:, None]
+        xy = (icpt + c * self._anchor[which][long_enough][good]) / (1.0 + c)
+        return (
+            self._first[which][long_enough][good],
+            self._last[which][long_enough][good],
+            h,
+            xy,
+        )
 
     def reference(self) -> GroundReference:
         """The fitted corner tracks so far, the running ones included (as if they ended here)."""
@@ -357,10 +507,13 @@ class GroundParallax:
             done.append(running)
         if not done:
             z = np.zeros(0)
-            return GroundReference(z.astype(np.int64), z.astype(np.int64), z, self.fps)
+            return GroundReference(
+                z.astype(np.int64), z.astype(np.int64), z, self.fps, np.zeros((0, 2))
+            )
         return GroundReference(
             np.concatenate([d[0] for d in done]),
             np.concatenate([d[1] for d in done]),
             np.concatenate([d[2] for d in done]),
             self.fps,
+            np.concatenate([d[3] for d in done]),
         )

@@ -93,9 +93,6 @@ def _identity(
     return {t: g for t, (_, g) in best.items()}
 
 
-GROUND_FIELDS = ("first_frame", "last_frame", "height_m")
-
-
 def stitch(
     segments: list[Segment], tracked: list[TrackedVideo], cfg: TrackingConfig
 ) -> TrackedVideo:
@@ -142,11 +139,10 @@ def stitch(
         if tv.ground_reference is not None:  # the ground's corners that start in the core
             r = tv.ground_reference
             m = (r.first_frame >= seg.core_start) & (r.first_frame < seg.core_stop)
-            refs.append(GroundReference(r.first_frame[m], r.last_frame[m], r.height_m[m], r.fps))
+            refs.append(r.take(m))
         prev = (tv, gid)
     if refs:
-        f0, f1, h = (np.concatenate([getattr(r, f) for r in refs]) for f in GROUND_FIELDS)
-        out.ground_reference = GroundReference(f0, f1, h, refs[0].fps)
+        out.ground_reference = GroundReference.concat(refs)
     out.compact_poses()  # every segment's poses are in
     out.frames_processed = len(out.frame_poses)
     reasons = Counter(r for _, r in out.skipped_frames)

@@ -186,10 +186,22 @@ def tracks_to_points(
     ground_like = np.zeros(n, bool)
     if cfg.parallax_height and has.any():
         sure = has & np.isfinite(fit_h) & (fit_sd <= cfg.max_height_sd_m)
+        # the ground beside each crown over its frames, against its own parallax (which cancels
+        # the camera's height error; on a slope, the ground under the crown, not the home
+        # altitude's plane); NaN without a reference
+        ref = tv.ground_reference
+        ground_h, ref_sd = np.full(n, np.nan), np.full(n, np.nan)
+        if ref is not None and len(ref):
+            where = np.where(np.isfinite(fit_xy), fit_xy, xy_a)
+            ground_h, ref_sd = ref.at(first, last, where)  # each track's frame span
+        under = np.nan_to_num(ground_h)
         # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
-        # where the fit is weak (a crown seen in a few frames, or at the image's edge)
+        # (as heights above the ground beside each) where the fit is weak (a crown seen in a
+        # few frames, or at the image's edge)
         h_use = np.zeros(n)
-        h_use[has] = _shrunk_heights(fit_h[has], fit_sd[has], sure[has], diam_a[has])
+        h_use[has] = under[has] + _shrunk_heights(
+            fit_h[has] - under[has], fit_sd[has], sure[has], diam_a[has]
+        )
         borrow = _Determined(fit_xy, fit_h, sure)
         above, scale = np.full(n, np.nan), np.full(n, np.nan)
         # pass 2: the placing heights (an undetermined track may take a determined crown's,
@@ -214,14 +226,9 @@ def tracks_to_points(
             # smaller
             scale[j] = group_median(w.group, (w.H - h_use[j][w.group]) / np.maximum(w.H, 1e-6), k)
         plane = h_use
-        # above the ground: against the ground's own parallax over the same frames (which
-        # cancels the camera's height error), else the reference plane's height above the
-        # ground (the global crown_height_m guess)
-        ref = tv.ground_reference
-        ref_sd = np.full(n, np.nan)
-        if ref is not None and len(ref):
-            ground_h, ref_sd = ref.at(first, last)  # each track's frame span
-            above = np.where(np.isfinite(ground_h), -ground_h, above)
+        # above the ground: against the ground beside it (above), else the reference plane's
+        # height above the ground (the global crown_height_m guess)
+        above = np.where(np.isfinite(ground_h), -ground_h, above)
         referenced = np.isfinite(ref_sd)
         height = np.where(sure, fit_h + above, np.nan)
         height_sd = np.where(sure, np.hypot(fit_sd, np.nan_to_num(ref_sd)), np.nan)
