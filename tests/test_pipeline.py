@@ -400,3 +400,54 @@ def test_the_outputs_need_only_the_logs_facts(tiny_flight, tmp_path):
     assert sums[0] == sums[1]
     for f in ("trees.csv", "tracks.csv", "flight_path.geojson", "coverage.geojson"):
         assert (tmp_path / "full" / f).read_bytes() == (tmp_path / "facts" / f).read_bytes(), f
+
+
+@pytest.fixture(scope="module")
+def slope_flight(tmp_path_factory):
+    """The demo orchard on ground rising 10 % with hills a metre high (a DEM beside it)."""
+    from fieldcount.sim import load_scenario, simulate
+
+    sc = load_scenario("demo").replace(
+        terrain={"slope_percent": [10.0, 10.0], "undulation_m": [1.0, 1.0]},
+        video={"width": 640, "height": 360},
+    )
+    out = tmp_path_factory.mktemp("slope_flight")
+    return out, simulate(sc, out)
+
+
+def test_a_flight_over_a_slope(slope_flight, tmp_path, monkeypatch):
+    """The ground under the trees is metres off the home altitude's plane: each crown's height
+    is measured against the ground beside it, so the trees stand at their heights; against
+    the whole view's ground (as before) a slope reads as height (the test can fail)."""
+    from builders import process_sim
+
+    import fieldcount.geo.parallax as par
+
+    out, meta = slope_flight
+    assert meta["terrain"]["highest_m"] - meta["terrain"]["lowest_m"] > 5.0
+    process_sim(out, meta, tmp_path / "local")
+    ev = evaluate(tmp_path / "local", out).trees
+    assert ev.f1 >= 0.98 and abs(ev.count_error_pct) <= 4.0 and ev.rmse_m <= 0.12
+    assert ev.heights_scored >= 0.9 * ev.tp and ev.height_rmse_m <= 0.3
+    whole = par.GroundReference.at
+    monkeypatch.setattr(par.GroundReference, "at", lambda self, f, la, xy=None: whole(self, f, la))
+    process_sim(out, meta, tmp_path / "whole")
+    assert evaluate(tmp_path / "whole", out).trees.height_rmse_m > ev.height_rmse_m + 0.1
+
+
+def test_a_dem_is_the_ground_the_frames_are_geotagged_on(slope_flight, tmp_path):
+    out, meta = slope_flight
+    r = CliRunner().invoke(
+        cli, process_args(out, meta, tmp_path / "r", "--quiet", "--dem", str(out / "dem.tif"))
+    )
+    assert r.exit_code == 0, r.output
+    s = json.loads((tmp_path / "r" / "summary.json").read_text())
+    assert s["settings"]["geolocation"]["ground"] == "dem"
+    assert s["frames"]["off_ground_model"] == 0
+    ev = evaluate(tmp_path / "r", out).trees
+    assert ev.f1 >= 0.98 and ev.rmse_m <= 0.12 and ev.height_rmse_m <= 0.3
+    missing = tmp_path / "nowhere.tif"
+    r = CliRunner().invoke(
+        cli, process_args(out, meta, tmp_path / "m", "--quiet", "--dem", str(missing))
+    )
+    assert r.exit_code == 1 and str(missing) in r.output and r.output.count("\n") == 1

@@ -471,6 +471,8 @@ def finish_flight(
             "processed": tv.frames_processed,
             "detections": len(tv),
             "skipped": tv.skipped,
+            # geotagged on the home altitude's plane: their view left the DEM (geolocation)
+            "off_ground_model": tv.off_ground_model,
             "range": [start, stop],
             "stride": stride,
         },

@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from ._progress import frame_progress
-from ._settings import detector_options, run_settings
+from ._settings import dem_option, detector_options, run_settings
 from .sync import sync_options
 
 # the run finished but its result needs a look (with --strict; documented in the user guide)
@@ -28,6 +28,7 @@ def _frames(text: str | None) -> tuple[int, int | None]:
 @click.option("--camera", "camera_path", required=True, help="Camera profile TOML or shipped name.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
 @detector_options
+@dem_option
 @click.option("--sysid", type=click.IntRange(1, 255), default=None)
 @click.option("--frames", "frames", default=None, help="A:B, only frames A to B-1.")
 @click.option("--stride", type=click.IntRange(1, 1000), default=1, show_default=True)
@@ -59,6 +60,7 @@ def process_cmd(
     out_dir,
     preset,
     detector,
+    dem_path,
     sysid,
     frames,
     stride,
@@ -81,7 +83,7 @@ def process_cmd(
             telemetry,
             camera_path,
             out_dir,
-            settings=run_settings(preset, detector),
+            settings=run_settings(preset, detector, dem_path),
             video_start=video_start,
             time_offset_s=time_offset_s,
             sync=sync_method,

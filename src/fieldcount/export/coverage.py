@@ -10,6 +10,7 @@ import shapely
 from ..errors import GeometryError
 from ..frames.processor import TrackedVideo
 from ..geo.camera import footprint_polygon
+from ..geo.parallax import FIT_PLANE_Z
 from ..outputs import feature_collection_writer, write_json_atomic
 from ..timeutil import format_utc
 
@@ -69,9 +70,11 @@ def write_coverage(tv: TrackedVideo, out: Path, every: int) -> tuple[float, dict
     frames, t_utc, centres, axes, ground_z = tv.frame_poses.arrays()
     ref = tv.ground_reference
     if ref is not None and len(ref) and len(frames):
-        # the ground each frame saw, from its corners' parallax: on a slope not the home
-        # altitude's plane (a frame over ground 10 m higher sees a smaller patch of it)
-        ground_z = ground_z + np.nan_to_num(ref.in_view(frames))
+        # the ground each frame saw, from its corners' parallax (heights above the fit plane):
+        # on a slope not the home altitude's plane (a frame over ground 10 m higher sees a
+        # smaller patch of it)
+        seen = ref.in_view(frames)
+        ground_z = np.where(np.isfinite(seen), FIT_PLANE_Z + seen, ground_z)
     # the footprints go to their file as they come (an hour's 18,000 were held to the end)
     with feature_collection_writer(out / "footprints.geojson") as add_footprint:
         for i, (k, t, C, R, gz) in enumerate(

@@ -34,8 +34,8 @@ def write_tracks_csv(
     """``tracks.csv`` (DESIGN): ``frame,time_utc,track_id,tree_id,u,v,lat,lon`` plus
     ``partial,diameter_m``; one row per observation of a (confirmed) track. ``tree_of_track``
     maps tracks to surveyed trees (passes merged); without it a track is its own tree.
-    ``plane_of_track`` (m above the geotags' plane, from the survey's parallax) puts each
-    observation's lat/lon on its crown's own plane."""
+    ``plane_of_track`` (each track's crown plane, ENU height m, from the survey's parallax)
+    puts each observation's lat/lon on its crown's own plane."""
     ok = np.array(sorted(s.track_id for s in tv.confirmed)) if confirmed_only else None
     times: dict[float, str] = {}  # one string per frame time, not per observation
     count = [0]
@@ -48,7 +48,8 @@ def write_tracks_csv(
             fr, tt, tids = obs.frame, obs.t_utc, obs.track_id
             g = obs.ground_enu
             if plane_of_track:
-                g = tv.on_planes(obs, np.array([plane_of_track.get(int(t), 0.0) for t in tids]))
+                planes = [plane_of_track.get(int(t), np.nan) for t in tids]
+                g = tv.on_planes(obs, np.array(planes, float))
             lat, lon, _ = tv.local_frame.to_geodetic(g)
             uv, part, diam = obs.uv, obs.partial, obs.diameter_m
             for j in range(len(obs)):

@@ -23,9 +23,17 @@ from scipy.stats import beta
 from ..config import Settings
 from ..detect import Detections, detect_canopies, max_reduction
 from ..errors import GeometryError
-from ..geo.camera import Camera, camera_poses, gsd_at_centre, gsd_at_pixels, pixel_to_ground
+from ..geo.camera import (
+    Camera,
+    camera_poses,
+    gsd_at_centre,
+    gsd_at_pixels,
+    pixel_to_ground,
+    pixel_to_ray_enu,
+)
 from ..geo.frames import LocalFrame
-from ..geo.parallax import GroundParallax, GroundReference, onto_plane
+from ..geo.ground import ground_model, ray_to_ground
+from ..geo.parallax import FIT_PLANE_Z, GroundParallax, GroundReference, onto_plane
 from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
@@ -277,6 +285,9 @@ class TrackedVideo:
     # the ground's own parallax (its image corners' fitted heights): the crowns' heights are
     # taken against it (see fieldcount.geo.parallax)
     ground_reference: GroundReference | None = None
+    # frames whose view left the configured ground model (a DEM that does not reach): their
+    # geotags are on the home altitude's plane
+    off_ground_model: int = 0
     _chunks: list[Observations] = field(default_factory=list, repr=False)
     _joined: int = field(default=0, repr=False)  # the leading chunks already joined
     _spill_dir: tempfile.TemporaryDirectory | None = field(default=None, repr=False)
@@ -337,13 +348,14 @@ class TrackedVideo:
         C[hit], gz[hit] = all_c[i[hit]], all_z[i[hit]]
         return C, gz
 
-    def on_planes(self, obs: Observations, plane_m: np.ndarray) -> np.ndarray:
-        """Geotags (N, 3) of observations ``obs`` (N rows of this flight's) moved from the
-        reference plane onto a plane ``plane_m`` (N,) m above it along each observation's ray
-        (see geo.parallax)."""
+    def on_planes(self, obs: Observations, plane_z: np.ndarray) -> np.ndarray:
+        """Geotags (N, 3) of observations ``obs`` (N rows of this flight's) moved from their
+        frame's plane onto the plane at ENU height ``plane_z`` (N,) m along each
+        observation's ray (see geo.parallax; NaN: left where it is)."""
         g = obs.ground_enu.copy()
         C, _ = self.cameras_at(obs.frame)
-        h = np.nan_to_num(np.asarray(plane_m, float))
+        z = np.asarray(plane_z, float)
+        h = np.where(np.isfinite(z), z - g[:, 2], 0.0)
         with np.errstate(invalid="ignore", divide="ignore"):
             g[:, :2] = onto_plane(g[:, :2], C[:, :2], C[:, 2] - g[:, 2], h)
         g[:, 2] += h
@@ -551,6 +563,8 @@ class FrameProcessor:
         )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
+        # the ground the frames are geotagged on: None, the home altitude's plane
+        self.ground_model = ground_model(self.st.geolocation, frame_of_reference)
         # seconds spent: image motion, detection, geotags (the detections' ground points and
         # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
         # for the decoder (added by the caller that reads the frames)
@@ -573,7 +587,7 @@ class FrameProcessor:
             return 0
         C, R = camera_poses(cam, poses.pos_enu, poses.R_enu_body, poses.R_enu_mount)
         C, R = C[0], R[0]
-        ground_z = float(C[2] - poses.height_m[0])
+        ground_z = self._ground_z(C, R, float(C[2] - poses.height_m[0]))
         # crowns stand above the ground: their geotags and sizes are taken on their own plane
         crown_z = ground_z + st.geolocation.crown_height_m
         try:
@@ -659,11 +673,26 @@ class FrameProcessor:
                 obs.frame_done(result)
         return len(det)
 
+    def _ground_z(self, C: np.ndarray, R: np.ndarray, home_plane_z: float) -> float:
+        """The ground's ENU height this frame is geotagged on: the home altitude's plane (the
+        pose's own height above it), the configured constant plane, or the DEM where the
+        view's centre meets it (the home plane, counted, where it does not)."""
+        gm = self.ground_model
+        if gm is None:
+            return home_plane_z
+        centre = np.array([[self.cam.cx, self.cam.cy]])
+        pts, ok = ray_to_ground(C, pixel_to_ray_enu(centre, R, self.cam), gm)
+        if not ok[0] or not np.isfinite(pts[0, 2]):
+            self.out.off_ground_model += 1
+            return home_plane_z
+        return float(pts[0, 2])
+
     def _ground_corners(
         self, k: int, det: Detections, C: np.ndarray, R: np.ndarray, plane_z: float
     ) -> None:
         """This frame's tracked image corners off the detected crowns, geotagged on the
-        reference plane, into the ground's parallax sums."""
+        ENU plane z = 0 (the home altitude's, whatever plane the frame's crowns are on: every
+        parallax fit shares it), into the ground's parallax sums."""
         pts, ids = self.corners.points, self.corners.ids
         if pts is None or ids is None or not len(pts):
             return
@@ -675,8 +704,8 @@ class FrameProcessor:
             r2 = (CROWN_MARGIN * det.radius_px[None, :] + CROWN_MARGIN_PX) ** 2
             off = ~(d2 < r2).any(1)
             uv, ids = uv[off], ids[off]
-        g, _ = pixel_to_ground(uv, C, R, self.cam, plane_z)
-        self.ground.add(k, ids, g[:, :2], C[:2], float(C[2] - plane_z))
+        g, _ = pixel_to_ground(uv, C, R, self.cam, FIT_PLANE_Z)
+        self.ground.add(k, ids, g[:, :2], C[:2], float(C[2] - FIT_PLANE_Z))
 
     def result(self) -> TrackedVideo:
         """The observations so far with the tracks summarised (call again for a newer one)."""

@@ -14,11 +14,19 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.ndimage import map_coordinates
 
+from ..config import GeolocationConfig
 from ..errors import GeometryError, InputFileError
 from .camera import Camera, pixel_to_ray_enu
 from .frames import LocalFrame
 
-__all__ = ["FlatGround", "DemGround", "GroundModel", "ray_to_ground", "pixel_to_terrain"]
+__all__ = [
+    "FlatGround",
+    "DemGround",
+    "GroundModel",
+    "ground_model",
+    "ray_to_ground",
+    "pixel_to_terrain",
+]
 
 
 class GroundModel(Protocol):
@@ -140,3 +148,15 @@ def pixel_to_terrain(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pixels (N, 2) to points on a ground model (see :func:`ray_to_ground`)."""
     return ray_to_ground(C_enu, pixel_to_ray_enu(uv, R_enu_cam, camera), ground)
+
+
+def ground_model(cfg: GeolocationConfig, frame: LocalFrame) -> FlatGround | DemGround | None:
+    """The ground of ``geolocation.ground``: None for ``flat`` (the home altitude's plane,
+    height above it from each pose), a plane at ``ground_alt_amsl_m`` for ``constant``, the
+    GeoTIFF at ``dem_path`` for ``dem`` (a one-line error naming it when it cannot be read)."""
+    if cfg.ground == "constant":
+        assert cfg.ground_alt_amsl_m is not None  # the settings' own check
+        return FlatGround(float(cfg.ground_alt_amsl_m) - frame.alt0_m)
+    if cfg.ground == "dem":
+        return DemGround.open(cfg.dem_path, frame)
+    return None

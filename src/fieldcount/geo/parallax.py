@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = [
+    "FIT_PLANE_Z",
     "CrownHeights",
     "GroundParallax",
     "GroundReference",
@@ -45,6 +46,12 @@ __all__ = [
     "group_median",
     "onto_plane",
 ]
+
+# every parallax fit of a flight, the crowns' and the ground corners', is on this one plane
+# (ENU z, m: the home altitude's), whatever plane each frame's geotags are on (a DEM's height
+# under the view changes from frame to frame): heights come out above it, and a crown's
+# height above the ground is its own less the ground corners' beside it
+FIT_PLANE_Z = 0.0
 
 # observations further than this many robust sigmas from their track's line are outliers (a
 # blurred frame, a crown split badly for a frame)

@@ -134,6 +134,7 @@ def stitch(
         )
         n = len(in_core)
         frames += n
+        out.off_ground_model += tv.off_ground_model  # overlap frames too: an upper bound
         for k, v in tv.timings_ms.items():
             weights[k] = weights.get(k, 0.0) + v * n
         if tv.ground_reference is not None:  # the ground's corners that start in the core

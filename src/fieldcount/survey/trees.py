@@ -19,7 +19,7 @@ from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
 from ..frames.processor import Observations, TrackedVideo
-from ..geo.parallax import fit_crown_heights, group_median, onto_plane
+from ..geo.parallax import FIT_PLANE_Z, fit_crown_heights, group_median, onto_plane
 from ..sizes import size_classes
 from ..track.tracker import TrackSummary
 from .grid import OFF_GRID, Lattice, fit_lattice, nearest_places, planting_distance
@@ -56,7 +56,7 @@ class TrackTrees:
     shading_enu: np.ndarray | None = None  # (K, 2): mean sunlit-side vector on the ground
     height_m: np.ndarray | None = None
     height_sd_m: np.ndarray | None = None
-    plane_m: np.ndarray | None = None  # (K,) the plane it is placed on, m above the reference
+    plane_m: np.ndarray | None = None  # (K,) the plane it is placed on, ENU height m
     # (K,) bool: the height is against the ground's own corners (its sd includes theirs), not
     # against the camera's reported height
     ground_referenced: np.ndarray | None = None
@@ -114,7 +114,7 @@ class Inventory:
     # trees without a height or below min_height_m dropped away from the standing trees or off
     # their planting grid (see _away_from_standing)
     outside_dropped: int = 0
-    # each kept track's crown plane, m above the reference plane (its geotags' plane)
+    # each kept track's crown plane, ENU height m (None: none; NaN: its geotags' own)
     plane_of_track: dict[int, float] | None = None
     # trees whose tracks together put them at ground level (see _ground_level_trees)
     ground_level_dropped: int = 0
@@ -154,6 +154,7 @@ def tracks_to_points(
     nobs, shading = np.zeros(n, int), np.zeros((n, 2))
     frames: list[np.ndarray] = [np.zeros(0, np.int64)] * n
     fit_xy, fit_h, fit_sd = np.full((n, 2), np.nan), np.full(n, np.nan), np.full(n, np.nan)
+    geo_plane = np.zeros(n)  # each track's geotag plane above the fit plane (median), m
 
     def read_windows() -> Iterator[_Window]:  # a window of frames at a time, with their rows
         for pick, obs in tv.track_windows(ids, first, last):
@@ -172,6 +173,7 @@ def tracks_to_points(
         xy_a[j], spread_a[j], nobs[j], shading[j] = w.median_xy, w.spread_m, w.n_obs, w.shading
         for i, f in zip(j, w.frames, strict=True):
             frames[i] = f
+        geo_plane[j] = group_median(w.group, w.plane_z - FIT_PLANE_Z, len(j))
         if cfg.parallax_height and len(j):
             fit = fit_crown_heights(
                 w.group, w.flat_xy, w.camera_xy, w.H, len(j),
@@ -194,7 +196,9 @@ def tracks_to_points(
         if ref is not None and len(ref):
             where = np.where(np.isfinite(fit_xy), fit_xy, xy_a)
             ground_h, ref_sd = ref.at(first, last, where)  # each track's frame span
-        under = np.nan_to_num(ground_h)
+        # without a reference, the plane its frames were geotagged on (the ground, or the
+        # crown_height_m guess above it)
+        under = np.where(np.isfinite(ground_h), ground_h, np.nan_to_num(geo_plane))
         # every track is placed on a crown plane: its own fit, shrunk toward the flight's crowns
         # (as heights above the ground beside each) where the fit is weak (a crown seen in a
         # few frames, or at the image's edge)
@@ -221,11 +225,13 @@ def tracks_to_points(
             xy_a[j] = np.where(np.isfinite(placed), placed, xy_a[j])
             sp = group_median(w.group, np.linalg.norm(on_plane - xy_a[j][w.group], axis=1), k)
             spread_a[j] = np.where(np.isfinite(sp), sp, spread_a[j])
-            above[j] = group_median(w.group, np.nan_to_num(w.plane_z - w.ground_z), k)
-            # the diameter was measured on the reference plane: a crown nearer the camera is
+            above[j] = group_median(w.group, np.nan_to_num(FIT_PLANE_Z - w.ground_z), k)
+            # the diameter was measured on its frame's plane: a crown nearer the camera is
             # smaller
-            scale[j] = group_median(w.group, (w.H - h_use[j][w.group]) / np.maximum(w.H, 1e-6), k)
-        plane = h_use
+            scale[j] = group_median(
+                w.group, (w.H - h_use[j][w.group]) / np.maximum(w.H_geotag, 1e-6), k
+            )
+        plane = FIT_PLANE_Z + h_use
         # above the ground: against the ground beside it (above), else the reference plane's
         # height above the ground (the global crown_height_m guess)
         above = np.where(np.isfinite(ground_h), -ground_h, above)
@@ -271,11 +277,12 @@ class _Window:
     shading: np.ndarray  # (K, 2) mean sunlit-side direction
     frames: list[np.ndarray]  # (K) each track's frames, ascending
     group: np.ndarray
-    flat_xy: np.ndarray  # (N, 2) geotags on the reference plane
+    flat_xy: np.ndarray  # (N, 2) geotags moved along their rays onto the fit plane
     camera_xy: np.ndarray  # (N, 2) camera centre
-    H: np.ndarray  # (N,) camera height above the reference plane
-    plane_z: np.ndarray  # (N,) the reference plane's ENU height
-    ground_z: np.ndarray  # (N,) the ground's ENU height under the camera
+    H: np.ndarray  # (N,) camera height above the fit plane (FIT_PLANE_Z)
+    H_geotag: np.ndarray  # (N,) camera height above the geotag's own plane (its frame's)
+    plane_z: np.ndarray  # (N,) the geotag's plane, ENU height
+    ground_z: np.ndarray  # (N,) the ground's ENU height its frame was geotagged on
 
 
 def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.ndarray) -> _Window:
@@ -305,6 +312,10 @@ def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.
     group = np.repeat(np.arange(len(keep)), [len(m) for m in used]).astype(np.int64)
     C, ground_z = tv.cameras_at(fr[rows])
     plane_z = g[rows, 2]
+    H_geotag = C[:, 2] - plane_z
+    # every fit on one plane: a frame's plane may differ from the next's (a DEM under the view)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        flat = onto_plane(g[rows, :2], C[:, :2], H_geotag, FIT_PLANE_Z - plane_z)
     return _Window(
         np.array(keep, np.int64),
         np.array(med).reshape(-1, 2),
@@ -313,9 +324,10 @@ def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.
         np.array(shade).reshape(-1, 2),
         frames,
         group,
-        g[rows, :2],
+        flat,
         C[:, :2],
-        C[:, 2] - plane_z,
+        C[:, 2] - FIT_PLANE_Z,
+        H_geotag,
         plane_z,
         ground_z,
     )
@@ -820,7 +832,7 @@ def build_inventory(
         for t in tt.track_id[m]:
             tree_of_track[int(t)] = tree_id
     xy_a = np.array(xy).reshape(-1, 2)
-    planes = tt.plane_m if tt.plane_m is not None else np.zeros(len(tt.track_id))
+    planes = tt.plane_m if tt.plane_m is not None else np.full(len(tt.track_id), np.nan)
     lat, lon, _ = tv.local_frame.to_geodetic(np.column_stack([xy_a, np.zeros(len(xy_a))]))
     diam_a = np.array(diam)
     return Inventory(
