@@ -147,3 +147,24 @@ def test_fixed_mount_angles_round_trip(roll, pitch, yaw, mount_pitch):
     g, ok = pixel_to_ground(uv, C, R, c)
     if ok.all():
         np.testing.assert_allclose(world_to_pixel(g, C, R, c)[0], uv, atol=1e-6)
+
+
+def test_the_ground_model_of_the_settings(tmp_path):
+    """geolocation.ground: flat gives no model (the home altitude's plane, from each pose),
+    constant a plane at that altitude in the local frame, dem the GeoTIFF (one-line error
+    naming a missing one)."""
+    from fieldcount.config import GeolocationConfig
+    from fieldcount.errors import InputFileError
+    from fieldcount.geo import FlatGround, LocalFrame, ground_model
+
+    fr = LocalFrame(45.0, 7.0, 300.0)
+    assert ground_model(GeolocationConfig(), fr) is None
+    const = ground_model(GeolocationConfig(ground="constant", ground_alt_amsl_m=288.5), fr)
+    assert isinstance(const, FlatGround) and const.z_m == pytest.approx(-11.5)
+    p = tmp_path / "dem.tif"
+    write_dem(p, fr, lambda x, y: 300.0 + 0.1 * x)
+    dem = ground_model(GeolocationConfig(ground="dem", dem_path=str(p)), fr)
+    assert dem is not None
+    np.testing.assert_allclose(dem.height_enu(np.array([[20.0, 0.0]])), 2.0, atol=0.05)
+    with pytest.raises(InputFileError, match="nowhere.tif"):
+        ground_model(GeolocationConfig(ground="dem", dem_path=str(tmp_path / "nowhere.tif")), fr)

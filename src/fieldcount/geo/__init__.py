@@ -13,7 +13,14 @@ from .camera import (
     world_to_pixel,
 )
 from .frames import LocalFrame, utm_crs_for
-from .ground import DemGround, FlatGround, GroundModel, pixel_to_terrain, ray_to_ground
+from .ground import (
+    DemGround,
+    FlatGround,
+    GroundModel,
+    ground_model,
+    pixel_to_terrain,
+    ray_to_ground,
+)
 from .rotation import body_to_enu, euler_zyx_to_matrix, matrix_to_euler_zyx, mount_to_body
 from .uncertainty import ErrorBudget, ground_sigma_m
 
@@ -23,6 +30,7 @@ __all__ = [
     "ErrorBudget",
     "FlatGround",
     "GroundModel",
+    "ground_model",
     "camera_poses",
     "ground_sigma_m",
     "pixel_to_terrain",
