@@ -114,3 +114,53 @@ def test_a_flight_over_a_slope(tmp_path):
     )
     np.testing.assert_allclose(dem.height_enu(o.xy_enu), ground_z, atol=0.03)
     assert json.loads((out / "scenario.json").read_text())["terrain"]["dem"] == "dem.tif"
+
+
+def _one_crown(dome: bool):
+    """A texture of bare black ground with one green crown, 3 m across, its middle 2 m up and
+    1 m deep either side (a solid one with ``dome``)."""
+    from fieldcount.sim.ground import CrownDome, CrownSprite
+
+    res, r = 0.02, 1.5
+    n = int(2 * r / res) + 5
+    yy, xx = np.mgrid[0:n, 0:n]
+    c = (n - 1) / 2.0
+    alpha = ((xx - c) ** 2 + (yy - c) ** 2 <= (r / res) ** 2).astype(np.float32)
+    bgra = np.zeros((n, n, 4), np.uint8)
+    bgra[..., 1] = (200 * alpha).astype(np.uint8)
+    bgra[..., 3] = (255 * alpha).astype(np.uint8)
+    x0, y0 = -c * res, c * res
+    shape = None
+    if dome:
+        th = np.linspace(-np.pi, np.pi, 72, endpoint=False)
+        shape = CrownDome(np.zeros(2), 1.0, th, np.full(72, r))
+    sprite = CrownSprite((bgra,), x0, y0, res, 2.0, shape)
+    ground = np.zeros((1000, 1000, 3), np.uint8)
+    return GroundTexture((ground,), -20.0, 20.0, 0.04, (sprite,))
+
+
+@pytest.mark.parametrize("off_nadir_deg", [0.0, 25.0])
+def test_a_solid_crown_shows_its_side_off_nadir(off_nadir_deg):
+    """From overhead a dome's outline is its plan (as the flat sprite's); seen 25 degrees off
+    nadir its side shows: an ellipsoid 3 m across and 2 m deep then reaches 1.57 m from its
+    axis along the view's tilt on the image's plane, not 1.5 (4.7 % more area), as the flat
+    sprite at its middle height cannot."""
+    cam = _camera()
+    cfg = VideoSimConfig(noise_sigma=0.0, vignetting=0.0)
+    # the camera 20 m up, moved so the crown is seen off_nadir_deg off the vertical
+    off = 18.0 * np.tan(np.radians(off_nadir_deg))
+    C = np.array([-off, 0.0, 20.0])
+    R = body_to_enu(0.0, 0.0, 0.0) @ cam.R_body_cam  # nose north: image u runs east
+    seen = {}
+    for dome in (False, True):
+        r = FrameRenderer(cam, _one_crown(dome), cfg, np.random.default_rng(0))
+        f = r.render(C, R, 0.03)
+        seen[dome] = f[..., 1] > 60
+    flat, solid = seen[False].sum(), seen[True].sum()
+    if off_nadir_deg == 0.0:
+        assert solid == pytest.approx(flat, rel=0.03)
+    else:
+        assert 1.03 * flat < solid < 1.07 * flat
+        # wider along the tilt (image u, east), not across it (v)
+        (vs, us), (vf, uf) = np.nonzero(seen[True]), np.nonzero(seen[False])
+        assert np.ptp(us) >= np.ptp(uf) + 2 and abs(np.ptp(vs) - np.ptp(vf)) <= 2

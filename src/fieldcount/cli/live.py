@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from ._settings import detector_options, run_settings
+from ._settings import dem_option, detector_options, run_settings
 
 
 @click.command("live")
@@ -23,6 +23,7 @@ from ._settings import detector_options, run_settings
 @click.option("--camera", "camera_path", required=True, help="Camera profile TOML or name.")
 @click.option("--out", "out_dir", required=True, type=click.Path(file_okay=False))
 @detector_options
+@dem_option
 @click.option("--realtime", is_flag=True, help="Play a file at its own frame rate.")
 @click.option(
     "--video-start",
@@ -64,6 +65,7 @@ def live_cmd(
     out_dir,
     preset,
     detector,
+    dem_path,
     realtime,
     video_start,
     video_latency_s,
@@ -86,7 +88,7 @@ def live_cmd(
         video=video,
         camera=camera_path,
         out_dir=out_dir,
-        settings=run_settings(preset, detector),
+        settings=run_settings(preset, detector, dem_path),
         realtime=realtime,
         video_start=video_start,
         video_latency_s=video_latency_s,

@@ -18,10 +18,29 @@ from .orchard import Orchard, outline_polygon
 from .scenario import Look, OrchardConfig, SunConfig
 from .terrain import FLAT, Terrain
 
-__all__ = ["CrownSprite", "GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
+__all__ = ["CrownDome", "CrownSprite", "GroundTexture", "render_ground", "MAX_TEXTURE_PIXELS"]
 
 MAX_TEXTURE_PIXELS = 160e6
 _SHIFT = 4  # fixed-point bits for sub-pixel polygon filling
+
+
+@dataclass(frozen=True, eq=False)
+class CrownDome:
+    """A crown as a solid: the ellipsoid of revolution (stretched to its outline) whose middle
+    is the sprite's plane: at a point ``rho`` of the way from the centre to the outline it
+    reaches ``half_depth_m * sqrt(1 - rho^2)`` above and below that plane."""
+
+    centre_xy: np.ndarray  # (2,) ENU m
+    half_depth_m: float
+    theta_rad: np.ndarray  # (V,) ascending in [-pi, pi)
+    radius_m: np.ndarray  # (V,)
+
+    def rho(self, xy: np.ndarray) -> np.ndarray:
+        """How far points (N, 2) ENU are from the centre toward the outline (N,): 1 on it."""
+        rel = xy - self.centre_xy
+        th = np.arctan2(rel[:, 1], rel[:, 0])
+        r = np.interp(th, self.theta_rad, self.radius_m, period=2.0 * np.pi)
+        return np.hypot(rel[:, 0], rel[:, 1]) / np.maximum(r, 1e-6)
 
 
 @dataclass(frozen=True)
@@ -35,6 +54,10 @@ class CrownSprite:
     y0: float
     res_m: float
     z_m: float
+    # a solid crown (``crown_shape = "dome"``): its centre (2,) ENU m, half its depth (m) and
+    # its outline's radius (m) at each of V angles (V,) about the centre, counter-clockwise
+    # from east; None: drawn flat on its plane
+    dome: CrownDome | None = None
 
     def sprite_to_enu(self, level: int) -> np.ndarray:
         """3x3 matrix from level-``level`` pixel (j, i, 1) to ENU (x, y, 1) on the crown plane."""
@@ -308,7 +331,9 @@ def render_ground(
     levels: list[np.ndarray] = [out]
     while min(levels[-1].shape[:2]) > 512 and len(levels) < 6:
         levels.append(cv2.pyrDown(levels[-1]))
-    crowns = _crown_sprites(orchard, tex, sun, look, rng, gain, len(levels), terrain)
+    crowns = _crown_sprites(
+        orchard, tex, sun, look, rng, gain, len(levels), terrain, ocfg.crown_shape
+    )
     return GroundTexture(tuple(levels), xmin, ymax, res_m, crowns, terrain)
 
 
@@ -321,11 +346,13 @@ def _crown_sprites(
     gain_bgr: np.ndarray,
     n_levels: int,
     terrain: Terrain = FLAT,
+    crown_shape: str = "plane",
 ) -> tuple[CrownSprite, ...]:
     """Each crown as a sprite on its own plane (its height above the terrain under it): dome
     shading toward the sun, leafy texture, soft anti-aliased edge, the look's exposure and
     white balance."""
     ground_z = terrain.height_enu(orchard.xy_enu)
+    solid = crown_shape == "dome"
     az, el = math.radians(sun.azimuth_deg), math.radians(sun.elevation_deg)
     to_sun = np.array([math.sin(az), math.cos(az)])
     overcast = look is not None and look.overcast
@@ -368,5 +395,16 @@ def _crown_sprites(
         x0 = tex.x0 + j0 * tex.res_m
         y0 = tex.y0 - i0 * tex.res_m
         z = float(ground_z[k] + orchard.crown_z_m[k])
-        sprites.append(CrownSprite(tuple(levels), x0, y0, tex.res_m, z))
+        dome = None
+        if solid:
+            rel = orchard.outlines[k] - orchard.xy_enu[k]
+            th = np.arctan2(rel[:, 1], rel[:, 0])
+            o = np.argsort(th)
+            dome = CrownDome(
+                orchard.xy_enu[k].copy(),
+                float(orchard.height_m[k] - orchard.crown_z_m[k]),
+                th[o],
+                np.hypot(rel[o, 0], rel[o, 1]),
+            )
+        sprites.append(CrownSprite(tuple(levels), x0, y0, tex.res_m, z, dome))
     return tuple(sprites)

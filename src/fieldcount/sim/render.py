@@ -198,7 +198,10 @@ class FrameRenderer:
         near = self._crown_kd.query_ball_point(centre, radius + self._crown_reach_m)
         crowns = self.texture.crowns
         for k in sorted(near, key=lambda i: crowns[i].z_m):
-            _composite(frame, crowns[k], C_enu, R_enu_cam, cam, level, self._ideal)
+            if crowns[k].dome is not None:
+                _composite_dome(frame, crowns[k], C_enu, R_enu_cam, cam, level)
+            else:
+                _composite(frame, crowns[k], C_enu, R_enu_cam, cam, level, self._ideal)
 
 
 def footprint_disc(
@@ -266,6 +269,95 @@ def _composite(
     roi = frame[v0:v1, u0:u1]
     blended = roi.astype(np.float32) * (1.0 - a) + patch[..., :3].astype(np.float32)
     roi[:] = np.clip(blended, 0, 255).astype(np.uint8)
+
+
+# a dome is found along each pixel's ray in this many steps from its top to its bottom, then
+# refined by bisection this many times (a 2 m deep crown: to about 1 cm)
+DOME_STEPS = 16
+DOME_BISECTIONS = 5
+# its side and underside are darker than its top (skylight from above), down to this share
+DOME_UNDERSIDE = 0.6
+# its colour is read this far inside its outline (the sprite's edge is anti-aliased to clear)
+DOME_INSET = 0.94
+
+
+def _composite_dome(
+    frame: np.ndarray,
+    crown: CrownSprite,
+    C_enu: np.ndarray,
+    R_enu_cam: np.ndarray,
+    cam: Camera,
+    level: int,
+) -> None:
+    """Draw one crown as a solid (see ``CrownDome``) into ``frame`` (in place): where each
+    pixel's ray first meets it, coloured from the sprite at that point's place on the ground
+    plan, darker down its side. Its outline then changes with the view angle and its side is
+    seen off nadir."""
+    dome = crown.dome
+    assert dome is not None
+    hd, zc = dome.half_depth_m, crown.z_m
+    ring = (
+        np.column_stack([np.cos(dome.theta_rad), np.sin(dome.theta_rad)]) * dome.radius_m[:, None]
+        + dome.centre_xy
+    )
+    pts = np.vstack(
+        [np.column_stack([ring, np.full(len(ring), z)]) for z in (zc - hd, zc, zc + hd)]
+    )
+    uv, front = world_to_pixel(pts, C_enu, R_enu_cam, cam)
+    if not front.all():
+        return
+    u0 = max(0, int(math.floor(uv[:, 0].min())) - 2)
+    v0 = max(0, int(math.floor(uv[:, 1].min())) - 2)
+    u1 = min(cam.width, int(math.ceil(uv[:, 0].max())) + 3)
+    v1 = min(cam.height, int(math.ceil(uv[:, 1].max())) + 3)
+    if u1 <= u0 or v1 <= v0:
+        return
+    bw, bh = u1 - u0, v1 - v0
+    vv, uu = np.mgrid[v0:v1, u0:u1]
+    d = pixel_to_ray_enu(np.column_stack([uu.ravel(), vv.ravel()]).astype(float), R_enu_cam, cam)
+    C = np.asarray(C_enu, float)
+
+    def inside(z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """At heights z (P,) along each ray: inside the crown (P,), and where (P, 2)."""
+        xy = C[:2] + ((z - C[2]) / d[:, 2])[:, None] * d[:, :2]
+        rho = dome.rho(xy)
+        reach = hd * np.sqrt(np.clip(1.0 - rho * rho, 0.0, 1.0))
+        return (rho < 1.0) & (np.abs(z - zc) <= reach), xy
+
+    # march down each ray from the top of the crown to its bottom: the first step inside
+    steps = np.linspace(zc + hd, zc - hd, DOME_STEPS + 1)
+    hit_step = np.full(len(d), -1)
+    for i, z in enumerate(steps):
+        ins, _ = inside(np.full(len(d), z))
+        new = ins & (hit_step < 0)
+        hit_step[new] = i
+    hit = np.flatnonzero(hit_step >= 0)
+    if not len(hit):
+        return
+    d = d[hit]
+    hi = np.where(hit_step[hit] > 0, steps[np.maximum(hit_step[hit] - 1, 0)], steps[0])
+    lo = steps[hit_step[hit]]
+    for _ in range(DOME_BISECTIONS):  # hi outside (or the top), lo inside
+        mid = 0.5 * (hi + lo)
+        ins, _ = inside(mid)
+        lo, hi = np.where(ins, mid, lo), np.where(ins, hi, mid)
+    _, xy = inside(lo)
+    # the colour at that point's place on the plan, pulled inside the anti-aliased edge
+    rel = xy - dome.centre_xy
+    rho = np.maximum(dome.rho(xy), 1e-9)
+    xy = dome.centre_xy + rel * np.minimum(1.0, DOME_INSET / rho)[:, None]
+    lv = min(level, len(crown.levels) - 1)
+    src = crown.levels[lv]
+    t = np.column_stack([xy, np.ones(len(xy))]) @ np.linalg.inv(crown.sprite_to_enu(lv)).T
+    mx = (t[:, 0] / t[:, 2]).astype(np.float32).reshape(1, -1)
+    my = (t[:, 1] / t[:, 2]).astype(np.float32).reshape(1, -1)
+    px = cv2.remap(src, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+    a = np.maximum(px[:, 3:4].astype(np.float32), 1.0) / 255.0
+    colour = px[:, :3].astype(np.float32) / a  # the sprite is premultiplied
+    shade = DOME_UNDERSIDE + (1.0 - DOME_UNDERSIDE) * np.clip((lo - (zc - hd)) / (2 * hd), 0, 1)
+    roi = frame[v0:v1, u0:u1].reshape(-1, 3)
+    roi[hit] = np.clip(colour * shade[:, None], 0, 255).astype(np.uint8)
+    frame[v0:v1, u0:u1] = roi.reshape(bh, bw, 3)
 
 
 @dataclass(frozen=True)

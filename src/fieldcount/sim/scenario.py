@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -92,6 +92,9 @@ class OrchardConfig(Validated):
     colour_variation: float = setting(0.12, lo=0.0, hi=0.6)
     crown_depth_fraction: tuple[float, float] = setting(
         (0.45, 0.7), lo=0.05, hi=1.0, doc="crown depth / tree height (the crown's vertical extent)"
+    )
+    crown_shape: Literal["plane", "dome"] = setting(
+        "plane", doc="a crown drawn on one plane at its centre height, or as a solid dome"
     )
     weeds_per_ha: float = setting(300.0, lo=0.0, hi=200000.0)
     weed_diameter_m: tuple[float, float] = setting((0.1, 0.4), lo=0.01, hi=2.0)
