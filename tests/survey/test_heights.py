@@ -438,3 +438,40 @@ def test_a_flight_without_tracks_has_no_trees():
         TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0)), SurveyConfig()
     )
     assert inv.count == 0 and inv.heightless_dropped == 0 and inv.tree_of_track == {}
+
+
+def _corner_reference(slope: float, dH: float, seed: int):
+    """Ground corners under a flight north over ground rising ``slope`` to the east, with a
+    camera reporting ``dH`` m too little height (see tests/geo/test_parallax.py)."""
+    rng = np.random.default_rng(seed)
+    H = 30.0
+    pts = np.column_stack([rng.uniform(-20, 20, 3000), rng.uniform(-20, 140, 3000)])
+    z = slope * pts[:, 0]
+    ground = GroundParallax(fps=25.0)
+    for k in range(400):
+        C = np.array([0.0, 0.25 * k])
+        vis = np.flatnonzero((np.abs(pts[:, 1] - C[1]) < 10) & (np.abs(pts[:, 0]) < 16))
+        q = (pts[vis] - C) / (H - z[vis])[:, None]
+        g = pts[vis] + z[vis, None] * q
+        g = C + (g - C) * (H + dH) / H + rng.normal(0, 0.05, 2)
+        ground.add(k, vis, g, C, H + dH)
+    return ground.reference()
+
+
+def test_the_ground_beside_each_crown_follows_a_slope_and_not_the_noise():
+    """On a slope the ground beside each crown is its own (the local planes, where the whole
+    view's ground is up to a metre off); on flat ground the whole view's level, within a few
+    centimetres."""
+    rng = np.random.default_rng(2)
+    xy = np.column_stack([rng.uniform(-12, 12, 60), rng.uniform(20, 80, 60)])
+    first = (xy[:, 1] / 0.25 - 20).astype(int)
+    last = first + 40
+    slope_ref = _corner_reference(0.08, -1.0, 3)
+    g, sd = trees._ground_beside(slope_ref, first, last, xy)
+    np.testing.assert_allclose(g, 0.08 * xy[:, 0] - 1.0, atol=0.1)
+    assert np.isfinite(sd).all() and (sd < 0.1).all()
+    whole, _ = slope_ref.at(first, last)
+    assert np.abs(whole - (0.08 * xy[:, 0] - 1.0)).max() > 0.6
+    flat_ref = _corner_reference(0.0, -1.0, 4)
+    g, _ = trees._ground_beside(flat_ref, first, last, xy)
+    assert np.abs(g + 1.0).max() < 0.05

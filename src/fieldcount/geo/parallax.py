@@ -381,9 +381,12 @@ def _plane_beside(
         return None
     A = np.column_stack([np.ones(int(near.sum())), d[near]])
     z = h[sel[near]]
-    keep = np.ones(len(z), bool)
-    coef = np.zeros(3)
-    spread = 0.0
+    # started from their median: a least-squares plane through every corner would lean
+    # toward a few far off it (on a crown) and then keep them
+    med = float(np.median(z))
+    spread = 1.4826 * float(np.median(np.abs(z - med)))
+    keep = np.abs(z - med) <= max(LOCAL_OUTLIER_SIGMAS * spread, MIN_OUTLIER_M)
+    coef = np.array([med, 0.0, 0.0])
     for _ in range(LOCAL_PASSES):
         if keep.sum() < LOCAL_MIN_CORNERS // 2:
             return None

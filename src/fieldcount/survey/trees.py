@@ -19,7 +19,13 @@ from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
 from ..frames.processor import Observations, TrackedVideo
-from ..geo.parallax import FIT_PLANE_Z, fit_crown_heights, group_median, onto_plane
+from ..geo.parallax import (
+    FIT_PLANE_Z,
+    GroundReference,
+    fit_crown_heights,
+    group_median,
+    onto_plane,
+)
 from ..sizes import size_classes
 from ..track.tracker import TrackSummary
 from .grid import OFF_GRID, Lattice, fit_lattice, nearest_places, planting_distance
@@ -195,7 +201,7 @@ def tracks_to_points(
         ground_h, ref_sd = np.full(n, np.nan), np.full(n, np.nan)
         if ref is not None and len(ref):
             where = np.where(np.isfinite(fit_xy), fit_xy, xy_a)
-            ground_h, ref_sd = ref.at(first, last, where)  # each track's frame span
+            ground_h, ref_sd = _ground_beside(ref, first, last, where)
         # without a reference, the plane its frames were geotagged on (the ground, or the
         # crown_height_m guess above it)
         under = np.where(np.isfinite(ground_h), ground_h, np.nan_to_num(geo_plane))
@@ -258,6 +264,34 @@ def tracks_to_points(
         referenced[has],
         ground_like[has],
     )
+
+
+def _ground_beside(
+    ref: GroundReference, first: np.ndarray, last: np.ndarray, xy_enu: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ground's height (K,) m beside each track (its frames [first, last] (K,), its place
+    (K, 2) ENU m) and its deviation (K,): the whole view's ground over its frames (precise,
+    but on a slope not the ground under it) plus the local plane's departure from it (see
+    ``GroundReference.at``), that departure shrunk by how much the ground of this flight
+    varies beyond the local planes' own noise (empirical Bayes: tau^2 / (tau^2 + sd^2), tau
+    the departures' robust spread less their noise). Their flight-wide median is kept whole:
+    the view's far corners read the ground differently from those beside the crowns. Flat
+    ground: the whole view's precision at the crowns' level; a hillside: the local planes."""
+    whole, whole_sd = ref.at(first, last)
+    if ref.xy_enu is None:
+        return whole, whole_sd
+    local, local_sd = ref.at(first, last, xy_enu)
+    dep = local - whole
+    ok = np.isfinite(dep) & np.isfinite(local_sd)
+    if ok.sum() < MIN_HEIGHT_POPULATION:
+        return whole, whole_sd
+    level = float(np.median(dep[ok]))
+    spread2 = (1.4826 * float(np.median(np.abs(dep[ok] - level)))) ** 2
+    tau2 = max(spread2 - float(np.median(local_sd[ok] ** 2)), 0.0)
+    w = np.where(ok, tau2 / np.maximum(tau2 + np.nan_to_num(local_sd) ** 2, 1e-12), 0.0)
+    out = whole + np.where(ok, level + w * (dep - level), 0.0)
+    sd = np.where(ok, np.hypot(w * np.nan_to_num(local_sd), (1.0 - w) * whole_sd), whole_sd)
+    return out, sd
 
 
 # a flight with fewer observations than this is read into its windows once and kept (both
