@@ -180,3 +180,32 @@ def test_the_model_loads_and_runs_without_a_word_on_stderr():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert r.stderr == ""
+
+
+def test_crowns_are_where_they_are_when_the_input_rounds_off_its_scale():
+    # the network's input is resized with each side rounded apart: here 720 rows at
+    # 0.0322 m become 154.0 where the scale says 154.49 (0.3 % fewer), 1280 columns 275
+    # where it says 274.65. One scale for both axes puts the crowns 2 px high at the
+    # bottom of the frame: a scale error the parallax reads as crown height
+    rng = np.random.default_rng(0)
+    W, H = 1280, 720
+    gsd = learned.NET_GSD_M * 154.49 / H
+    img = np.empty((H, W, 3), np.uint8)
+    img[:] = (60, 90, 130)
+    img = np.clip(img + rng.normal(0, 6, img.shape), 0, 255).astype(np.uint8)
+    pts = []
+    for v in np.arange(70, H - 60, 140.0):
+        for u in np.arange(70, W - 60, 150.0):
+            u1, v1 = u + rng.uniform(-10, 10), v + rng.uniform(-10, 10)
+            pts.append((u1, v1))
+            centre = (round(u1 * 16), round(v1 * 16))  # 4 fractional bits
+            cv2.circle(img, centre, round(1.2 / gsd * 16), (40, 150, 60), -1, cv2.LINE_AA, 4)
+    truth = np.array(pts)
+    det = detect_canopies(img, gsd, DetectionConfig(backend="learned"))
+    ip, it = match_points(det.uv, truth, 10.0)
+    assert len(ip) >= 0.85 * len(truth)
+    err = det.uv[ip] - truth[it]
+    for axis in (0, 1):
+        slope = np.polyfit(truth[it, axis], err[:, axis], 1)[0]
+        assert abs(slope) < 1.5e-3, (axis, slope)  # one scale: -2.8e-3 along v
+    assert np.abs(err.mean(axis=0)).max() < 0.6  # one scale: 1.1 px

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fieldcount.video.resample import block_factor, shrink
+from fieldcount.video.resample import axis_scales, block_factor, shrink, to_full_res
 
 
 def _area(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -60,3 +60,26 @@ def test_the_same_size_is_the_same_array_and_block_factor_divides():
     assert block_factor(1920, 1080, 4.0) == 4
     assert block_factor(1920, 1080, 3.99) == 3
     assert block_factor(1001, 563, 5.0) == 1
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    size=st.sampled_from([(1280, 720), (1920, 1080), (2704, 1520), (1000, 562)]),
+    share=st.floats(0.1, 0.6),
+    at=st.tuples(st.floats(0.1, 0.9), st.floats(0.1, 0.9)),
+)
+def test_a_point_of_a_shrunk_image_maps_back_to_where_it_was(size, share, at):
+    # a bright square's centroid in the shrunk image, taken back to full resolution by each
+    # axis's own scale (the sides are rounded apart: one scale would be off by up to half a
+    # small pixel at the far side)
+    W, H = size
+    small = (max(8, round(W * share)), max(8, round(H * share)))
+    img = np.zeros((H, W), np.float32)
+    u0, v0 = int(at[0] * (W - 40)), int(at[1] * (H - 40))
+    img[v0 : v0 + 32, u0 : u0 + 32] = 1.0
+    got = cv2.resize(img, small, interpolation=cv2.INTER_AREA)
+    yy, xx = np.mgrid[: small[1], : small[0]]
+    m = got.sum()
+    centroid = np.array([[(xx * got).sum() / m, (yy * got).sum() / m]])
+    back = to_full_res(centroid, axis_scales(size, small))[0]
+    np.testing.assert_allclose(back, [u0 + 15.5, v0 + 15.5], atol=0.05 / share)

@@ -26,7 +26,7 @@ from scipy.spatial import cKDTree
 
 from ..config import DetectionConfig
 from ..errors import ModelError
-from ..video.resample import shrink
+from ..video.resample import axis_scales, shrink, to_full_res
 from .detections import Detections
 
 __all__ = [
@@ -247,8 +247,10 @@ def detect_learned(
     d_net = np.concatenate(d_l)
     keep = _suppress(np.column_stack([u, v]), score, d_net / 2.0)
     u, v, score, d_net = u[keep], v[keep], score[keep], d_net[keep]
-    uv = np.column_stack([(u + 0.5) / s - 0.5, (v + 0.5) / s - 0.5])
-    radius_px = d_net / 2.0 / s
+    # the input's own scale per axis: its sides were rounded each on its own
+    sxy = axis_scales((W, H), (Wn, Hn))
+    uv = to_full_res(np.column_stack([u, v]), sxy)
+    radius_px = d_net / 2.0 / math.sqrt(float(sxy[0] * sxy[1]))
     gsd = gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float)
     diam = 2.0 * radius_px * gsd
     bbox = np.column_stack(

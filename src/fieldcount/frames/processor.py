@@ -38,7 +38,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import PointTracker, image_warp, telemetry_warp
-from ..video.resample import block_factor, shrink
+from ..video.resample import axis_scales, block_factor, shrink, to_full_res
 from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
 __all__ = [
@@ -551,15 +551,17 @@ class FrameProcessor:
         self.observers = tuple(observers)
         self.prev_pose: tuple[np.ndarray, np.ndarray] | None = None
         self.prev_grey: np.ndarray | None = None
-        self.img_scale = min(1.0, MOTION_WIDTH_PX / camera.width)
+        grey_scale = min(1.0, MOTION_WIDTH_PX / camera.width)
         self.grey_size = (
-            round(camera.width * self.img_scale),
-            round(camera.height * self.img_scale),
+            round(camera.width * grey_scale),
+            round(camera.height * grey_scale),
         )
+        # the grey copy's own scale per axis (its sides are rounded each on its own)
+        self.img_scale = axis_scales((camera.width, camera.height), self.grey_size)
         # the whole factor each frame is first averaged by: its width stays at least the
         # motion step's (``MOTION_WIDTH_PX``); 1 with ``REDUCE_FRAMES`` off
         self.reduce_by = (
-            block_factor(camera.width, camera.height, 1.0 / self.img_scale) if REDUCE_FRAMES else 1
+            block_factor(camera.width, camera.height, 1.0 / grey_scale) if REDUCE_FRAMES else 1
         )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
@@ -697,7 +699,7 @@ class FrameProcessor:
         if pts is None or ids is None or not len(pts):
             return
         s = self.img_scale
-        uv = (pts.reshape(-1, 2).astype(float) + 0.5) / s - 0.5  # back to full-resolution pixels
+        uv = to_full_res(pts.reshape(-1, 2), s)  # back to full-resolution pixels
         if len(det):
             # off every crown (with a margin): a corner on a crown has the crown's parallax
             d2 = ((uv[:, None, :] - det.uv[None, :, :]) ** 2).sum(-1)

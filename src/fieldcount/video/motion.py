@@ -99,15 +99,20 @@ class PointTracker:
 
 
 def image_warp(
-    prev: np.ndarray, cur: np.ndarray, scale: float, tracker: PointTracker | None = None
+    prev: np.ndarray,
+    cur: np.ndarray,
+    scale: float | np.ndarray,
+    tracker: PointTracker | None = None,
 ) -> np.ndarray | None:
-    """Full-resolution 3x3 warp from a similarity measured on images scaled by ``scale``."""
+    """Full-resolution 3x3 warp from a similarity measured on images scaled by ``scale``
+    (one for both axes, or (2,) along x and y: ``resample.axis_scales``)."""
     M = image_similarity(prev, cur, tracker=tracker)
     if M is None:
         return None
-    S = np.diag([scale, scale, 1.0])
+    sx, sy = np.broadcast_to(np.asarray(scale, float), (2,))
+    S = np.diag([sx, sy, 1.0])
     # pixel centres: x_small = s (x + 0.5) - 0.5
-    S[0, 2] = S[1, 2] = 0.5 * scale - 0.5
+    S[0, 2], S[1, 2] = 0.5 * sx - 0.5, 0.5 * sy - 0.5
     W = np.linalg.inv(S) @ np.vstack([M, [0.0, 0.0, 1.0]]) @ S
     return W
 

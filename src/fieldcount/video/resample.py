@@ -10,7 +10,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-__all__ = ["block_factor", "shrink"]
+__all__ = ["axis_scales", "block_factor", "shrink", "to_full_res"]
 
 
 def shrink(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -41,3 +41,17 @@ def block_factor(w: int, h: int, at_most: float) -> int:
         if w % n == 0 and h % n == 0:
             return n
     return 1
+
+
+def axis_scales(full: tuple[int, int], small: tuple[int, int]) -> np.ndarray:
+    """The small image's pixels per full-resolution pixel along x and along y (2,), for an
+    image resized from ``full`` = (width, height) to ``small``: each side is rounded on its
+    own, so one scale for both is off by up to half a pixel over a side (0.3 % of 154 rows),
+    a scale error the geometry downstream reads as height."""
+    return np.array([small[0] / full[0], small[1] / full[1]], float)
+
+
+def to_full_res(uv: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Pixel positions (N, 2) in an image resized by ``scales`` (see :func:`axis_scales`)
+    back in full-resolution pixels (pixel centres: x_small = s (x + 0.5) - 0.5)."""
+    return (np.asarray(uv, float) + 0.5) / scales - 0.5
