@@ -272,11 +272,12 @@ def _ground_beside(
     """The ground's height (K,) m beside each track (its frames [first, last] (K,), its place
     (K, 2) ENU m) and its deviation (K,): the whole view's ground over its frames (precise,
     but on a slope not the ground under it) plus the local plane's departure from it (see
-    ``GroundReference.at``), that departure shrunk by how much the ground of this flight
-    varies beyond the local planes' own noise (empirical Bayes: tau^2 / (tau^2 + sd^2), tau
-    the departures' robust spread less their noise). Their flight-wide median is kept whole:
-    the view's far corners read the ground differently from those beside the crowns. Flat
-    ground: the whole view's precision at the crowns' level; a hillside: the local planes."""
+    ``GroundReference.at``), shrunk toward none by how much this flight's departures vary
+    beyond the local planes' own noise (empirical Bayes: tau^2 / (tau^2 + sd^2), tau^2 the
+    departures' robust variance less their noise's). Flat ground: the whole view's precision;
+    a hillside: the local planes. The departures' flight-wide median is not taken for ground:
+    on flat ground it is what the corners beside the crowns read differently from the rest
+    (+0.04 m at 30 m, +0.08 m at 100 m on simulated flights), not the ground."""
     whole, whole_sd = ref.at(first, last)
     if ref.xy_enu is None:
         return whole, whole_sd
@@ -286,10 +287,10 @@ def _ground_beside(
     if ok.sum() < MIN_HEIGHT_POPULATION:
         return whole, whole_sd
     level = float(np.median(dep[ok]))
-    spread2 = (1.4826 * float(np.median(np.abs(dep[ok] - level)))) ** 2
+    spread2 = (1.4826 * float(np.median(np.abs(dep[ok] - level)))) ** 2 + level**2
     tau2 = max(spread2 - float(np.median(local_sd[ok] ** 2)), 0.0)
     w = np.where(ok, tau2 / np.maximum(tau2 + np.nan_to_num(local_sd) ** 2, 1e-12), 0.0)
-    out = whole + np.where(ok, level + w * (dep - level), 0.0)
+    out = whole + np.where(ok, w * dep, 0.0)
     sd = np.where(ok, np.hypot(w * np.nan_to_num(local_sd), (1.0 - w) * whole_sd), whole_sd)
     return out, sd
 
