@@ -43,8 +43,9 @@ def simulate_cmd(
 ) -> None:
     """Render a synthetic orchard flight (video, MAVLink .tlog, ground truth).
 
-    SCENARIO is the name of a shipped one (calm, windy, dense, young, demo) or a TOML file
-    (a path with a suffix or a folder, e.g. ./mine.toml); --scenario-file takes any path.
+    SCENARIO is the name of a shipped one (calm, windy, dense, young, demo, grass, overcast,
+    high, hillside, domes) or a TOML file (a path with a suffix or a folder, e.g.
+    ./mine.toml); --scenario-file takes any path.
     """
     from ..sim import load_scenario, simulate
 
