@@ -171,8 +171,11 @@ def test_garbage_and_foreign_systems_do_not_disturb(tiny_flight, tiny_results, t
     link = s["live"]["link"]
     assert link["bad_data"] > 0 and link["foreign"] > 0 and link["sysid"] == 1
     ev = evaluate(tmp_path / "live", tiny_flight[0])
-    assert ev.trees.f1 >= evaluate(tiny_results, tiny_flight[0]).trees.f1 - 0.01
-    assert ev.trees.rmse_m < 0.2
+    post = evaluate(tiny_results, tiny_flight[0]).trees  # the same flight, post-flight
+    assert ev.trees.f1 >= post.f1 - 0.01
+    # the garbage moves no tree: as close as the post-flight run's (on this 14-tree flight
+    # 0.18 m with the whole view's ground under the crowns, 0.21 m with the ground beside them)
+    assert ev.trees.rmse_m <= post.rmse_m + 0.02 and ev.trees.rmse_m < 0.25
 
 
 def test_telemetry_silence_keeps_detecting_and_says_so(tiny_flight, tmp_path):
