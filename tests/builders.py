@@ -268,3 +268,25 @@ def chromium_flags(tmp_path) -> list[str]:
         "--disable-background-networking", "--disable-component-update", "--disable-sync",
         f"--user-data-dir={tmp_path / 'profile'}",
     ]  # fmt: skip
+
+
+def sloped_ground_corners(slope: float, dH: float, seed: int, noise_m: float = 0.05):
+    """Ground corners followed by a camera flying north at 30 m over ground rising ``slope``
+    to the east, which reports ``dH`` m too little height, with ``noise_m`` of per-frame
+    geotag noise: the points (3000, 2) ENU m and their ``GroundReference``."""
+    from fieldcount.geo.parallax import GroundParallax
+
+    rng = np.random.default_rng(seed)
+    H = 30.0
+    pts = np.column_stack([rng.uniform(-20, 20, 3000), rng.uniform(-20, 140, 3000)])
+    z = slope * pts[:, 0]
+    ground = GroundParallax(fps=25.0)
+    for k in range(400):
+        C = np.array([0.0, 0.25 * k])
+        vis = np.flatnonzero((np.abs(pts[:, 1] - C[1]) < 10) & (np.abs(pts[:, 0]) < 16))
+        # where each corner's ray meets the reference plane, with the height error
+        q = (pts[vis] - C) / (H - z[vis])[:, None]
+        g = pts[vis] + z[vis, None] * q
+        g = C + (g - C) * (H + dH) / H + rng.normal(0, noise_m, 2)
+        ground.add(k, vis, g, C, H + dH)
+    return pts, ground.reference()

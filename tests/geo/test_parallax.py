@@ -1,6 +1,7 @@
 """The parallax fit: exact on noiseless rays, honest about its uncertainty, robust to outliers."""
 
 import numpy as np
+from builders import sloped_ground_corners
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
@@ -149,22 +150,8 @@ def test_the_ground_beside_a_crown_on_a_slope():
     corner's fit reads its own ground (its height above the reference plane, less 1 m), and
     the reference beside a crown is that crown's ground within a few centimetres, where the
     whole view's median would be a metre off at the swath's edge."""
-    from fieldcount.geo.parallax import GroundParallax
-
-    rng = np.random.default_rng(11)
-    H, dH, slope = 30.0, -1.0, 0.08
-    pts = np.column_stack([rng.uniform(-20, 20, 3000), rng.uniform(-20, 140, 3000)])
-    z = slope * pts[:, 0]
-    ground = GroundParallax(fps=25.0)
-    for k in range(400):
-        C = np.array([0.0, 0.25 * k])
-        vis = np.flatnonzero((np.abs(pts[:, 1] - C[1]) < 10) & (np.abs(pts[:, 0]) < 16))
-        # where each corner's ray meets the reference plane, with the height error
-        q = (pts[vis] - C) / (H - z[vis])[:, None]
-        g = pts[vis] + z[vis, None] * q
-        g = C + (g - C) * (H + dH) / H + rng.normal(0, 0.03, 2)
-        ground.add(k, vis, g, C, H + dH)
-    ref = ground.reference()
+    slope, dH = 0.08, -1.0
+    pts, ref = sloped_ground_corners(slope, dH, seed=11, noise_m=0.03)
     assert ref.xy_enu is not None and len(ref) > 500
     # each corner's position and height are its own point's (less the height error)
     near = cKDTree(pts).query(ref.xy_enu)[0]

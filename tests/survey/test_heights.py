@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+from builders import sloped_ground_corners
 
 import fieldcount.frames.processor as proc
 import fieldcount.survey.trees as trees
@@ -441,21 +442,7 @@ def test_a_flight_without_tracks_has_no_trees():
 
 
 def _corner_reference(slope: float, dH: float, seed: int):
-    """Ground corners under a flight north over ground rising ``slope`` to the east, with a
-    camera reporting ``dH`` m too little height (see tests/geo/test_parallax.py)."""
-    rng = np.random.default_rng(seed)
-    H = 30.0
-    pts = np.column_stack([rng.uniform(-20, 20, 3000), rng.uniform(-20, 140, 3000)])
-    z = slope * pts[:, 0]
-    ground = GroundParallax(fps=25.0)
-    for k in range(400):
-        C = np.array([0.0, 0.25 * k])
-        vis = np.flatnonzero((np.abs(pts[:, 1] - C[1]) < 10) & (np.abs(pts[:, 0]) < 16))
-        q = (pts[vis] - C) / (H - z[vis])[:, None]
-        g = pts[vis] + z[vis, None] * q
-        g = C + (g - C) * (H + dH) / H + rng.normal(0, 0.05, 2)
-        ground.add(k, vis, g, C, H + dH)
-    return ground.reference()
+    return sloped_ground_corners(slope, dH, seed)[1]
 
 
 def test_the_ground_beside_each_crown_follows_a_slope_and_not_the_noise():
