@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 
 from ..config import DetectionConfig
+from ..video.resample import to_full_res
 from .detections import Detections
 from .indices import vegetation_index
 from .segment import vegetation_threshold
@@ -288,7 +289,7 @@ def _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at=None) -> Dete
     arr = np.array(rows, float)
     cx, cy, a, bx, by, bw, bh, circ, sol, mean_idx, texture, shx, shy = arr.T
     inv = 1.0 / s
-    uv = np.column_stack([(cx + 0.5) * inv - 0.5, (cy + 0.5) * inv - 0.5])
+    uv = to_full_res(np.column_stack([cx, cy]), s)
     area_full = a * inv * inv
     radius_px = np.sqrt(area_full / math.pi)
     diam = 2.0 * radius_px * (gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float))
@@ -427,7 +428,7 @@ def _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, size, gsd_at=None) -> De
             kept.append(i)
     k = np.array(kept)
     scale = 1.0 / (s * f)
-    uv = np.column_stack([(xx[k] + 0.5) * scale - 0.5, (yy[k] + 0.5) * scale - 0.5])
+    uv = to_full_res(np.column_stack([xx[k], yy[k]]), s * f)
     radius_px = r[k] * scale
     diam = 2 * radius_px * (gsd_m if gsd_at is None else np.asarray(gsd_at(uv), float))
     area = math.pi * radius_px**2

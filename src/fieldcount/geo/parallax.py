@@ -350,13 +350,9 @@ def _in_view(ref: GroundReference, frames: np.ndarray) -> np.ndarray:
         good = at[ok]
         out = np.interp(frames.astype(float), good.astype(float), val[ok])
         # no corners for a while: the ground there is not known
-        j = np.clip(np.searchsorted(good, frames), 1, len(good)) if len(good) > 1 else None
-        if j is None:
-            near = np.abs(frames - good[0])
-        else:
-            near = np.minimum(
-                np.abs(frames - good[j - 1]), np.abs(good[np.minimum(j, len(good) - 1)] - frames)
-            )
+        j = np.searchsorted(good, frames)
+        before, after = good[np.maximum(j - 1, 0)], good[np.minimum(j, len(good) - 1)]
+        near = np.minimum(np.abs(frames - before), np.abs(after - frames))
         out[near > 2 * IN_VIEW_STRIDE] = np.nan
     return out
 
