@@ -8,7 +8,7 @@ from builders import read_csv
 
 from fieldcount.config import Settings, load_camera
 from fieldcount.export.tables import write_track_summary_csv, write_tracks_csv
-from fieldcount.frames.processor import track_video
+from fieldcount.frames.processor import track_video, windows_off_crowns
 from fieldcount.geo import Camera
 from fieldcount.survey import build_inventory
 from fieldcount.telemetry import read_log
@@ -83,3 +83,29 @@ def test_reduced_frames_give_the_same_trees(demo_flight, monkeypatch, pyav):
     assert d.min(1).max() < 0.05  # each tree within 5 cm of its full-resolution twin
     j = d.argmin(1)
     np.testing.assert_allclose(small.diameter_m, full.diameter_m[j], atol=0.05)
+
+
+def test_ground_corners_keep_their_windows_off_small_crowns():
+    """A corner is no ground corner where its tracking window holds a crown smaller than the
+    window (the crown's texture moves it), however far its own point is from the crown's
+    margin; next to a crown larger than the window only the margin counts (the window sees an
+    edge)."""
+    half = np.array([28.0, 28.0])  # a 21 px window in a grey copy of 0.375 scale
+    r_small, r_large = 11.0, 40.0  # crowns' radii (px): 100 m and 35 m above ground
+    # the small crown's widened radius 1.7 * 11 + 4 = 22.7 px fits the window (28 px)
+    crowns = np.array([[100.0, 100.0], [400.0, 100.0]])
+    radii = np.array([r_small, r_large])
+    corners = np.array(
+        [
+            [100.0 + 40.0, 100.0],  # beyond the margin (22.7), window over the small crown
+            [100.0 + 60.0, 100.0],  # window (28 + 22.7 = 50.7 px reach) clear of it
+            [100.0 + 20.0, 100.0],  # inside the small crown's margin
+            [400.0 + 75.0, 100.0],  # beyond the large crown's margin (72 px): kept
+            [400.0 + 70.0, 100.0],  # inside it
+            [100.0 + 38.0, 100.0 + 38.0],  # diagonal: the window's corner 14 px off each axis
+        ]
+    )
+    off = windows_off_crowns(corners, half, crowns, radii)
+    assert off.tolist() == [False, True, False, True, False, False]
+    # no crowns: every corner
+    assert windows_off_crowns(corners, half, np.zeros((0, 2)), np.zeros(0)).all()

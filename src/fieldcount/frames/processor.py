@@ -37,7 +37,7 @@ from ..geo.parallax import FIT_PLANE_Z, GroundParallax, GroundReference, onto_pl
 from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
-from ..video.motion import PointTracker, image_warp, telemetry_warp
+from ..video.motion import KLT_WINDOW_PX, PointTracker, image_warp, telemetry_warp
 from ..video.resample import axis_scales, block_factor, shrink, to_full_res
 from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
@@ -54,12 +54,20 @@ __all__ = [
     "summarise_video",
     "track_spans",
     "track_video",
+    "windows_off_crowns",
 ]
 
 
 # a tracked image corner this close to a detected crown (its radius times this, plus pixels)
 # is not taken for the ground: a crown's lobes reach past its equivalent radius (on the
-# simulated calm flight, +-4 s reference: crown heights 0.075 m low with 1.3, 0.048 m with 1.7)
+# simulated calm flight, +-4 s reference: crown heights 0.075 m low with 1.3, 0.048 m with 1.7).
+# Nor is one whose tracking window (``KLT_WINDOW_PX`` in the grey copy) reaches a crown that
+# small, as small as the window or smaller: the window's texture is then that crown's, a blob
+# that dominates the ground's weaker texture, and the corner moves with the crown's parallax
+# (at 100 m above ground the window is 6 m of ground, and corners 1-3 m from a crown's edge,
+# outside the margin, read 0.8-1.2 m above the ground: the simulated high flight 102). A crown
+# larger than the window shows it only an edge, which the margin keeps clear of (at 35 m,
+# corners 0.5-2 m from an edge read the ground's height: the hillside flight 101)
 CROWN_MARGIN = 1.7
 CROWN_MARGIN_PX = 4.0
 
@@ -701,10 +709,8 @@ class FrameProcessor:
         s = self.img_scale
         uv = to_full_res(pts.reshape(-1, 2), s)  # back to full-resolution pixels
         if len(det):
-            # off every crown (with a margin): a corner on a crown has the crown's parallax
-            d2 = ((uv[:, None, :] - det.uv[None, :, :]) ** 2).sum(-1)
-            r2 = (CROWN_MARGIN * det.radius_px[None, :] + CROWN_MARGIN_PX) ** 2
-            off = ~(d2 < r2).any(1)
+            half_px = 0.5 * KLT_WINDOW_PX / np.asarray(s, float)  # full-resolution px (2,)
+            off = windows_off_crowns(uv, half_px, det.uv, det.radius_px)
             uv, ids = uv[off], ids[off]
         g, _ = pixel_to_ground(uv, C, R, self.cam, FIT_PLANE_Z)
         self.ground.add(k, ids, g[:, :2], C[:2], float(C[2] - FIT_PLANE_Z))
@@ -742,6 +748,27 @@ class FrameProcessor:
             "parallax": 1000 * self.t_par / n,
         }
         return out
+
+
+def windows_off_crowns(
+    uv: np.ndarray, half_px: np.ndarray, crown_uv: np.ndarray, crown_radius_px: np.ndarray
+) -> np.ndarray:
+    """Corners (N,) bool at ``uv`` (N, 2) taken for the ground: away from every crown
+    (centres ``crown_uv`` (M, 2), equivalent radii ``crown_radius_px`` (M,)) by its widened
+    radius (``CROWN_MARGIN`` radii plus ``CROWN_MARGIN_PX``), and with their tracking windows
+    (half sides ``half_px`` (2,) along x and y) clear of every crown whose widened radius is
+    within the window's half side (the window's distance from the crown's centre under that
+    radius). All pixels full-resolution."""
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    if not len(crown_uv):
+        return np.ones(len(uv), bool)
+    r = CROWN_MARGIN * np.asarray(crown_radius_px, float)[None, :] + CROWN_MARGIN_PX
+    delta = np.abs(uv[:, None, :] - np.asarray(crown_uv, float)[None, :, :])
+    on = (delta**2).sum(-1) < r**2
+    small = r <= float(np.min(half_px))  # (1, M): a crown the window can hold
+    gap = np.maximum(delta - np.asarray(half_px, float), 0.0)
+    in_window = small & ((gap**2).sum(-1) < r**2)
+    return ~(on | in_window).any(1)
 
 
 def track_spans(tv: TrackedVideo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

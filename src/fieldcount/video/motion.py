@@ -17,7 +17,12 @@ import numpy as np
 
 from ..geo.camera import Camera, ground_to_pixel_homography
 
+# the side of the window (pixels of the image the corners are tracked in) a corner's motion
+# is measured over: whatever lies in it moves the corner, not the corner's own point alone
+KLT_WINDOW_PX = 21
+
 __all__ = [
+    "KLT_WINDOW_PX",
     "telemetry_warp",
     "image_similarity",
     "image_warp",
@@ -59,7 +64,9 @@ def image_similarity(
         if tracker is not None:
             tracker.points = tracker.ids = None
         return None
-    p1, st, _ = cv2.calcOpticalFlowPyrLK(prev, cur, p0, None, winSize=(21, 21), maxLevel=3)
+    p1, st, _ = cv2.calcOpticalFlowPyrLK(
+        prev, cur, p0, None, winSize=(KLT_WINDOW_PX, KLT_WINDOW_PX), maxLevel=3
+    )
     good = st.ravel() == 1
     if good.sum() < min_points:
         return None
