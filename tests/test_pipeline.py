@@ -154,6 +154,24 @@ def test_calm_scenario_scores(scenario_flight, tmp_path, name):
     assert ev.trees.f1 >= 0.99 and ev.trees.rmse_m <= 0.12
 
 
+@pytest.mark.slow
+def test_high_scenario_heights(scenario_flight, tmp_path):
+    """At 100 m above ground the corners' tracking window is 6 m of ground: the corners whose
+    window held a small crown read the ground 0.4 m high beside every crown (crown heights
+    0.40 m RMSE on this flight, bias -0.39 m, before the window was kept off them; 0.09 m
+    after)."""
+    out, meta = scenario_flight("high")
+    process_flight(
+        out / "flight.mp4",
+        out / "flight.tlog",
+        out / "camera.toml",
+        tmp_path,
+        video_start=meta["video"]["start_utc"],
+    )
+    ev = evaluate(tmp_path, out).trees
+    assert ev.f1 >= 0.98 and ev.height_rmse_tall_m <= 0.3 and abs(ev.height_bias_m) <= 0.2
+
+
 def test_video_longer_than_the_log_skips_and_counts(tiny_flight, tmp_path):
     out, meta = tiny_flight
     cut = tmp_path / "short.tlog"
