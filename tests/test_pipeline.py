@@ -139,19 +139,23 @@ def test_process_without_sync_is_one_line(tiny_flight, tmp_path):
     assert r.exit_code == 1 and "no video sync" in r.output and r.output.count("\n") == 1
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["calm"])
-def test_calm_scenario_scores(scenario_flight, tmp_path, name):
+def _scored_scenario(scenario_flight, name: str, results):
+    """A shipped scenario's flight processed into ``results`` and scored: its tree scores."""
     out, meta = scenario_flight(name)
     process_flight(
         out / "flight.mp4",
         out / "flight.tlog",
         out / "camera.toml",
-        tmp_path,
+        results,
         video_start=meta["video"]["start_utc"],
     )
-    ev = evaluate(tmp_path, out)
-    assert ev.trees.f1 >= 0.99 and ev.trees.rmse_m <= 0.12
+    return evaluate(results, out).trees
+
+
+@pytest.mark.slow
+def test_calm_scenario_scores(scenario_flight, tmp_path):
+    ev = _scored_scenario(scenario_flight, "calm", tmp_path)
+    assert ev.f1 >= 0.99 and ev.rmse_m <= 0.12
 
 
 @pytest.mark.slow
@@ -160,15 +164,7 @@ def test_high_scenario_heights(scenario_flight, tmp_path):
     window held a small crown read the ground 0.4 m high beside every crown (crown heights
     0.40 m RMSE on this flight, bias -0.39 m, before the window was kept off them; 0.09 m
     after)."""
-    out, meta = scenario_flight("high")
-    process_flight(
-        out / "flight.mp4",
-        out / "flight.tlog",
-        out / "camera.toml",
-        tmp_path,
-        video_start=meta["video"]["start_utc"],
-    )
-    ev = evaluate(tmp_path, out).trees
+    ev = _scored_scenario(scenario_flight, "high", tmp_path)
     assert ev.f1 >= 0.98 and ev.height_rmse_tall_m <= 0.3 and abs(ev.height_bias_m) <= 0.2
 
 
