@@ -566,6 +566,8 @@ class FrameProcessor:
         )
         # the grey copy's own scale per axis (its sides are rounded each on its own)
         self.img_scale = axis_scales((camera.width, camera.height), self.grey_size)
+        # the corners' tracking window's half sides in full-resolution pixels (2,)
+        self.window_half_px = 0.5 * KLT_WINDOW_PX / self.img_scale
         # the whole factor each frame is first averaged by: its width stays at least the
         # motion step's (``MOTION_WIDTH_PX``); 1 with ``REDUCE_FRAMES`` off
         self.reduce_by = (
@@ -706,12 +708,9 @@ class FrameProcessor:
         pts, ids = self.corners.points, self.corners.ids
         if pts is None or ids is None or not len(pts):
             return
-        s = self.img_scale
-        uv = to_full_res(pts.reshape(-1, 2), s)  # back to full-resolution pixels
-        if len(det):
-            half_px = 0.5 * KLT_WINDOW_PX / np.asarray(s, float)  # full-resolution px (2,)
-            off = windows_off_crowns(uv, half_px, det.uv, det.radius_px)
-            uv, ids = uv[off], ids[off]
+        uv = to_full_res(pts.reshape(-1, 2), self.img_scale)  # back to full-resolution pixels
+        off = windows_off_crowns(uv, self.window_half_px, det.uv, det.radius_px)
+        uv, ids = uv[off], ids[off]
         g, _ = pixel_to_ground(uv, C, R, self.cam, FIT_PLANE_Z)
         self.ground.add(k, ids, g[:, :2], C[:2], float(C[2] - FIT_PLANE_Z))
 

@@ -277,7 +277,9 @@ def _ground_beside(
     departures' robust variance less their noise's). Flat ground: the whole view's precision;
     a hillside: the local planes. The departures' flight-wide median is not taken for ground:
     on flat ground it is what the corners beside the crowns read differently from the rest
-    (+0.04 m at 30 m, +0.08 m at 100 m on simulated flights), not the ground."""
+    (+0.04 m on the simulated calm flight at 30 m; 0.00 m on the high flights at 100 m,
+    where it was +0.08-0.18 m before the corners' windows were kept off small crowns), not
+    the ground."""
     whole, whole_sd = ref.at(first, last)
     if ref.xy_enu is None:
         return whole, whole_sd
