@@ -16,28 +16,12 @@ import numpy as np
 import pytest
 from builders import chromium_flags, replay_tlog
 from clocked import clocked_session
+from ports import free_port, free_ports
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from fieldcount.evaluate import evaluate
 from fieldcount.live import LiveOptions, LiveSession
 from fieldcount.pipeline import process_flight
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    return free_ports(1, kind)[0]
-
-
-def free_ports(n: int, kind=socket.SOCK_DGRAM) -> list[int]:
-    """``n`` different free ports: held open together while they are chosen (one after the
-    other, the system may hand out a just-closed port again: two streams on one port)."""
-    socks = [socket.socket(socket.AF_INET, kind) for _ in range(n)]
-    try:
-        for s in socks:
-            s.bind(("127.0.0.1", 0))
-        return [s.getsockname()[1] for s in socks]
-    finally:
-        for s in socks:
-            s.close()
 
 
 class Replay(threading.Thread):

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from builders import read_csv
 from click.testing import CliRunner
+from ports import free_port
 
 from fieldcount.cli import cli
 from fieldcount.scale.batch import run_batch
@@ -141,15 +142,9 @@ def test_a_failed_segment_is_retried(tiny_flight, tiny_results, tmp_path, monkey
     assert res.summary["failed"] == ["f"] and "mount" in res.flights["f"]["error"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_separate_scheduler_and_worker_on_loopback(tiny_flight, tiny_results, tmp_path):
     out, meta = tiny_flight
-    port = _free_port()
+    port = free_port(socket.SOCK_STREAM)
     dask = [sys.executable, "-m", "distributed.cli.dask_scheduler"]
     sched = subprocess.Popen(
         [*dask, "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
@@ -226,7 +221,7 @@ def test_unreachable_scheduler_is_one_line(tmp_path, tiny_flight):
             "--out",
             str(tmp_path / "b"),
             "--scheduler",
-            f"tcp://127.0.0.1:{_free_port()}",
+            f"tcp://127.0.0.1:{free_port(socket.SOCK_STREAM)}",
             "--connect-timeout",
             "1",
         ],
