@@ -74,3 +74,38 @@ def test_udp_port_in_use_is_said():
         s.close()
     assert udp_port_in_use(f"udpin:127.0.0.1:{port}") is None
     assert udp_port_in_use("tcp:127.0.0.1:5760") is None
+
+
+def test_the_port_probe_left_in_a_forked_child_does_not_refuse_the_link(monkeypatch):
+    """A subprocess forked by another thread while the probe is open keeps a copy of it until
+    it execs (seen in CI: the live link's bind refused, "address in use"). The copy, made here
+    with os.dup, must not stop the listener from binding as pymavlink does."""
+    import os
+    import socket
+
+    from fieldcount.telemetry.live import udp_port_in_use
+
+    real = socket.socket
+    copies: list[int] = []
+
+    class ForkedCopy(real):
+        def close(self):
+            if self.fileno() >= 0:
+                copies.append(os.dup(self.fileno()))
+            super().close()
+
+    with real(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    monkeypatch.setattr(socket, "socket", ForkedCopy)
+    assert udp_port_in_use(f"udpin:127.0.0.1:{port}") is None
+    monkeypatch.setattr(socket, "socket", real)
+    assert copies, "the probe was not made through socket.socket"
+    listener = real(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as pymavlink binds
+        listener.bind(("127.0.0.1", port))
+    finally:
+        listener.close()
+        for fd in copies:
+            os.close(fd)

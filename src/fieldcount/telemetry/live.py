@@ -139,6 +139,9 @@ def udp_port_in_use(url: str) -> str | None:
     probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         probe.bind(addr)
+        # A process forked by another thread (any subprocess) holds a copy of the probe until
+        # it execs; marked reusable now, that copy cannot refuse pymavlink's bind after close.
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
     except OSError as exc:
         return f"{url}: UDP port {addr[1]} is in use by another process ({exc.strerror})"
     finally:
