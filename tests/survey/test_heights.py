@@ -309,15 +309,15 @@ def test_a_piece_of_a_standing_crown_is_not_a_tree():
 
 
 def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_made():
-    """Two missing places of a standing grid: at one, a small crown cut into two blobs a metre
-    apart for the whole pass (seen in the same frames, so neither the merge nor the lattice
-    pass joins them; neither gets a height) counts once; at the other, a single tree without a
-    height is kept."""
+    """Two missing places of a standing grid: at one, a small crown (0.8 m tall) cut into two
+    blobs a metre apart for the whole pass (seen in the same frames, so neither the merge nor
+    the lattice pass joins them; neither gets a height) counts once; at the other, a single
+    tree without a height is kept."""
     rng = np.random.default_rng(7)
     gaps = [(6.0, 3.0), (-6.0, -5.0)]
     grid = _orchard(rng, gaps)
-    halves = [(6.0, 2.5, 0.1, 0.8, 0.5), (6.0, 3.5, 0.1, 0.8, 0.5)]
-    single = (-6.0, -5.0, 0.1, 0.8, 0.5)
+    halves = [(6.0, 2.5, 0.8, 0.8, 0.5), (6.0, 3.5, 0.8, 0.8, 0.5)]
+    single = (-6.0, -5.0, 0.8, 0.8, 0.5)
     tv = _flight(grid + halves + [single])
     cfg = SurveyConfig(min_observations=3)
     h = tracks_to_points(tv, cfg).heights()[0]
@@ -326,6 +326,46 @@ def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_mad
     assert inv.pieces_dropped == 1 and inv.count == len(grid) + 2
     for x, y in gaps:
         assert (np.linalg.norm(inv.xy_enu - [x, y], axis=1) < 1.2).sum() == 1
+
+
+def test_a_candidate_without_a_height_is_judged_on_its_loose_fits():
+    """Among 30 trees of 2-3 m, candidates with no determined height are judged on their
+    tracks' loose fits: a patch fitted at 0.1 +- 0.9 m (a green patch seen in 60 frames) is
+    likelier the ground's and is dropped; one at 1.6 +- 0.9 m, and one too loose to tell
+    (0.2 +- 2.5 m), are kept; without the fits (``fit_m`` None) none of them is judged."""
+    rng = np.random.default_rng(4)
+    d_old = rng.uniform(2.0, 3.4, 30)
+    h = np.r_[0.9 * d_old + rng.normal(0, 0.2, 30), np.nan, np.nan, np.nan]
+    sd = np.r_[np.full(30, 0.1), np.nan, np.nan, np.nan]
+    fit = np.column_stack([np.r_[h[:30], 0.1, 1.6, 0.2], np.r_[sd[:30], 0.9, 0.9, 2.5]])
+    diameter = np.r_[d_old, 2.5, 2.5, 2.5]
+    candidate = np.ones(len(h), bool)
+    height = np.column_stack([h, sd])
+    got = trees._ground_level_trees(height, diameter, candidate, SurveyConfig(), fit)
+    assert got.tolist() == [False] * 30 + [True, False, False]
+    assert not trees._ground_level_trees(height, diameter, candidate, SurveyConfig()).any()
+
+
+def test_intermittent_tracks_of_one_crown_stand_together():
+    """A 2 m crown at a missing place of the grid seen only as two intermittent tracks, each
+    too uncertain alone to show it standing (fit minus two deviations below 0.4 m), is kept
+    on their fits combined; a ground-level patch seen the same way is not."""
+    rng = np.random.default_rng(7)
+    gaps = [(6.0, 3.0), (-6.0, -5.0)]
+    grid = _orchard(rng, gaps)
+    small = [(6.0, 3.0, 2.0, 1.0, 0.5), (6.2, 3.1, 2.0, 1.0, 0.5)]
+    weed = [(-6.0, -5.0, 0.0, 1.0, 0.5), (-5.8, -5.1, 0.0, 1.0, 0.5)]
+    tv = _flight(grid + small + weed)
+    n = len(grid)
+    tv.intermittent, tv.confirmed = tv.confirmed[n:], tv.confirmed[:n]
+    cfg = SurveyConfig(min_observations=3)
+    tt = tracks_to_points(tv, cfg, tracks=tv.confirmed + tv.intermittent)
+    alone = tt.fit_height_m[n:] - 2.0 * tt.fit_height_sd_m[n:]
+    assert (alone < cfg.min_height_m).all()
+    inv = build_inventory(tv, cfg)
+    assert inv.count == n + 1
+    kept = [s.track_id in inv.tree_of_track for s in tv.intermittent]
+    assert kept == [True, True, False, False]
 
 
 def test_beyond_rows_keeps_lines_and_the_places_next_to_a_row():

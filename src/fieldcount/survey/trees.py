@@ -69,6 +69,11 @@ class TrackTrees:
     # (K,) bool: its parallax is far likelier that of the ground than that of a tree of its size
     # in this flight (see _ground_like)
     ground_like: np.ndarray | None = None
+    # (K,) the parallax fit's height above the ground and its standard deviation (the camera
+    # height's error included where not against the ground's corners), m, however uncertain
+    # (height_m holds only the determined ones); NaN: no fit
+    fit_height_m: np.ndarray | None = None
+    fit_height_sd_m: np.ndarray | None = None
 
     def take(self, keep: np.ndarray) -> TrackTrees:
         """The tracks where ``keep`` (K,) bool is true, every field alike."""
@@ -192,6 +197,7 @@ def tracks_to_points(
     plane = np.zeros(n)
     referenced = np.zeros(n, bool)
     ground_like = np.zeros(n, bool)
+    fit_above, fit_above_sd = np.full(n, np.nan), np.full(n, np.nan)
     if cfg.parallax_height and has.any():
         sure = has & np.isfinite(fit_h) & (fit_sd <= cfg.max_height_sd_m)
         # the ground beside each crown over its frames, against its own parallax (which cancels
@@ -244,10 +250,11 @@ def tracks_to_points(
         referenced = np.isfinite(ref_sd)
         height = np.where(sure, fit_h + above, np.nan)
         height_sd = np.where(sure, np.hypot(fit_sd, np.nan_to_num(ref_sd)), np.nan)
+        fit_above = fit_h + above
+        fit_above_sd = np.hypot(fit_sd, np.where(referenced, ref_sd, systematic_sd_m))
         if cfg.min_height_m is not None:
-            fit_sd_all = np.hypot(fit_sd, np.where(referenced, ref_sd, systematic_sd_m))
             ground_like = _ground_like(
-                fit_h + above, fit_sd_all, height, sure, diam_a, cfg.min_height_m
+                fit_above, fit_above_sd, height, sure, diam_a, cfg.min_height_m
             )
         diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
     return TrackTrees(
@@ -263,6 +270,8 @@ def tracks_to_points(
         plane[has],
         referenced[has],
         ground_like[has],
+        fit_above[has],
+        fit_above_sd[has],
     )
 
 
@@ -532,6 +541,34 @@ class _Determined:
         return out
 
 
+# intermittent tracks of one crown (its passes, or the pieces of one pass the detector lost and
+# found again) land this close to each other (m): under half the closest planting distance
+TOGETHER_M = 1.0
+
+
+def _stand_together(tt: TrackTrees, which: np.ndarray, cfg: SurveyConfig) -> np.ndarray:
+    """Tracks (K,) bool among ``which`` (K,) bool whose fits (``tt.fit_height_m`` +- its
+    deviation), combined with those of the other such tracks within ``TOGETHER_M`` of them,
+    stand two deviations above ``cfg.min_height_m``: a small crown on green cover that the
+    detector sees near its threshold gives short tracks whose fits alone are too uncertain
+    (1.9 +- 0.6 m and 2.2 +- 1.6 m), but together they show it standing; a weed clump's
+    together stay on the ground."""
+    out = np.zeros(len(which), bool)
+    if tt.fit_height_m is None or tt.fit_height_sd_m is None or cfg.min_height_m is None:
+        return out
+    h, sd = tt.fit_height_m, tt.fit_height_sd_m
+    idx = np.flatnonzero(which & np.isfinite(h) & np.isfinite(sd) & (sd > 0))
+    if len(idx) < 2:
+        return out
+    nears = cKDTree(tt.xy_enu[idx]).query_ball_point(tt.xy_enu[idx], TOGETHER_M)
+    for i, near in zip(idx, nears, strict=True):
+        if len(near) < 2:
+            continue
+        hc, sc = combined_height(h[idx[near]], sd[idx[near]])
+        out[i] = hc - 2.0 * sc >= cfg.min_height_m  # as ``tall`` in build_inventory
+    return out
+
+
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
     standard deviations up (its fit's and, for a height not against the ground's corners,
@@ -572,26 +609,9 @@ def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
     return proj < 0.4 * med
 
 
-def _subset(tt: TrackTrees, keep: np.ndarray) -> TrackTrees:
-    return TrackTrees(
-        tt.track_id[keep],
-        tt.xy_enu[keep],
-        tt.spread_m[keep],
-        tt.diameter_m[keep],
-        tt.observations[keep],
-        [f for f, k in zip(tt.frames, keep, strict=True) if k],
-        tt.shading_enu[keep] if tt.shading_enu is not None else None,
-        tt.height_m[keep] if tt.height_m is not None else None,
-        tt.height_sd_m[keep] if tt.height_sd_m is not None else None,
-        tt.plane_m[keep] if tt.plane_m is not None else None,
-        tt.ground_referenced[keep] if tt.ground_referenced is not None else None,
-        tt.ground_like[keep] if tt.ground_like is not None else None,
-    )
-
-
 def _merge(everything: TrackTrees, flat: np.ndarray, cfg: SurveyConfig):
     """The tracks that are not flat patches, merged: (tracks, labels, joins, fragments)."""
-    tt = _subset(everything, ~flat) if flat.any() else everything
+    tt = everything.take(~flat) if flat.any() else everything
     labels, _ = merge_tracks(tt, cfg)
     labels, joined, fragments = _lattice_pass(tt, labels)
     return tt, labels, joined, fragments
@@ -801,7 +821,7 @@ def build_inventory(
         # an intermittent track (the detector's response near its threshold: a small crown
         # on green cover as often as a weed clump) counts where its parallax shows it standing
         intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
-        standing = ~intermittent | tall
+        standing = ~intermittent | tall | _stand_together(everything, intermittent, cfg)
         everything, h_all, sd_all, tall = (
             everything.take(standing),
             h_all[standing],
@@ -846,7 +866,12 @@ def build_inventory(
         ],
         float,
     )
-    on_ground = _ground_level_trees(group_h, group_d, candidate, cfg)
+    group_fit = np.full_like(group_h, np.nan)
+    if tt.fit_height_m is not None and tt.fit_height_sd_m is not None:
+        f_h, f_sd = tt.fit_height_m, tt.fit_height_sd_m
+        fits = [combined_height(f_h[m], f_sd[m]) for m in members]
+        group_fit = np.array(fits, float).reshape(-1, 2)
+    on_ground = _ground_level_trees(group_h, group_d, candidate, cfg, group_fit)
     heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
     judged = candidate & ~heightless & ~on_ground
     standing = _standing(group_h, judged, gxy, group_obs, cfg)
@@ -902,13 +927,20 @@ def build_inventory(
 
 
 def _ground_level_trees(
-    height_m: np.ndarray, diameter_m: np.ndarray, candidate: np.ndarray, cfg: SurveyConfig
+    height_m: np.ndarray,
+    diameter_m: np.ndarray,
+    candidate: np.ndarray,
+    cfg: SurveyConfig,
+    fit_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """Candidate trees (G,) bool whose combined crown height (``height_m`` (G, 2): height and
     deviation, m, NaN: none; see :func:`combined_height`) is ``GROUND_ODDS_TREE`` times
     likelier ground-level green's than a tree's of its diameter (``diameter_m`` (G,), m) in
     this flight (the prior from the candidates shown standing). Each pass of a weed clump alone
-    may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. Off where the
+    may be too uncertain to say so (0.1 +- 0.3 m), the passes together are not. A candidate
+    without a determined height is judged on its tracks' fits however uncertain (``fit_m``
+    (G, 2), the same form): a green patch seen in 60 frames whose fit says 0.1 +- 0.6 m is no
+    evidence of a tree, and one that says 1.8 +- 0.6 m keeps its place. Off where the
     ground-level filter is (``cfg.min_height_m`` None or 0, no parallax heights)."""
     min_h = cfg.height_filter_m
     if min_h is None or not candidate.any():
@@ -919,6 +951,8 @@ def _ground_level_trees(
     if prior is None:
         return np.zeros(len(candidate), bool)
     hp, sp = prior
+    if fit_m is not None:  # the determined height where there is one, else the loose fits
+        h, sd = np.where(sure, h, fit_m[:, 0]), np.where(sure, sd, fit_m[:, 1])
     like = _likelier_ground(h, sd, hp, sp, min_h, GROUND_ODDS_TREE)
     # and its own fit, two deviations up, still below where a tree of its size stands: a
     # height too uncertain to tell (0.2 +- 0.8 m) is no evidence either way, and keeps it
