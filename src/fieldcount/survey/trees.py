@@ -69,9 +69,9 @@ class TrackTrees:
     # (K,) bool: its parallax is far likelier that of the ground than that of a tree of its size
     # in this flight (see _ground_like)
     ground_like: np.ndarray | None = None
-    # (K,) the parallax fit's height above the ground and its standard deviation (the camera
-    # height's error included where not against the ground's corners), m, however uncertain
-    # (height_m holds only the determined ones); NaN: no fit
+    # (K,) the parallax fit's height above the ground and its standard deviation, m, however
+    # uncertain, in the form of height_m and height_sd_m (which hold the determined ones only;
+    # see fits()); NaN: no fit
     fit_height_m: np.ndarray | None = None
     fit_height_sd_m: np.ndarray | None = None
 
@@ -90,9 +90,18 @@ class TrackTrees:
     def heights(self, systematic_sd_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """(height_m, height_sd_m), each (K,), NaN where not estimated; ``systematic_sd_m`` (the
         camera height's error) added in quadrature to the heights not against the ground."""
+        return self._with_systematic(self.height_m, self.height_sd_m, systematic_sd_m)
+
+    def fits(self, systematic_sd_m: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """As :meth:`heights`, for every track's fit however uncertain (``fit_height_m``)."""
+        return self._with_systematic(self.fit_height_m, self.fit_height_sd_m, systematic_sd_m)
+
+    def _with_systematic(
+        self, h: np.ndarray | None, sd: np.ndarray | None, systematic_sd_m: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         nan = np.full(len(self.track_id), np.nan)
-        h = self.height_m if self.height_m is not None else nan
-        sd = self.height_sd_m if self.height_sd_m is not None else nan
+        h = h if h is not None else nan
+        sd = sd if sd is not None else nan
         ref = (
             self.ground_referenced if self.ground_referenced is not None else np.zeros(len(h), bool)
         )
@@ -248,13 +257,14 @@ def tracks_to_points(
         # height above the ground (the global crown_height_m guess)
         above = np.where(np.isfinite(ground_h), -ground_h, above)
         referenced = np.isfinite(ref_sd)
-        height = np.where(sure, fit_h + above, np.nan)
-        height_sd = np.where(sure, np.hypot(fit_sd, np.nan_to_num(ref_sd)), np.nan)
         fit_above = fit_h + above
-        fit_above_sd = np.hypot(fit_sd, np.where(referenced, ref_sd, systematic_sd_m))
+        fit_above_sd = np.hypot(fit_sd, np.nan_to_num(ref_sd))
+        height = np.where(sure, fit_above, np.nan)
+        height_sd = np.where(sure, fit_above_sd, np.nan)
         if cfg.min_height_m is not None:
+            fit_sd_all = np.hypot(fit_above_sd, np.where(referenced, 0.0, systematic_sd_m))
             ground_like = _ground_like(
-                fit_above, fit_above_sd, height, sure, diam_a, cfg.min_height_m
+                fit_above, fit_sd_all, height, sure, diam_a, cfg.min_height_m
             )
         diam_a = diam_a * np.where(np.isfinite(scale), scale, 1.0)
     return TrackTrees(
@@ -546,26 +556,25 @@ class _Determined:
 TOGETHER_M = 1.0
 
 
-def _stand_together(tt: TrackTrees, which: np.ndarray, cfg: SurveyConfig) -> np.ndarray:
-    """Tracks (K,) bool among ``which`` (K,) bool whose fits (``tt.fit_height_m`` +- its
-    deviation), combined with those of the other such tracks within ``TOGETHER_M`` of them,
-    stand two deviations above ``cfg.min_height_m``: a small crown on green cover that the
-    detector sees near its threshold gives short tracks whose fits alone are too uncertain
-    (1.9 +- 0.6 m and 2.2 +- 1.6 m), but together they show it standing; a weed clump's
-    together stay on the ground."""
+def _stand_together(
+    xy_enu: np.ndarray, h: np.ndarray, sd: np.ndarray, which: np.ndarray, min_height_m: float
+) -> np.ndarray:
+    """Tracks (K,) bool among ``which`` (K,) bool whose fits (``h`` +- ``sd`` (K,) m, at
+    ``xy_enu`` (K, 2) ENU m), combined with those of the other such tracks within
+    ``TOGETHER_M`` of them, stand two deviations above ``min_height_m``: a small crown on green
+    cover that the detector sees near its threshold gives short tracks whose fits alone are
+    too uncertain (1.9 +- 0.6 m and 2.2 +- 1.6 m), but together they show it standing; a weed
+    clump's together stay on the ground."""
     out = np.zeros(len(which), bool)
-    if tt.fit_height_m is None or tt.fit_height_sd_m is None or cfg.min_height_m is None:
-        return out
-    h, sd = tt.fit_height_m, tt.fit_height_sd_m
     idx = np.flatnonzero(which & np.isfinite(h) & np.isfinite(sd) & (sd > 0))
     if len(idx) < 2:
         return out
-    nears = cKDTree(tt.xy_enu[idx]).query_ball_point(tt.xy_enu[idx], TOGETHER_M)
+    nears = cKDTree(xy_enu[idx]).query_ball_point(xy_enu[idx], TOGETHER_M)
     for i, near in zip(idx, nears, strict=True):
         if len(near) < 2:
             continue
         hc, sc = combined_height(h[idx[near]], sd[idx[near]])
-        out[i] = hc - 2.0 * sc >= cfg.min_height_m  # as ``tall`` in build_inventory
+        out[i] = hc - 2.0 * sc >= min_height_m  # as ``tall`` in build_inventory
     return out
 
 
@@ -815,13 +824,16 @@ def build_inventory(
     pool = list(tv.confirmed) + (list(tv.intermittent) if heights_on else [])
     everything = tracks_to_points(tv, cfg, height_systematic_sd_m, tracks=pool)
     h_all, sd_all = everything.heights(height_systematic_sd_m)
+    min_h = cfg.min_height_m or 0.0
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
-    tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= (cfg.min_height_m or 0))
+    tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= min_h)
     if tv.intermittent and heights_on:
         # an intermittent track (the detector's response near its threshold: a small crown
         # on green cover as often as a weed clump) counts where its parallax shows it standing
         intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
-        standing = ~intermittent | tall | _stand_together(everything, intermittent, cfg)
+        f_h, f_sd = everything.fits(height_systematic_sd_m)
+        together = _stand_together(everything.xy_enu, f_h, f_sd, intermittent, min_h)
+        standing = ~intermittent | tall | together
         everything, h_all, sd_all, tall = (
             everything.take(standing),
             h_all[standing],
@@ -866,11 +878,9 @@ def build_inventory(
         ],
         float,
     )
-    group_fit = np.full_like(group_h, np.nan)
-    if tt.fit_height_m is not None and tt.fit_height_sd_m is not None:
-        f_h, f_sd = tt.fit_height_m, tt.fit_height_sd_m
-        fits = [combined_height(f_h[m], f_sd[m]) for m in members]
-        group_fit = np.array(fits, float).reshape(-1, 2)
+    f_h, f_sd = tt.fits(height_systematic_sd_m)
+    fits = [combined_height(f_h[m], f_sd[m]) for m in members]
+    group_fit = np.array(fits, float).reshape(-1, 2)
     on_ground = _ground_level_trees(group_h, group_d, candidate, cfg, group_fit)
     heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
     judged = candidate & ~heightless & ~on_ground
