@@ -1,7 +1,8 @@
 """Train the ``learned`` crown detector and export it to ONNX for OpenCV's DNN module.
 
     pip install -e '.[train]'          # CPU torch and onnx: for training only
-    python bench/train_detector.py [--minutes 40] [--arch base|lite] [--sim DIR ...] [--out PATH]
+    python bench/train_detector.py [--minutes 40] [--arch base|lite|slim] [--sim DIR ...]
+        [--init MODEL] [--teacher MODEL] [--out PATH]
 
 Data (see ``realdata.py`` for the split by area): only the **dev** parts of the real sets
 (tonga west half, the left half of each NEON image, the oil palm tiles left of x = 4608)
@@ -13,6 +14,9 @@ contrast, gamma, saturation, blur, sensor noise, JPEG, scale, flips and quarter 
 Targets on the stride-2 grid: a Gaussian at every crown centre (sigma from the crown size)
 with the CenterNet focal loss, and log diameter (net pixels) at the centres with an L1 loss
 where the size is known (the tonga points have none). Dead crowns (NEON SOAP) weigh nothing.
+
+``--teacher MODEL`` adds a distillation loss: the network also learns the teacher's heatmap and
+sizes on every crop, and a network with the teacher's encoder starts from it.
 
 Runs on the CPU within the time given (default 40 minutes on 2 cores) and writes
 ``src/fieldcount/detect/models/crowns.onnx``; the export is checked against OpenCV's DNN.
@@ -324,7 +328,15 @@ def cbr(i: int, o: int, s: int = 1, d: int = 1) -> nn.Sequential:
 ARCHS: dict[str, tuple[tuple[int, int, int, int], tuple[int, int, int], bool]] = {
     "base": ((16, 32, 64, 96), (64, 32, 24), True),
     "lite": ((16, 32, 48, 64), (48, 32, 16), False),
+    "slim": ((16, 32, 48, 64), (48, 32, 16), False),
 }
+# "slim": lite's encoder with a decoder of added skips (a 1x1 convolution takes the coarser
+# level to the finer one's width at the coarse resolution, upsampled and added, then one 3x3
+# convolution) and a 1x1 head: at a 336x192 input 223 M multiply-adds against lite's 414 M
+# (70 % of those are lite's decoder and head), 16.7 against 28.5 ms on one core. Trained from
+# the shipped model as teacher it lost small crowns on green cover (docs/detection.md,
+# twenty-fourth session), so it is not shipped
+ADDED_SKIPS = {"slim"}
 
 
 class CrownNet(nn.Module):
@@ -338,10 +350,20 @@ class CrownNet(nn.Module):
         self.e2 = nn.Sequential(cbr(c1, c2, 2), cbr(c2, c2))  # 1/4
         self.e3 = nn.Sequential(cbr(c2, c3, 2), cbr(c3, c3))  # 1/8
         self.e4 = nn.Sequential(cbr(c3, c4, 2), cbr(c4, c4, d=2), cbr(c4, c4, d=4))  # 1/16
-        self.d3 = cbr(c4 + c3, u3)
-        self.d2 = cbr(u3 + c2, u2)
-        self.d1 = cbr(u2 + c1, u1)
-        self.head = nn.Sequential(nn.Conv2d(u1, u1, 3, padding=1), nn.ReLU(), nn.Conv2d(u1, 2, 1))
+        self.added = arch in ADDED_SKIPS
+        if self.added:
+            # registered in the order they run: load_exported pairs them with the graph's
+            self.l4, self.d3 = nn.Conv2d(c4, c3, 1), cbr(c3, u3)
+            self.l3, self.d2 = nn.Conv2d(u3, c2, 1), cbr(c2, u2)
+            self.l2, self.d1 = nn.Conv2d(u2, c1, 1), cbr(c1, u1)
+            self.head = nn.Sequential(nn.Conv2d(u1, 2, 1))
+        else:
+            self.d3 = cbr(c4 + c3, u3)
+            self.d2 = cbr(u3 + c2, u2)
+            self.d1 = cbr(u2 + c1, u1)
+            self.head = nn.Sequential(
+                nn.Conv2d(u1, u1, 3, padding=1), nn.ReLU(), nn.Conv2d(u1, 2, 1)
+            )
         nn.init.constant_(self.head[-1].bias, 0.0)
         with torch.no_grad():
             self.head[-1].bias[0] = -2.2  # a prior of ~0.1 on the heatmap: stable focal loss
@@ -353,6 +375,11 @@ class CrownNet(nn.Module):
         e3 = self.e3(e2)
         e4 = self.e4(e3)
         up = nn.functional.interpolate
+        if self.added:
+            d3 = self.d3(up(self.l4(e4), scale_factor=2.0, mode="nearest") + e3)
+            d2 = self.d2(up(self.l3(d3), scale_factor=2.0, mode="nearest") + e2)
+            d1 = self.d1(up(self.l2(d2), scale_factor=2.0, mode="nearest") + e1)
+            return self.head(d1)
         d3 = self.d3(torch.cat([up(e4, scale_factor=2.0, mode="nearest"), e3], 1))
         d2 = self.d2(torch.cat([up(d3, scale_factor=2.0, mode="nearest"), e2], 1))
         d1 = self.d1(torch.cat([up(d2, scale_factor=2.0, mode="nearest"), e1], 1))
@@ -369,11 +396,10 @@ def load_exported(model: CrownNet, path: Path) -> None:
     statistics the file no longer has."""
     try:
         import onnx
-        from onnx import numpy_helper
     except ImportError:  # pragma: no cover
         sys.exit("train_detector: --init needs onnx (pip install -e '.[train]')")
+    init = _initializers(path)
     graph = onnx.load(str(path)).graph
-    init = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
     nodes = [n for n in graph.node if n.op_type == "Conv"]
     mods = list(model.modules())
     convs = [
@@ -407,6 +433,52 @@ def load_exported(model: CrownNet, path: Path) -> None:
         bn.train = types.MethodType(_stay_in_eval, bn)  # ... even under model.train()
 
 
+def _initializers(path: Path) -> dict[str, np.ndarray]:
+    """The exported model's constant tensors by name, also under the names of the Identity
+    nodes that pass them on (the exporter shares equal tensors, such as the zero biases of an
+    untrained network's folded batch norms, that way)."""
+    import onnx
+    from onnx import numpy_helper
+
+    graph = onnx.load(str(path)).graph
+    init = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
+    for n in graph.node:
+        if n.op_type == "Identity" and n.input[0] in init:
+            init[n.output[0]] = init[n.input[0]]
+    return init
+
+
+def arch_of(path: Path) -> str:
+    """The name in ARCHS of the exported model at ``path`` (its convolutions' shapes)."""
+    import onnx
+
+    init = _initializers(path)
+    graph = onnx.load(str(path)).graph
+    shapes = [tuple(init[n.input[1]].shape) for n in graph.node if n.op_type == "Conv"]
+    for name in ARCHS:
+        if shapes == [
+            tuple(m.weight.shape) for m in CrownNet(name).modules() if isinstance(m, nn.Conv2d)
+        ]:
+            return name
+    sys.exit(f"train_detector: {path}: no architecture of this script has its convolutions")
+
+
+def take_encoder(model: CrownNet, teacher: CrownNet) -> bool:
+    """Start ``model``'s encoder from ``teacher``'s where they have the same layers (the
+    teacher's folded batch norms stay frozen); whether it did."""
+    names = ("e1", "e2", "e3", "e4")
+    shapes = [
+        [tuple(p.shape) for p in getattr(m, n).parameters()]
+        for m in (model, teacher)
+        for n in names
+    ]
+    if shapes[:4] != shapes[4:]:
+        return False
+    for name in names:
+        setattr(model, name, copy.deepcopy(getattr(teacher, name)))
+    return True
+
+
 def _stay_in_eval(self: nn.Module, mode: bool = True) -> nn.Module:
     return self
 
@@ -419,6 +491,20 @@ def focal_loss(logit, heat, weight):
     ln = -(p**2) * torch.log(1 - p) * neg_w * (1 - pos)
     n = pos.sum().clamp(min=1.0)
     return ((lp + ln) * weight).sum() / n
+
+
+def distill_loss(out, teacher, x, weight):
+    """How far the heatmap and sizes ``out`` are from the teacher's on the same crops ``x``:
+    binary cross-entropy against its heatmap, normalised as the focal loss is (by the crowns'
+    count, the teacher's heat summed), and L1 on its log diameters weighted by its heat."""
+    with torch.no_grad():
+        t = teacher(x)
+    tp = torch.sigmoid(t[:, 0])
+    n = tp.sum().clamp(min=1.0)
+    bce = nn.functional.binary_cross_entropy_with_logits(out[:, 0], tp, reduction="none")
+    ld = (bce * weight).sum() / n
+    lsd = (torch.abs(out[:, 1] - t[:, 1]) * tp).sum() / n
+    return ld + 0.2 * lsd
 
 
 # ---------------------------------------------------------------- main
@@ -441,6 +527,12 @@ def main() -> None:
         " random weights; its batch-norm statistics stay frozen",
     )
     ap.add_argument("--lr", type=float, default=PEAK_LR, help="peak learning rate (cosine to 1 %%)")
+    ap.add_argument(
+        "--teacher",
+        type=Path,
+        help="an exported lite model the network also learns to copy (its heatmap and sizes on"
+        " every crop); where --arch shares its encoder, the encoder starts from the teacher's",
+    )
     a = ap.parse_args()
     if a.threads > 0:
         torch.set_num_threads(a.threads)
@@ -460,6 +552,13 @@ def main() -> None:
     model = CrownNet(a.arch)
     if a.init:
         load_exported(model, a.init)
+    teacher = None
+    if a.teacher:
+        teacher = CrownNet(arch_of(a.teacher))
+        load_exported(teacher, a.teacher)
+        teacher.eval()
+        if not a.init:
+            take_encoder(model, teacher)
     ema = copy.deepcopy(model)  # weights averaged over the last steps: a steadier heatmap
     opt = torch.optim.AdamW(model.parameters(), lr=a.lr, weight_decay=1e-4)
     budget = a.minutes * 60.0
@@ -481,6 +580,8 @@ def main() -> None:
         l1 = nn.functional.l1_loss(out[:, 1], size, reduction="none")
         ls = (l1 * smask).sum() / smask.sum().clamp(min=1.0)
         loss = lf + 0.2 * ls
+        if teacher is not None:
+            loss = loss + distill_loss(out, teacher, x, weight)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -131,11 +131,9 @@ def test_flipped_heatmap_is_mirror_symmetric_and_keeps_the_palms():
     assert len(it) / len(pts) >= 0.8
 
 
-def test_training_starts_from_the_shipped_model_exactly():
-    """``bench/train_detector.py --init``: the exported model (batch norms folded into the
-    convolutions) loaded back into the training network computes the same heatmap as OpenCV
-    runs it, and its batch norms stay frozen when the network is put in training mode."""
-    torch = pytest.importorskip("torch")
+def _train_detector():
+    """``bench/train_detector.py`` as a module (skips without torch and onnx)."""
+    pytest.importorskip("torch")
     pytest.importorskip("onnx")
     import importlib.util
     import sys
@@ -151,7 +149,17 @@ def test_training_starts_from_the_shipped_model_exactly():
     finally:
         sys.path.remove(str(bench))
         sys.modules.pop("train_detector", None)
-    model = td.CrownNet("lite")
+    return td
+
+
+def test_training_starts_from_the_shipped_model_exactly():
+    """``bench/train_detector.py --init``: the exported model (batch norms folded into the
+    convolutions) loaded back into the training network computes the same heatmap as OpenCV
+    runs it, and its batch norms stay frozen when the network is put in training mode."""
+    import torch
+
+    td = _train_detector()
+    model = td.CrownNet(td.arch_of(learned.default_weights()))
     before = model.e1[0][0].weight.detach().clone()
     td.load_exported(model, learned.default_weights())
     assert not torch.equal(before, model.e1[0][0].weight)
@@ -165,6 +173,56 @@ def test_training_starts_from_the_shipped_model_exactly():
     np.testing.assert_allclose(got, want, atol=1e-4)
     bns = [m for m in model.modules() if isinstance(m, torch.nn.BatchNorm2d)]
     assert bns and not any(m.training for m in bns)
+
+
+def test_every_architecture_exports_and_is_recognised(tmp_path):
+    """Each ``--arch`` exports to ONNX that OpenCV runs as torch does (``export`` checks it),
+    ``arch_of`` names it from the file, and it loads back exactly (``--init``, ``--teacher``)."""
+    import torch
+
+    td = _train_detector()
+    x = torch.from_numpy(np.random.default_rng(1).random((1, 3, 64, 96), dtype=np.float32))
+    for name in td.ARCHS:
+        torch.manual_seed(0)
+        model = td.CrownNet(name)
+        path = tmp_path / f"{name}.onnx"
+        td.export(model, path)
+        assert td.arch_of(path) == name
+        back = td.CrownNet(name)
+        td.load_exported(back, path)
+        with torch.no_grad():
+            np.testing.assert_allclose(back(x).numpy(), model.eval()(x).numpy(), atol=1e-4)
+
+
+def test_a_student_learns_the_teachers_maps():
+    """``--teacher``: the slim network starts from the teacher's encoder, and the distillation
+    loss pulls it to the teacher's heatmap and sizes: no gradient where it already gives them
+    (a lite student with the teacher's weights), some where it does not."""
+    import torch
+
+    td = _train_detector()
+    teacher = td.CrownNet("lite")
+    td.load_exported(teacher, learned.default_weights())
+    teacher.eval()
+    x = torch.from_numpy(np.random.default_rng(2).random((2, 3, 64, 64), dtype=np.float32))
+    weight = torch.ones(2, 32, 32)
+    twin = td.CrownNet("lite")
+    td.load_exported(twin, learned.default_weights())
+    loss = td.distill_loss(twin(x), teacher, x, weight)
+    loss.backward()
+    grads = [p.grad.abs().max().item() for p in twin.parameters() if p.grad is not None]
+    assert max(grads) < 1e-5
+    student = td.CrownNet("slim")
+    assert td.take_encoder(student, teacher)
+    with torch.no_grad():
+        assert torch.equal(
+            student.e3(student.e2(student.e1(x))), teacher.e3(teacher.e2(teacher.e1(x)))
+        )
+    far = td.distill_loss(student(x), teacher, x, weight)
+    far.backward()
+    assert far.item() > loss.item() + 0.01
+    assert max(p.grad.abs().max().item() for p in student.d1.parameters()) > 1e-4
+    assert not td.take_encoder(td.CrownNet("base"), teacher)  # other widths: nothing taken
 
 
 def test_the_model_loads_and_runs_without_a_word_on_stderr():
