@@ -156,9 +156,9 @@ def test_training_starts_from_the_shipped_model_exactly():
     """``bench/train_detector.py --init``: the exported model (batch norms folded into the
     convolutions) loaded back into the training network computes the same heatmap as OpenCV
     runs it, and its batch norms stay frozen when the network is put in training mode."""
+    td = _train_detector()  # skips without torch, so torch is imported after it
     import torch
 
-    td = _train_detector()
     model = td.CrownNet(td.arch_of(learned.default_weights()))
     before = model.e1[0][0].weight.detach().clone()
     td.load_exported(model, learned.default_weights())
@@ -178,9 +178,9 @@ def test_training_starts_from_the_shipped_model_exactly():
 def test_every_architecture_exports_and_is_recognised(tmp_path):
     """Each ``--arch`` exports to ONNX that OpenCV runs as torch does (``export`` checks it),
     ``arch_of`` names it from the file, and it loads back exactly (``--init``, ``--teacher``)."""
+    td = _train_detector()  # skips without torch, so torch is imported after it
     import torch
 
-    td = _train_detector()
     x = torch.from_numpy(np.random.default_rng(1).random((1, 3, 64, 96), dtype=np.float32))
     for name in td.ARCHS:
         torch.manual_seed(0)
@@ -198,9 +198,9 @@ def test_a_student_learns_the_teachers_maps():
     """``--teacher``: the slim network starts from the teacher's encoder, and the distillation
     loss pulls it to the teacher's heatmap and sizes: no gradient where it already gives them
     (a lite student with the teacher's weights), some where it does not."""
+    td = _train_detector()  # skips without torch, so torch is imported after it
     import torch
 
-    td = _train_detector()
     teacher = td.CrownNet("lite")
     td.load_exported(teacher, learned.default_weights())
     teacher.eval()
