@@ -325,15 +325,17 @@ def cbr(i: int, o: int, s: int = 1, d: int = 1) -> nn.Sequential:
 # level has a second convolution. "base" is the model shipped first (430 k weights, 13.7 ms
 # for a 288x160 input on one core through OpenCV's DNN); "lite", shipped since, has 232 k and
 # runs in 7.9 ms (the throughput issue: the network is the pipeline's largest cost)
+_LITE = ((16, 32, 48, 64), (48, 32, 16), False)
 ARCHS: dict[str, tuple[tuple[int, int, int, int], tuple[int, int, int], bool]] = {
     "base": ((16, 32, 64, 96), (64, 32, 24), True),
-    "lite": ((16, 32, 48, 64), (48, 32, 16), False),
-    "slim": ((16, 32, 48, 64), (48, 32, 16), False),
+    "lite": _LITE,
+    "slim": _LITE,  # lite's widths, its decoder built otherwise (ADDED_SKIPS)
 }
 # "slim": lite's encoder with a decoder of added skips (a 1x1 convolution takes the coarser
 # level to the finer one's width at the coarse resolution, upsampled and added, then one 3x3
 # convolution) and a 1x1 head: at a 336x192 input 223 M multiply-adds against lite's 414 M
-# (70 % of those are lite's decoder and head), 16.7 against 28.5 ms on one core. Trained from
+# (70 % of those are lite's decoder and head), 16.7 against 28.4-29.0 ms on one core (both
+# with random weights, docs/detection.md). Trained from
 # the shipped model as teacher it lost small crowns on green cover (docs/detection.md,
 # twenty-fourth session), so it is not shipped
 ADDED_SKIPS = {"slim"}
@@ -398,8 +400,8 @@ def load_exported(model: CrownNet, path: Path) -> None:
         import onnx
     except ImportError:  # pragma: no cover
         sys.exit("train_detector: --init needs onnx (pip install -e '.[train]')")
-    init = _initializers(path)
     graph = onnx.load(str(path)).graph
+    init = _initializers(graph)
     nodes = [n for n in graph.node if n.op_type == "Conv"]
     mods = list(model.modules())
     convs = [
@@ -433,14 +435,12 @@ def load_exported(model: CrownNet, path: Path) -> None:
         bn.train = types.MethodType(_stay_in_eval, bn)  # ... even under model.train()
 
 
-def _initializers(path: Path) -> dict[str, np.ndarray]:
-    """The exported model's constant tensors by name, also under the names of the Identity
-    nodes that pass them on (the exporter shares equal tensors, such as the zero biases of an
-    untrained network's folded batch norms, that way)."""
-    import onnx
+def _initializers(graph) -> dict[str, np.ndarray]:
+    """An exported model's (``graph``: an ONNX GraphProto) constant tensors by name, also under
+    the names of the Identity nodes that pass them on (the exporter shares equal tensors, such
+    as the zero biases of an untrained network's folded batch norms, that way)."""
     from onnx import numpy_helper
 
-    graph = onnx.load(str(path)).graph
     init = {i.name: numpy_helper.to_array(i) for i in graph.initializer}
     for n in graph.node:
         if n.op_type == "Identity" and n.input[0] in init:
@@ -452,8 +452,8 @@ def arch_of(path: Path) -> str:
     """The name in ARCHS of the exported model at ``path`` (its convolutions' shapes)."""
     import onnx
 
-    init = _initializers(path)
     graph = onnx.load(str(path)).graph
+    init = _initializers(graph)
     shapes = [tuple(init[n.input[1]].shape) for n in graph.node if n.op_type == "Conv"]
     for name in ARCHS:
         if shapes == [
@@ -495,8 +495,9 @@ def focal_loss(logit, heat, weight):
 
 def distill_loss(out, teacher, x, weight):
     """How far the heatmap and sizes ``out`` are from the teacher's on the same crops ``x``:
-    binary cross-entropy against its heatmap, normalised as the focal loss is (by the crowns'
-    count, the teacher's heat summed), and L1 on its log diameters weighted by its heat."""
+    binary cross-entropy against its heatmap and L1 on its log diameters weighted by its heat,
+    each summed and divided by the teacher's heat summed (the crowns' share of the crops, as
+    the focal loss divides by the number of crown centres)."""
     with torch.no_grad():
         t = teacher(x)
     tp = torch.sigmoid(t[:, 0])
@@ -530,8 +531,9 @@ def main() -> None:
     ap.add_argument(
         "--teacher",
         type=Path,
-        help="an exported lite model the network also learns to copy (its heatmap and sizes on"
-        " every crop); where --arch shares its encoder, the encoder starts from the teacher's",
+        help="an exported model (any --arch) the network also learns to copy (its heatmap and"
+        " sizes on every crop); where --arch shares its encoder, the encoder starts from the"
+        " teacher's",
     )
     a = ap.parse_args()
     if a.threads > 0:
