@@ -1,5 +1,6 @@
 """Post-flight processing end to end on simulated flights, scored with evaluate."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -465,3 +466,29 @@ def test_a_dem_is_the_ground_the_frames_are_geotagged_on(slope_flight, tmp_path)
         cli, process_args(out, meta, tmp_path / "m", "--quiet", "--dem", str(missing))
     )
     assert r.exit_code == 1 and str(missing) in r.output and r.output.count("\n") == 1
+
+
+def test_a_flight_without_relief_counts_its_crowns(tmp_path):
+    """Crowns painted on the ground (as a renderer that drapes an orthomosaic over flat
+    ground draws them): no crown stands up, so the ground-level filter stands aside, counts
+    every crown and says why, rather than dropping them all as ground-level green (it kept 23
+    of 142 on such a calm flight before)."""
+    from builders import process_sim
+
+    from fieldcount.sim import load_scenario, simulate
+
+    sc = load_scenario("demo")
+    flat = {f"{c}_height_m": [0.0, 0.0] for c in ("small", "young", "large")}
+    sc = sc.replace(
+        orchard={"sizes": {**dataclasses.asdict(sc.orchard.sizes), **flat}},
+        video={"width": 640, "height": 360},
+    )
+    out = tmp_path / "flight"
+    meta = simulate(sc, out)
+    res = process_sim(out, meta, tmp_path / "r")
+    ev = evaluate(tmp_path / "r", out).trees
+    assert ev.f1 >= 0.95 and abs(ev.count_error_pct) <= 4.0
+    s = res.summary
+    assert s["survey"]["ground_level_filter"] == "stood_aside"
+    assert s["survey"]["low_green_dropped"] == 0
+    assert s["health"]["verdict"] == "needs_look"

@@ -72,6 +72,10 @@ def test_health_verdicts():
     assert h["verdict"] == "needs_look" and "the detector found nothing" in h["problems"][0]
     h = assess_health(10, 100, 500, missing_trees=40)
     assert "planting grid" in h["problems"][0]
+    h = assess_health(10, 100, 500, height_filter_stood_aside=True)
+    assert h["verdict"] == "needs_look" and "stand above the ground" in h["problems"][0]
+    (only,) = assess_health(0, 100, 0, height_filter_stood_aside=True)["problems"]
+    assert only.startswith("no tree in")  # nothing counted: the filter's note would mislead
 
 
 def test_strict_exit_status_on_an_empty_result(tiny_flight, tmp_path):

@@ -493,6 +493,13 @@ def finish_flight(
             "away_from_standing_dropped": inv.outside_dropped,
             "ground_level_trees_dropped": inv.ground_level_dropped,
             "pieces_of_standing_crowns_dropped": inv.pieces_dropped,
+            "ground_level_filter": (
+                "stood_aside"
+                if inv.height_filter_stood_aside
+                else "on"
+                if st.survey.height_filter_m is not None
+                else "off"
+            ),
             "crown_heights": _height_summary(inv, tv),
         },
         settings=dataclasses.asdict(st),

@@ -99,6 +99,31 @@ def test_ground_level_green_is_dropped_and_counted():
     assert kept.count == len(TREES) + len(GRASS) and kept.low_rejected == 0
 
 
+def test_a_flight_without_relief_keeps_every_crown():
+    """Every crown at ground level (painted on flat ground): nothing stands, so the filter
+    stands aside and every track counts, as with it off; one flight with crowns standing
+    among them is judged as ever."""
+    painted = [(x, y, 0.0, d) for x, y, _, d in TREES + GRASS]
+    inv = build_inventory(_flight(painted), SurveyConfig(min_observations=3))
+    assert inv.height_filter_stood_aside and inv.low_rejected == 0
+    assert inv.count == len(painted)
+    np.testing.assert_allclose(inv.height_m, 0.0, atol=0.15)  # still measured and reported
+    judged = build_inventory(_flight(TREES + GRASS), SurveyConfig(min_observations=3))
+    assert not judged.height_filter_stood_aside and judged.count == len(TREES)
+
+
+def test_crowns_stand_where_enough_of_those_whose_heights_tell_do():
+    stands, low = np.zeros(100, bool), np.zeros(100, bool)
+    stands[:5], low[5:50] = True, True
+    assert trees._crowns_stand(stands, low)  # 5 of 50 that tell
+    low[50:] = True
+    assert not trees._crowns_stand(stands, low)  # 5 of 100: under the share
+    assert not trees._crowns_stand(stands[1:], np.zeros(99, bool))  # 4: too few
+    # a height too uncertain to tell either way counts on neither side
+    h, sd = np.array([0.0, 0.0, 1.0, np.nan]), np.array([0.1, 0.5, 0.1, 0.1])
+    assert trees._surely_low(h, sd, 0.4).tolist() == [True, False, False, False]
+
+
 def test_an_uncertain_height_is_not_dropped():
     tt = tracks_to_points(_flight(TREES + GRASS, noise_m=0.01), SurveyConfig())
     assert low_crowns(tt, SurveyConfig()).sum() == len(GRASS)

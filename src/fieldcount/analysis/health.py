@@ -22,10 +22,13 @@ def assess_health(
     pose_share: float | None = None,
     pose_cause: str = "",
     missing_trees: int | None = None,
+    height_filter_stood_aside: bool = False,
 ) -> dict[str, object]:
     """The verdict: ``pose_share`` of the frames had a pose (None: not checked), for the
     likely cause ``pose_cause``; ``missing_trees`` on the planting grid (None: no grid);
-    ``frames_processed`` None for a result not made from one video (a merged field)."""
+    ``frames_processed`` None for a result not made from one video (a merged field);
+    ``height_filter_stood_aside``: the ground-level filter was on, but no crowns of the
+    flight were seen to stand, so it kept every candidate."""
     problems: list[str] = []
     if pose_share is not None and pose_share < FULL_POSE_SHARE:
         cause = f" ({pose_cause})" if pose_cause else ""
@@ -46,6 +49,12 @@ def assess_health(
         problems.append(
             f"no tree in {frames_processed} frames ({what}): try another detector or a preset "
             "for the field (bare_soil, cover_crop, palms, forest), see docs/detection.md"
+        )
+    if height_filter_stood_aside and trees:
+        problems.append(
+            "no crowns were seen to stand above the ground (their parallax reads ground level), "
+            "so ground-level green was not told from trees and every candidate counted: check "
+            "the video's sync with the log (--video-start) and the camera file"
         )
     if missing_trees and trees and missing_trees > MAX_MISSING_SHARE * (trees + missing_trees):
         problems.append(

@@ -312,6 +312,7 @@ def _health(summary: RunSummary, trees: int, section: dict) -> dict[str, Any]:
     given = summary.frames if isinstance(summary.frames, dict) else {}
     frames = given if "processed" in given else None
     overlap = summary.time_overlap if isinstance(summary.time_overlap, dict) else {}
+    survey = summary.survey if isinstance(summary.survey, dict) else {}
     return assess_health(
         trees,
         None if frames is None else int(frames["processed"] or 0),
@@ -319,6 +320,7 @@ def _health(summary: RunSummary, trees: int, section: dict) -> dict[str, Any]:
         overlap.get("share"),
         str(overlap.get("likely_cause", "")),
         section.get("missing_trees") if section.get("planting_grid", {}).get("found") else None,
+        survey.get("ground_level_filter") == "stood_aside",
     )
 
 

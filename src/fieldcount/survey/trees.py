@@ -141,6 +141,9 @@ class Inventory:
     # trees never shown standing that are pieces of one crown: inside a standing crown, or one
     # of several at one place of the planting grid (see _pieces_of_crowns)
     pieces_dropped: int = 0
+    # the ground-level filter was on but stood aside: no crowns of the flight were seen to
+    # stand (see build_inventory), so every candidate counted whatever its height
+    height_filter_stood_aside: bool = False
 
     @property
     def count(self) -> int:
@@ -578,6 +581,31 @@ def _stand_together(
     return out
 
 
+# of the tracks whose heights tell (shown standing, or surely below the ground-level threshold),
+# at least this share must stand for the filter to judge green by its height: in a flight
+# without relief a track stands only by chance (its height two deviations above the
+# threshold: under 2.5 % of them with honest deviations; 0 of 310 on a simulated calm flight
+# with every crown painted on the ground, where 297 were surely low); on the simulated
+# development flights 70-100 % stand, with classical detection on a green cover crop too
+MIN_STANDING_SHARE = 0.1
+
+
+def _crowns_stand(stands: np.ndarray, low: np.ndarray) -> bool:
+    """Whether a flight's crowns are seen to stand: of its tracks, at least
+    ``MIN_HEIGHT_POPULATION`` shown standing (``stands`` (K,) bool) and at least
+    ``MIN_STANDING_SHARE`` of those whose heights tell (standing, or surely low: ``low``
+    (K,) bool)."""
+    n = int(stands.sum())
+    return n >= MIN_HEIGHT_POPULATION and n >= MIN_STANDING_SHARE * (n + int(low.sum()))
+
+
+def _surely_low(h: np.ndarray, sd: np.ndarray, min_height_m: float) -> np.ndarray:
+    """Heights ``h`` +- ``sd`` (K,) m (NaN: none) that two deviations up are still below
+    ``min_height_m`` (K,) bool."""
+    sure = np.isfinite(h) & np.isfinite(sd)
+    return sure & (np.where(sure, h + 2.0 * np.nan_to_num(sd), np.inf) < min_height_m)
+
+
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
     standard deviations up (its fit's and, for a height not against the ground's corners,
@@ -587,9 +615,7 @@ def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) 
     h, sd = tt.heights(systematic_sd_m)
     if cfg.min_height_m is None:
         return np.zeros(len(h), bool)
-    sure = np.isfinite(h) & np.isfinite(sd)
-    up = h + 2.0 * np.nan_to_num(sd)
-    low = sure & (np.where(sure, up, np.inf) < cfg.min_height_m)
+    low = _surely_low(h, sd, cfg.min_height_m)
     if tt.ground_like is not None:
         low |= tt.ground_like
     return low
@@ -827,10 +853,23 @@ def build_inventory(
     min_h = cfg.min_height_m or 0.0
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
     tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= min_h)
+    intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
+    # the filter judges green by height only where the flight's crowns are seen to stand: in
+    # one whose crowns all read as ground (imagery without relief, a video out of sync with
+    # its log) it would drop every tree, so it stands aside there
+    stood_aside = cfg.height_filter_m is not None and not _crowns_stand(
+        tall[~intermittent], _surely_low(h_all, sd_all, min_h)[~intermittent]
+    )
+    if stood_aside:
+        cfg = dataclasses.replace(cfg, min_height_m=None)
+        heights_on = False
+        kept = ~intermittent  # as with the filter off: the confirmed tracks only
+        everything, h_all, sd_all = everything.take(kept), h_all[kept], sd_all[kept]
+        min_h = 0.0
+        tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= min_h)
     if tv.intermittent and heights_on:
         # an intermittent track (the detector's response near its threshold: a small crown
         # on green cover as often as a weed clump) counts where its parallax shows it standing
-        intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
         f_h, f_sd = everything.fits(height_systematic_sd_m)
         together = _stand_together(everything.xy_enu, f_h, f_sd, intermittent, min_h)
         standing = ~intermittent | tall | together
@@ -933,6 +972,7 @@ def build_inventory(
         },
         int(on_ground.sum()),
         int(pieces.sum()),
+        stood_aside,
     )
 
 
