@@ -1,5 +1,6 @@
 """Synthetic orchards and flights with ground truth: video, MAVLink .tlog, truth files."""
 
+from .draped import DrapedGround
 from .scenario import (
     FlightConfig,
     GnssConfig,
@@ -15,6 +16,7 @@ from .scenario import (
 from .simulate import SimulatedFlight, prepare, simulate
 
 __all__ = [
+    "DrapedGround",
     "FlightConfig",
     "GnssConfig",
     "OrchardConfig",

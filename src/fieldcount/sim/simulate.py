@@ -33,6 +33,7 @@ from ..geo.frames import LocalFrame
 from ..geo.rotation import body_to_enu
 from ..outputs import atomic_output, points_feature_collection, write_csv_atomic, write_text_atomic
 from ..timeutil import format_utc, parse_utc
+from .draped import DrapedGround, draped_orchard, draped_texture
 from .flight import ReportedStates, TrueStates, fly, plan_passes, report
 from .ground import GroundTexture, render_ground
 from .orchard import Orchard, make_orchard
@@ -102,8 +103,12 @@ def resolve_camera(sc: Scenario, base_dir: Path | None) -> CameraConfig:
     return cfg
 
 
-def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
-    """Plan the orchard, the flight and the telemetry errors of a scenario (no rendering)."""
+def prepare(
+    sc: Scenario, base_dir: Path | None = None, ground: DrapedGround | None = None
+) -> SimulatedFlight:
+    """Plan the orchard, the flight and the telemetry errors of a scenario (no rendering);
+    over a real photo (``ground``), its mapped trees are the orchard and the flat ground the
+    terrain."""
     seeds = np.random.SeedSequence(sc.seed).spawn(8)
     rngs = [np.random.default_rng(s) for s in seeds]
     # the tenth stream draws the terrain (the ninth the look): every earlier flight unchanged
@@ -113,7 +118,9 @@ def prepare(sc: Scenario, base_dir: Path | None = None) -> SimulatedFlight:
     cam_cfg = resolve_camera(sc, base_dir)
     camera = Camera.from_config(cam_cfg)
     frame = LocalFrame(sc.home_lat_deg, sc.home_lon_deg, sc.home_alt_amsl_m)
-    orchard = make_orchard(sc.orchard, rngs[0])
+    orchard = make_orchard(sc.orchard, rngs[0]) if ground is None else draped_orchard(ground)
+    if ground is not None:
+        terrain = FLAT  # a photo has no relief to drape it over
     across = 2.0 * sc.flight.altitude_m * math.tan(camera.hfov_rad / 2.0)
     truth = fly(
         orchard, sc.flight, across, sc.telemetry.takeoff_s, sc.telemetry.log_start_s, rngs[3]
@@ -185,11 +192,15 @@ def simulate(
     progress: Progress | None = None,
     render_video: bool = True,
     base_dir: Path | None = None,
+    ground: DrapedGround | None = None,
 ) -> dict:
     """Simulate a scenario into ``out_dir``; returns the ``scenario.json`` content as a dict.
 
     ``base_dir`` is where a relative camera profile path of the scenario is looked up (the
-    scenario file's folder when a path is given).
+    scenario file's folder when a path is given). ``ground``: fly over a real photo and its
+    mapped trees instead of the scenario's orchard (see :mod:`fieldcount.sim.draped`; the
+    scenario's flight, camera, telemetry and video settings hold, its orchard and look do
+    not, but for the video's bitrate).
 
     Example:
         >>> from fieldcount.sim import load_scenario
@@ -207,7 +218,7 @@ def simulate(
         raise InputFileError(f"{out}: cannot create the output folder ({exc.strerror})") from None
     timings: dict[str, float] = {}
     t_start = time.perf_counter()
-    flight = prepare(scenario, base_dir)
+    flight = prepare(scenario, base_dir, ground)
     sc, cam = flight.scenario, flight.camera
     # the ninth stream draws the look: the first eight, and so every earlier scenario, unchanged
     seeds = np.random.SeedSequence(sc.seed).spawn(9)
@@ -220,16 +231,20 @@ def simulate(
     t = time.perf_counter()
     extent = _texture_extent(flight, C, R)
     gsd_nominal = sc.flight.altitude_m * 2.0 * math.tan(cam.hfov_rad / 2.0) / cam.width
-    texture = render_ground(
-        flight.orchard,
-        sc.orchard,
-        sc.sun,
-        extent,
-        gsd_nominal / sc.video.texture_oversample,
-        rngs[2],
-        look if sc.appearance != AppearanceConfig() else None,
-        flight.terrain,
-    )
+    if ground is not None:
+        _check_inside(ground, extent, sc.name)
+        texture = draped_texture(ground)
+    else:
+        texture = render_ground(
+            flight.orchard,
+            sc.orchard,
+            sc.sun,
+            extent,
+            gsd_nominal / sc.video.texture_oversample,
+            rngs[2],
+            look if sc.appearance != AppearanceConfig() else None,
+            flight.terrain,
+        )
     timings["ground_s"] = time.perf_counter() - t
 
     t = time.perf_counter()
@@ -262,6 +277,23 @@ def simulate(
     meta["video"]["codec"] = codec
     write_text_atomic(out / "scenario.json", json.dumps(meta, indent=2))
     return meta
+
+
+def _check_inside(
+    ground: DrapedGround, extent: tuple[float, float, float, float], name: str
+) -> None:
+    """A ``ScenarioError`` where the frames see ground beyond the photo (its edge pixels would
+    be smeared over it)."""
+    west, east, south, north = ground.extent_m()
+    x0, x1, y0, y1 = extent
+    over = max(west - x0, x1 - east, south - y0, y1 - north)
+    if over > 0:
+        raise ScenarioError(
+            f"scenario {name}: the frames see up to {over:.1f} m beyond the draped photo "
+            f"(ENU west {west:.1f}, east {east:.1f}, south {south:.1f}, north {north:.1f} m "
+            f"against the frames' {x0:.1f}, {x1:.1f}, {y0:.1f}, {y1:.1f} m): a smaller field "
+            "or a lower flight"
+        )
 
 
 def _reencode_h264(path: Path, bitrate_mbps: float, fps: float) -> str:
