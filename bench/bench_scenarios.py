@@ -12,14 +12,17 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from fieldcount.config import load_preset
-from fieldcount.evaluate import evaluate
-from fieldcount.pipeline import process_flight
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from simflight import process_simulated  # noqa: E402
+
+from fieldcount.config import load_preset  # noqa: E402
+from fieldcount.evaluate import evaluate  # noqa: E402
 
 
 def main() -> None:
@@ -34,19 +37,10 @@ def main() -> None:
         "stated  dMAE   fps  det_ms"
     )
     for folder in a.flights:
-        meta = json.loads((folder / "scenario.json").read_text())
         for det in a.detector or [None]:
             st = load_preset(a.preset, det)
             res = a.out / f"{folder.name}_{st.detection.backend}"
-            r = process_flight(
-                folder / "flight.mp4",
-                folder / "flight.tlog",
-                folder / "camera.toml",
-                res,
-                settings=st,
-                video_start=meta["video"]["start_utc"],
-                overwrite=True,
-            )
+            r = process_simulated(folder, res, st)
             ev = evaluate(res, folder)
             t = ev.trees
             stated = [float(x["ce90_m"]) for x in csv.DictReader((res / "trees.csv").open())]
