@@ -68,7 +68,9 @@ def image_similarity(
         prev, cur, p0, None, winSize=(KLT_WINDOW_PX, KLT_WINDOW_PX), maxLevel=3
     )
     good = st.ravel() == 1
-    if good.sum() < min_points:
+    if good.sum() < min_points:  # lost: the corners left are not where they were any more
+        if tracker is not None:
+            tracker.points = tracker.ids = None
         return None
     M, inl = cv2.estimateAffinePartial2D(
         p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=1.0
