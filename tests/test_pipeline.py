@@ -482,6 +482,7 @@ def test_a_flight_without_relief_counts_its_crowns(tmp_path):
     sc = sc.replace(
         orchard={"sizes": {**dataclasses.asdict(sc.orchard.sizes), **flat}},
         video={"width": 640, "height": 360},
+        flight={"max_video_s": 24.0},  # the first pass: enough trees to judge by
     )
     out = tmp_path / "flight"
     meta = simulate(sc, out)
