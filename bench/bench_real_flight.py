@@ -124,17 +124,17 @@ def main() -> None:
         f"tonga: {W}x{H} px, {len(plat)} points; flight at {a.altitude:.0f} m, {a.size}, "
         f"footprint {across:.0f} x {along:.0f} m, field {FIELD_M[0]:.0f} x {FIELD_M[1]:.0f} m"
     )
+    # a local frame at the photo's centre first, to place each field; then the field's own
+    ll0 = corner_ll.mean(axis=0)
+    f0 = LocalFrame(float(ll0[0]), float(ll0[1]), 0.0)
+    c = f0.to_enu(corner_ll[:, 0], corner_ll[:, 1])[:, :2]
+    res_m = float(np.mean([(c[1, 0] - c[0, 0]) / (W - 1), (c[0, 1] - c[1, 1]) / (H - 1)]))
+    split = c[0, 0] + (W / 2 - 0.5) * res_m  # the parts' boundary, x = W / 2 px
+    west, east = c[0, 0] - res_m / 2, c[1, 0] + res_m / 2
+    south, north = c[1, 1] - res_m / 2, c[0, 1] + res_m / 2
+    pts0 = f0.to_enu(plat, plon)[:, :2]
     for part in a.parts.split(","):
-        # a local frame at the photo's centre first, to place the field; then the field's own
-        ll0 = corner_ll.mean(axis=0)
-        f0 = LocalFrame(float(ll0[0]), float(ll0[1]), 0.0)
-        c = f0.to_enu(corner_ll[:, 0], corner_ll[:, 1])[:, :2]
-        res_m = float(np.mean([(c[1, 0] - c[0, 0]) / (W - 1), (c[0, 1] - c[1, 1]) / (H - 1)]))
-        split = c[0, 0] + (W / 2 - 0.5) * res_m  # the parts' boundary, x = W / 2 px
-        west, east = c[0, 0] - res_m / 2, c[1, 0] + res_m / 2
-        south, north = c[1, 1] - res_m / 2, c[0, 1] + res_m / 2
         bounds = (west, split, south, north) if part == "dev" else (split, east, south, north)
-        pts0 = f0.to_enu(plat, plon)[:, :2]
         centre = place_field(pts0, bounds, seen_half)
         lat_c, lon_c, _ = f0.to_geodetic(np.array([[centre[0], centre[1], 0.0]]))
         home = LocalFrame(

@@ -112,15 +112,13 @@ def prepare(
     seeds = np.random.SeedSequence(sc.seed).spawn(8)
     rngs = [np.random.default_rng(s) for s in seeds]
     # the tenth stream draws the terrain (the ninth the look): every earlier flight unchanged
-    terrain = draw_terrain(
-        sc.terrain, np.random.default_rng(np.random.SeedSequence(sc.seed).spawn(10)[9])
-    )
+    terrain_rng = np.random.default_rng(np.random.SeedSequence(sc.seed).spawn(10)[9])
+    # a photo has no relief to drape it over
+    terrain = draw_terrain(sc.terrain, terrain_rng) if ground is None else FLAT
     cam_cfg = resolve_camera(sc, base_dir)
     camera = Camera.from_config(cam_cfg)
     frame = LocalFrame(sc.home_lat_deg, sc.home_lon_deg, sc.home_alt_amsl_m)
     orchard = make_orchard(sc.orchard, rngs[0]) if ground is None else draped_orchard(ground)
-    if ground is not None:
-        terrain = FLAT  # a photo has no relief to drape it over
     across = 2.0 * sc.flight.altitude_m * math.tan(camera.hfov_rad / 2.0)
     truth = fly(
         orchard, sc.flight, across, sc.telemetry.takeoff_s, sc.telemetry.log_start_s, rngs[3]

@@ -606,6 +606,12 @@ def _surely_low(h: np.ndarray, sd: np.ndarray, min_height_m: float) -> np.ndarra
     return sure & (np.where(sure, h + 2.0 * np.nan_to_num(sd), np.inf) < min_height_m)
 
 
+def _shown_standing(h: np.ndarray, sd: np.ndarray, min_height_m: float) -> np.ndarray:
+    """Heights ``h`` +- ``sd`` (K,) m (NaN: none) that two deviations down still reach
+    ``min_height_m`` (K,) bool (a NaN deviation counts as 0)."""
+    return np.isfinite(h) & (h - 2.0 * np.nan_to_num(sd) >= min_height_m)
+
+
 def low_crowns(tt: TrackTrees, cfg: SurveyConfig, systematic_sd_m: float = 0.0) -> np.ndarray:
     """Tracks that are surely ground-level green (K,) bool: a crown height determined and, two
     standard deviations up (its fit's and, for a height not against the ground's corners,
@@ -852,11 +858,11 @@ def build_inventory(
     h_all, sd_all = everything.heights(height_systematic_sd_m)
     min_h = cfg.min_height_m or 0.0
     # a crown whose parallax says it stands up is no flat patch, whatever its shading
-    tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= min_h)
+    tall = _shown_standing(h_all, sd_all, min_h)
     intermittent = np.isin(everything.track_id, [s.track_id for s in tv.intermittent])
     # the filter judges green by height only where the flight's crowns are seen to stand: in
-    # one whose crowns all read as ground (imagery without relief, a video out of sync with
-    # its log) it would drop every tree, so it stands aside there
+    # one whose crowns all read as ground (imagery without relief) it would drop every tree,
+    # so it stands aside there
     stood_aside = cfg.height_filter_m is not None and not _crowns_stand(
         tall[~intermittent], _surely_low(h_all, sd_all, min_h)[~intermittent]
     )
@@ -866,7 +872,7 @@ def build_inventory(
         kept = ~intermittent  # as with the filter off: the confirmed tracks only
         everything, h_all, sd_all = everything.take(kept), h_all[kept], sd_all[kept]
         min_h = 0.0
-        tall = np.isfinite(h_all) & (h_all - 2.0 * np.nan_to_num(sd_all) >= min_h)
+        tall = _shown_standing(h_all, sd_all, min_h)
     if tv.intermittent and heights_on:
         # an intermittent track (the detector's response near its threshold: a small crown
         # on green cover as often as a weed clump) counts where its parallax shows it standing
