@@ -72,3 +72,15 @@ def test_the_warp_of_a_reduced_copy_is_in_full_resolution_pixels():
     assert Wf is not None
     np.testing.assert_allclose(Wf[:2, 2], [8.0, -4.0], atol=0.4)
     np.testing.assert_allclose(Wf[:2, :2], np.eye(2), atol=2e-3)
+
+
+def test_corners_found_after_a_reset_get_ids_never_given_before():
+    a = _texture(5)
+    b = _moved(a, _similarity(0.2, 1.0, (1.5, -0.5)))
+    tr = PointTracker()
+    assert image_similarity(a, b, tracker=tr) is not None and tr.ids is not None
+    before = set(tr.ids.tolist())
+    tr.reset()
+    assert tr.points is None and tr.ids is None
+    assert image_similarity(a, b, tracker=tr) is not None and tr.ids is not None
+    assert not before & set(tr.ids.tolist())  # the ground parallax keys its fits on them

@@ -587,7 +587,7 @@ class FrameProcessor:
         self.out.skipped[reason] = self.out.skipped.get(reason, 0) + 1
         self.out.skipped_frames.append((k, reason))
         self.prev_pose = None
-        self.corners.points = self.corners.ids = None
+        self.corners.reset()
 
     def process(self, k: int, t_utc: float, frame: np.ndarray | DecodedFrame, poses: Poses) -> int:
         """One frame (BGR uint8, or as decoded: made into pixels at the resolution each step

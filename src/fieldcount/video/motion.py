@@ -54,38 +54,37 @@ def image_similarity(
 
     With a ``tracker``, the corners that followed the last step are followed again and new
     corners are found only when too few are left (corner detection is the slow part)."""
-    p0 = tracker.points if tracker is not None else None
-    ids = tracker.ids if tracker is not None else None
+    # where no motion is found, the corners carried so far are not followed on: the next step
+    # finds corners afresh (a scratch tracker where the caller keeps none)
+    tracker = tracker if tracker is not None else PointTracker()
+    p0, ids = tracker.points, tracker.ids
     if p0 is None or len(p0) < max(min_points, 80):
         p0 = cv2.goodFeaturesToTrack(prev, maxCorners=300, qualityLevel=0.01, minDistance=7)
-        if tracker is not None and p0 is not None:
+        if p0 is not None:
             ids = tracker.new_ids(len(p0))
     if p0 is None or len(p0) < min_points:
-        if tracker is not None:
-            tracker.points = tracker.ids = None
+        tracker.reset()
         return None
     p1, st, _ = cv2.calcOpticalFlowPyrLK(
         prev, cur, p0, None, winSize=(KLT_WINDOW_PX, KLT_WINDOW_PX), maxLevel=3
     )
     good = st.ravel() == 1
     if good.sum() < min_points:  # lost: the corners left are not where they were any more
-        if tracker is not None:
-            tracker.points = tracker.ids = None
+        tracker.reset()
         return None
     M, inl = cv2.estimateAffinePartial2D(
         p0[good], p1[good], method=cv2.RANSAC, ransacReprojThreshold=1.0
     )
     if M is None or inl is None or inl.sum() < min_points:
-        if tracker is not None:
-            tracker.points = tracker.ids = None
+        tracker.reset()
         return None
-    if tracker is not None:  # the inliers, where they are now, start the next step
-        h, w = cur.shape[:2]
-        kept = inl.ravel() == 1
-        q = p1[good][kept].reshape(-1, 1, 2)
-        inside = (q[:, 0, 0] >= 8) & (q[:, 0, 0] < w - 8) & (q[:, 0, 1] >= 8) & (q[:, 0, 1] < h - 8)
-        tracker.points = q[inside]
-        tracker.ids = None if ids is None else ids[good][kept][inside]
+    # the inliers, where they are now, start the next step
+    h, w = cur.shape[:2]
+    kept = inl.ravel() == 1
+    q = p1[good][kept].reshape(-1, 1, 2)
+    inside = (q[:, 0, 0] >= 8) & (q[:, 0, 0] < w - 8) & (q[:, 0, 1] >= 8) & (q[:, 0, 1] < h - 8)
+    tracker.points = q[inside]
+    tracker.ids = None if ids is None else ids[good][kept][inside]
     return M
 
 
@@ -99,6 +98,10 @@ class PointTracker:
         self.points: np.ndarray | None = None
         self.ids: np.ndarray | None = None
         self._next_id = 0
+
+    def reset(self) -> None:
+        """Carry no corner: the next step detects corners afresh, under new ids."""
+        self.points = self.ids = None
 
     def new_ids(self, n: int) -> np.ndarray:
         """``n`` ids never given before (P,) int."""
