@@ -401,7 +401,13 @@ class DetectionConfig(Validated):
     )
     separation: Literal["distance", "blob", "none"] = "distance"
     min_diameter_m: float = setting(0.7, lo=0.02, hi=50.0)
-    max_diameter_m: float = setting(8.0, lo=0.05, hi=100.0)
+    max_diameter_m: float = setting(
+        14.0,
+        lo=0.05,
+        hi=100.0,
+        doc="largest crown: mature mango, pecan and palm crowns reach 12-14 m (the learned "
+        "network was trained on oil palms of up to 13 m)",
+    )
     min_circularity: float = setting(0.3, lo=0.0, hi=1.0)
     min_solidity: float = setting(0.6, lo=0.0, hi=1.0)
     blob_min_spacing: float = setting(

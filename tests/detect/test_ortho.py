@@ -70,6 +70,16 @@ def test_geotiff_gives_wgs84_trees_and_tiles_add_no_doubles(tmp_path):
     assert len(read_csv(tmp_path / "out" / "trees.csv")) == len(crowns)
 
 
+def test_tiles_smaller_than_the_largest_crown_still_find_every_crown(tmp_path):
+    """A tile asked for smaller than the overlap a crown of ``max_diameter_m`` needs grows to
+    hold it: the cores then still cover the image (they were empty, and 1 crown of 84 came)."""
+    img, crowns = orchard_image()
+    p = tmp_path / "ortho.tif"
+    write_geotiff(p, img, gsd=0.05)
+    res = detect_image(p, tile_px=100)
+    assert res.count == len(crowns) and res.tiles > 1
+
+
 def test_plain_image_needs_gsd_and_gives_pixels(tmp_path):
     img, crowns = orchard_image(2, 4)
     p = tmp_path / "plain.png"
@@ -123,6 +133,28 @@ def test_real_oil_palm_tiles():
         TP, FP, FN = TP + tp, FP + len(res.uv) - tp, FN + len(boxes) - tp
     p, r = TP / (TP + FP), TP / (TP + FN)
     assert 2 * p * r / (p + r) >= 0.8
+
+
+def test_default_settings_keep_crowns_of_palm_size():
+    """No preset: the default crown sizes reach the 8-13 m oil palms of the real tiles (an 8 m
+    limit dropped nearly all of them: F1 0.05 on the set's development part)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+    from realdata import match_boxes
+
+    coco = json.loads((DATA / "_annotations.coco.json").read_text())
+    TP = FP = FN = 0
+    sizes = []
+    for im in coco["images"]:
+        res = detect_image(DATA / im["file_name"], gsd_m=0.2)
+        boxes = np.array([a["bbox"] for a in coco["annotations"] if a["image_id"] == im["id"]])
+        tp = len(match_boxes(res.uv, boxes)[0])
+        TP, FP, FN = TP + tp, FP + len(res.uv) - tp, FN + len(boxes) - tp
+        sizes.append(res.diameter_m)
+    p, r = TP / (TP + FP), TP / (TP + FN)
+    assert 2 * p * r / (p + r) >= 0.8
+    assert np.median(np.concatenate(sizes)) > 8.0
 
 
 def test_web_mercator_pixels_are_measured_on_the_ground(tmp_path):

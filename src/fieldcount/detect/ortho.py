@@ -162,7 +162,8 @@ def detect_image(
     progress: Callable[[int, int], None] | None = None,
 ) -> OrthoResult:
     """Detect the trees of one image or orthomosaic (see module doc); ``progress(done,
-    total)`` is called after every tile."""
+    total)`` is called after every tile. A GeoTIFF runs in tiles of ``tile_px`` pixels,
+    grown where needed to hold the largest crown's overlap (``max_diameter_m``) and a core."""
     p = Path(path)
     if not p.exists():
         raise InputFileError(f"{p}: no such file")
@@ -232,7 +233,8 @@ def _detect_raster(
     def read(x: int, y: int, w: int, h: int) -> np.ndarray:
         return _to_bgr8(ds.read([1, 2, 3], window=Window(x, y, w, h)), p)
 
-    uv, det_all = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px, progress)
+    tiled = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px, progress)
+    uv = tiled[0]
     lat = lon = None
     if georef and len(uv):
         from pyproj import Transformer
@@ -244,8 +246,12 @@ def _detect_raster(
         lon, lat = Transformer.from_crs(ds.crs, "EPSG:4326", always_xy=True).transform(X, Y)
         lat, lon = np.asarray(lat), np.asarray(lon)
     return _result(
-        p, ds.width, ds.height, gsd_m, (uv, det_all), st, lat, lon, str(ds.crs) if ds.crs else None
+        p, ds.width, ds.height, gsd_m, tiled, st, lat, lon, str(ds.crs) if ds.crs else None
     )
+
+
+# the least core a tile keeps (pixels)
+MIN_TILE_CORE_PX = 64
 
 
 def _tiled(
@@ -257,10 +263,14 @@ def _tiled(
     tile_px: int,
     progress: Callable[[int, int], None] | None = None,
 ):
-    """Detections over overlapping tiles, each kept by the tile whose core holds its centre."""
+    """Detections over overlapping tiles, each kept by the tile whose core holds its centre:
+    (uv (N, 2) full-image pixels, the detections, the number of tiles read)."""
     cfg = st.detection
     overlap = int(math.ceil(1.2 * cfg.max_diameter_m / gsd_m)) + 2
-    step = max(tile_px - overlap, 64)
+    # a tile keeps its core, the tile less the overlap: a tile asked for smaller than the
+    # largest crown's reach would keep nothing (84 crowns gave 1), so it grows to fit
+    tile_px = max(tile_px, overlap + MIN_TILE_CORE_PX)
+    step = tile_px - overlap
     uv_all, keep_rows = [], []
     ys = range(0, max(height - overlap, 1), step)
     xs = range(0, max(width - overlap, 1), step)
@@ -289,11 +299,11 @@ def _tiled(
             uv_all.append(np.column_stack([u[sel], v[sel]]))
             keep_rows.append(det.take(sel))
     if not keep_rows:
-        return np.zeros((0, 2)), Detections.empty()
+        return np.zeros((0, 2)), Detections.empty(), n_tiles
     d = keep_rows[0] if len(keep_rows) == 1 else Detections.concat(keep_rows)
     uv = np.concatenate(uv_all)
     keep = _one_per_crown(uv, d.radius_px, d.score)
-    return uv[keep], d.take(keep)
+    return uv[keep], d.take(keep), n_tiles
 
 
 # two detections of neighbouring tiles closer than this share of the larger radius are one
@@ -331,7 +341,7 @@ def _touches_image_edge(
 
 
 def _result(p, width, height, gsd_m, det, st, lat, lon, crs=None) -> OrthoResult:
-    uv, d = det
+    uv, d, n_tiles = det
     cls = size_classes(d.diameter_m, st.survey.small_max_m, st.survey.young_max_m)
     return OrthoResult(
         str(p),
@@ -346,7 +356,7 @@ def _result(p, width, height, gsd_m, det, st, lat, lon, crs=None) -> OrthoResult
         d.score,
         lat,
         lon,
-        0,
+        n_tiles,
     )
 
 
