@@ -115,29 +115,9 @@ def test_bad_images(tmp_path):
     assert r.exit_code == 1 and r.output.count("\n") == 1
 
 
-def test_real_oil_palm_tiles():
-    """Closed canopy, false colour: blob mode finds most palms (regression guard; the full
-    51-tile figure is in docs/detection.md)."""
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
-    from realdata import match_boxes
-
-    coco = json.loads((DATA / "_annotations.coco.json").read_text())
-    st = load_settings(resource_path("configs", "oil_palm.toml"))
-    TP = FP = FN = 0
-    for im in coco["images"]:
-        res = detect_image(DATA / im["file_name"], settings=st, gsd_m=0.2)
-        boxes = np.array([a["bbox"] for a in coco["annotations"] if a["image_id"] == im["id"]])
-        tp = len(match_boxes(res.uv, boxes)[0])
-        TP, FP, FN = TP + tp, FP + len(res.uv) - tp, FN + len(boxes) - tp
-    p, r = TP / (TP + FP), TP / (TP + FN)
-    assert 2 * p * r / (p + r) >= 0.8
-
-
-def test_default_settings_keep_crowns_of_palm_size():
-    """No preset: the default crown sizes reach the 8-13 m oil palms of the real tiles (an 8 m
-    limit dropped nearly all of them: F1 0.05 on the set's development part)."""
+def _oil_palm_tiles(settings=None) -> tuple[float, np.ndarray]:
+    """F1 of ``detect_image`` on the two real oil palm tiles (boxes matched as in
+    ``bench/bench_real.py``) and every detection's diameter (m)."""
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
@@ -147,14 +127,28 @@ def test_default_settings_keep_crowns_of_palm_size():
     TP = FP = FN = 0
     sizes = []
     for im in coco["images"]:
-        res = detect_image(DATA / im["file_name"], gsd_m=0.2)
+        res = detect_image(DATA / im["file_name"], settings=settings, gsd_m=0.2)
         boxes = np.array([a["bbox"] for a in coco["annotations"] if a["image_id"] == im["id"]])
         tp = len(match_boxes(res.uv, boxes)[0])
         TP, FP, FN = TP + tp, FP + len(res.uv) - tp, FN + len(boxes) - tp
         sizes.append(res.diameter_m)
-    p, r = TP / (TP + FP), TP / (TP + FN)
-    assert 2 * p * r / (p + r) >= 0.8
-    assert np.median(np.concatenate(sizes)) > 8.0
+    p, r = TP / max(TP + FP, 1), TP / (TP + FN)
+    return 2 * p * r / max(p + r, 1e-9), np.concatenate(sizes)
+
+
+def test_real_oil_palm_tiles():
+    """Closed canopy, false colour: blob mode finds most palms (regression guard; the full
+    51-tile figure is in docs/detection.md)."""
+    f1, _ = _oil_palm_tiles(load_settings(resource_path("configs", "oil_palm.toml")))
+    assert f1 >= 0.8
+
+
+def test_default_settings_keep_crowns_of_palm_size():
+    """No preset: the default crown sizes reach the 8-13 m oil palms of the real tiles (an 8 m
+    limit dropped nearly all of them: F1 0.05 on the set's development part)."""
+    f1, diameter_m = _oil_palm_tiles()
+    assert f1 >= 0.8
+    assert np.median(diameter_m) > 8.0
 
 
 def test_web_mercator_pixels_are_measured_on_the_ground(tmp_path):
