@@ -405,8 +405,8 @@ class DetectionConfig(Validated):
         14.0,
         lo=0.05,
         hi=100.0,
-        doc="largest crown: mature mango, pecan and palm crowns reach 12-14 m (the learned "
-        "network was trained on oil palms of up to 13 m)",
+        doc="largest crown: the real oil palm set's crowns are 8-10.6 m (5-95 %), up to 13 m, "
+        "and the learned network was trained on them",
     )
     min_circularity: float = setting(0.3, lo=0.0, hi=1.0)
     min_solidity: float = setting(0.6, lo=0.0, hi=1.0)

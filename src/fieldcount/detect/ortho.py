@@ -233,8 +233,7 @@ def _detect_raster(
     def read(x: int, y: int, w: int, h: int) -> np.ndarray:
         return _to_bgr8(ds.read([1, 2, 3], window=Window(x, y, w, h)), p)
 
-    tiled = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px, progress)
-    uv = tiled[0]
+    uv, det_all, n_tiles = _tiled(read, ds.width, ds.height, gsd_m, st, tile_px, progress)
     lat = lon = None
     if georef and len(uv):
         from pyproj import Transformer
@@ -246,7 +245,15 @@ def _detect_raster(
         lon, lat = Transformer.from_crs(ds.crs, "EPSG:4326", always_xy=True).transform(X, Y)
         lat, lon = np.asarray(lat), np.asarray(lon)
     return _result(
-        p, ds.width, ds.height, gsd_m, tiled, st, lat, lon, str(ds.crs) if ds.crs else None
+        p,
+        ds.width,
+        ds.height,
+        gsd_m,
+        (uv, det_all, n_tiles),
+        st,
+        lat,
+        lon,
+        str(ds.crs) if ds.crs else None,
     )
 
 
