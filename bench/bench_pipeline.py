@@ -4,6 +4,7 @@
     python bench/bench_pipeline.py memory [--minutes 10] [--keep DIR]  # peak RSS, 1, 10, 60 minutes
     python bench/bench_pipeline.py heights [--seconds 200]  # the crown-height estimate's cost, 720p
     python bench/bench_pipeline.py frames [--scenario calm] [--size 1080p] [--seconds 8]
+        [--detector learned|classical]
 
 speed: simulates the calm and dense orchards at 1920x1080 and 3840x2160, and the grass one (most
 of every frame green) at 1920x1080 (``--seconds`` of video each),
@@ -24,7 +25,9 @@ frames: the frame work alone, without the decoder beside it: simulates one fligh
 ``--seconds``), decodes up to 150 frames (40 at 4K) into memory as the pipeline's reader gives
 them (PyAV: the decoder's planes, made into BGR by the frame work), then runs
 ``FrameProcessor.process`` on them with one OpenCV thread, three passes, and prints the best
-pass's ms a frame by stage (the pose included).
+pass's ms a frame by stage (the pose included). With ``--detector classical``: the classical
+chain with the relief (``detection.relief``, the heights that tell a cover crop from crowns,
+``relief`` in the stages) and without it, on the same frames in the same process.
 
 memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
 over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and
@@ -93,7 +96,8 @@ def _process_sim(sim: Path, out: Path, video: Path | None = None):
     )
 
 
-SIZES = {"1080p": (1920, 1080, 40.0), "4k": (3840, 2160, 100.0)}  # width, height, Mbit/s
+# width, height, Mbit/s
+SIZES = {"720p": (1280, 720, 20.0), "1080p": (1920, 1080, 40.0), "4k": (3840, 2160, 100.0)}
 
 
 # calm and dense at both sizes; grass (most of the frame green) against calm at 1080p
@@ -334,12 +338,12 @@ def heights(seconds: float) -> None:
     )
 
 
-def frames(name: str, size: str, seconds: float) -> None:
+def frames(name: str, size: str, seconds: float, detector: str = "learned") -> None:
+    import dataclasses
+
     import cv2
-    import numpy as np
 
     from fieldcount.config import Settings
-    from fieldcount.frames.processor import FrameProcessor
     from fieldcount.pipeline import prepare_flight
 
     w, h, _ = SIZES[size]
@@ -356,6 +360,32 @@ def frames(name: str, size: str, seconds: float) -> None:
     decoded = [f for f in VideoFile(video).decoded(stop=first + n_max) if f[0] >= first]
     cv2.setNumThreads(1)
     st = Settings()
+    variants = [(detector, st)]
+    if detector == "classical":
+        on = dataclasses.replace(st.detection, backend="classical", relief=True)
+        variants = [
+            ("classical, relief on", dataclasses.replace(st, detection=on)),
+            (
+                "classical, relief off",
+                dataclasses.replace(st, detection=dataclasses.replace(on, relief=False)),
+            ),
+        ]
+    print(f"{name} {w}x{h}, {len(decoded)} frames decoded first, one OpenCV thread, best of 3:")
+    for label, settings in variants:
+        best = _frame_loop(prep, decoded, settings)
+        print(
+            f"   {label}, ms a frame: " + ", ".join(f"{k} {1000 * v:.2f}" for k, v in best.items())
+        )
+    shutil.rmtree(tmp)
+
+
+def _frame_loop(prep, decoded, st) -> dict[str, float]:
+    """The best of three passes of ``FrameProcessor.process`` over ``decoded``: seconds a
+    frame, in all and by stage."""
+    import numpy as np
+
+    from fieldcount.frames.processor import FrameProcessor
+
     best: dict[str, float] = {}
     for _ in range(3):
         fp = FrameProcessor(
@@ -378,12 +408,11 @@ def frames(name: str, size: str, seconds: float) -> None:
             "geotag": fp.t_geo / n,
             "track": fp.t_trk / n,
             "parallax": fp.t_par / n,
+            "relief": fp.t_rel / n,
         }
         if not best or run["total"] < best["total"]:
             best = run
-    print(f"{name} {w}x{h}, {len(decoded)} frames decoded first, one OpenCV thread, best of 3:")
-    print("   ms a frame: " + ", ".join(f"{k} {1000 * v:.2f}" for k, v in best.items()))
-    shutil.rmtree(tmp)
+    return best
 
 
 def main() -> None:
@@ -395,6 +424,7 @@ def main() -> None:
     ap.add_argument("--minutes", type=float, action="append", default=None, help="memory")
     ap.add_argument("--size", action="append", default=None, choices=sorted(SIZES))
     ap.add_argument("--keep", type=Path, default=None, help="memory: simulate into (and reuse)")
+    ap.add_argument("--detector", default="learned", choices=["learned", "classical"])
     a = ap.parse_args()
     if a.what == "speed":
         if a.scenario or a.size:
@@ -407,7 +437,7 @@ def main() -> None:
     elif a.what == "_stages":
         _stages(a.sim)
     elif a.what == "frames":
-        frames((a.scenario or ["calm"])[0], (a.size or ["1080p"])[0], a.seconds or 8.0)
+        frames((a.scenario or ["calm"])[0], (a.size or ["1080p"])[0], a.seconds or 8.0, a.detector)
     elif a.what == "heights":
         heights(a.seconds or 200.0)
     else:

@@ -429,6 +429,12 @@ class DetectionConfig(Validated):
         "whose crown heights drop ground-level green (survey.min_height_m), 0 elsewhere",
     )
     edge_margin_px: int = setting(2, lo=0, hi=200)
+    relief: bool = setting(
+        True,
+        doc="classical backend, a video whose crown heights drop ground-level green "
+        "(survey.min_height_m): on a frame with a ground cover, canopy is the vegetation that "
+        "stands survey.min_height_m above the ground in the motion parallax",
+    )
 
     def _check(self) -> None:
         if self.min_diameter_m >= self.max_diameter_m:

@@ -66,6 +66,38 @@ def test_a_mottled_crown_on_green_cover_is_one_crown():
     np.testing.assert_allclose(np.sort(det.diameter_m), truth, rtol=0.12)
 
 
+def test_crowns_no_greener_than_the_cover_are_found_by_their_height():
+    """On a green cover, a crown of the cover's own colour is lost to colour alone; the relief
+    (heights above the ground) finds it, and a patch of cover greener than the rest, flat on
+    the ground, gains nothing from it."""
+    rng = np.random.default_rng(3)
+    h, w = 720, 1280
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = (70, 140, 105)  # the cover, BGR
+    yy, xx = np.mgrid[0:h, 0:w]
+    patches = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 25)
+    img[patches > np.quantile(patches, 0.8)] = (60, 90, 120)  # bare soil, a fifth
+    green = [(250, 250, 50), (1000, 250, 55)]  # greener than the cover
+    plain = [(640, 360, 45), (400, 560, 40), (900, 560, 50)]  # the cover's colour, standing
+    relief = np.zeros((h // 2, w // 2), np.float32)
+    for crowns, colour in ((green, (40, 150, 50)), (plain, (70, 140, 105))):
+        for u, v, r in crowns:
+            img[(xx - u) ** 2 + (yy - v) ** 2 <= r * r] = colour
+            cv2.circle(relief, (u // 2, v // 2), r // 2, 2.5, -1)
+    img += rng.normal(0, 4, img.shape)
+    frame = np.clip(img, 0, 255).astype(np.uint8)
+    colour_only = detect_canopies(frame, GSD, CLASSICAL)
+    assert len(colour_only) == len(green)
+    det = detect_canopies(frame, GSD, CLASSICAL, relief=lambda: relief, standing_m=0.4)
+    truth = np.array([(u, v) for u, v, _ in green + plain], float)
+    assert len(det) == len(truth)
+    assert np.linalg.norm(det.uv[:, None] - truth[None], axis=2).min(axis=0).max() < 6.0
+    # nothing stands there: the relief adds no crown (and an unknown relief is no relief)
+    flat = detect_canopies(frame, GSD, CLASSICAL, relief=lambda: np.zeros_like(relief))
+    assert len(flat) == len(green)
+    assert len(detect_canopies(frame, GSD, CLASSICAL, relief=lambda: None)) == len(green)
+
+
 def test_weeds_rejected_by_size_and_flatness_when_asked():
     weeds = [(200, 200, 8), (250, 500, 10), (900, 600, 16)]  # 0.4 m, 0.5 m, 0.8 m, flat
     det = detect_canopies(scene([(640, 360, 50)], weeds=weeds), GSD, CLASSICAL)

@@ -25,7 +25,7 @@ from ..config import DetectionConfig
 from ..video.resample import to_full_res
 from .detections import Detections
 from .indices import vegetation_index
-from .segment import vegetation_threshold
+from .segment import Thresholds, vegetation_thresholds
 
 __all__ = ["Detections", "detect_canopies", "max_reduction", "INDEX_FLOOR"]
 
@@ -78,6 +78,8 @@ def detect_canopies(
     cfg: DetectionConfig | None = None,
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
     reduced_by: int = 1,
+    relief: Callable[[], np.ndarray | None] | None = None,
+    standing_m: float = 0.4,
 ) -> Detections:
     """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
     per (full-resolution) pixel at its centre, with the backend ``cfg.backend`` names
@@ -85,6 +87,11 @@ def detect_canopies(
     ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
     larger GSD); without it ``gsd_m`` holds for all. ``reduced_by`` (learned backend only): the
     frame is the full-resolution one area-averaged by this whole factor (see ``detect_learned``).
+    ``relief`` (classical backend; a video's frame): called on a frame with a green ground
+    cover, it gives each pixel's height above the ground (h, w) float32 m on any grid over the
+    frame, NaN where unknown, or None (:mod:`fieldcount.video.relief`). Where the height is
+    known, vegetation of any green that stands ``standing_m`` above the ground is canopy too:
+    a crown no greener than the cover is kept, which colour alone cannot tell from it.
 
     Example:
         >>> import numpy as np
@@ -106,12 +113,16 @@ def detect_canopies(
     H, W = frame.shape[:2]
     idx, grey, s = _prepare(frame, cfg, work_scale(gsd_m, cfg))
     floor = INDEX_FLOOR[cfg.index]
-    thr = (
-        cfg.threshold_value
+    th = (
+        Thresholds(cfg.threshold_value, cfg.threshold_value, False)
         if cfg.threshold == "fixed"
-        else vegetation_threshold(idx, floor, cover_margin=cfg.cover_margin or 0.0)
+        else vegetation_thresholds(idx, floor, cover_margin=cfg.cover_margin or 0.0)
     )
+    thr = th.value
     mask: np.ndarray = (idx > thr).astype(np.uint8)
+    relief_m = relief() if relief is not None and th.cover else None
+    if relief_m is not None:
+        mask = _standing(mask, idx, th.lower, relief_m, standing_m)
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
@@ -127,6 +138,11 @@ def detect_canopies(
     return _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at)
 
 
+# a crown's edge in the relief: half way up (``CROWN_EDGE_SHARE``) from the ground to the
+# highest point within this many pixels of the relief (the span the flow's patches blur)
+CROWN_EDGE_PX = 16
+CROWN_EDGE_SHARE = 0.5
+
 # a crown's leaves, the gaps and shade between them are one canopy: where a crown's index
 # straddles the threshold (a mottled crown on green cover, whose threshold is the cover's
 # upper edge) the mask is a speckle of its sunlit leaves, and the distance peaks cut it into
@@ -140,6 +156,25 @@ def detect_canopies(
 # against 0.12 m on the development flights grass 101 and 102
 MAJORITY_SIGMA_M = 0.175
 MAJORITY_SHARE = 0.5
+
+
+def _standing(
+    mask: np.ndarray, idx: np.ndarray, lower: float, relief_m: np.ndarray, standing_m: float
+) -> np.ndarray:
+    """The canopy mask (H, W) uint8 of a frame with a ground cover: ``mask`` (the colour
+    threshold's), and any vegetation (index above ``lower``) whose height in ``relief_m`` is
+    ``standing_m`` or more and at least ``CROWN_EDGE_SHARE`` of the highest point within
+    ``CROWN_EDGE_PX`` pixels of the relief (its flow's patches spread a crown's height over the
+    cover beside it; the half height of a spread step is the step)."""
+    h, w = idx.shape
+    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * CROWN_EDGE_PX + 1,) * 2)
+    rel = np.nan_to_num(relief_m, nan=0.0)  # unknown: as the ground, which adds nothing
+    top = cv2.dilate(rel, ker)
+    if rel.shape != (h, w):
+        rel = cv2.resize(rel, (w, h))
+        top = cv2.resize(top, (w, h))
+    tall = (idx > lower) & (rel >= standing_m) & (rel >= CROWN_EDGE_SHARE * top)
+    return (mask.astype(bool) | tall).astype(np.uint8)
 
 
 def _majority(mask: np.ndarray, sigma_px: float) -> np.ndarray:

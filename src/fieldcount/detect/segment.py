@@ -3,10 +3,23 @@ vegetation, or a green grass background under the trees."""
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
-__all__ = ["otsu", "otsu3", "vegetation_threshold"]
+__all__ = ["Thresholds", "otsu", "otsu3", "vegetation_threshold", "vegetation_thresholds"]
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """A frame's vegetation thresholds (index units): ``value`` the one the mask takes;
+    ``lower`` the threshold between bare ground and any vegetation (cover included), which a
+    filter by height may take instead; ``cover``: the frame has a green ground cover."""
+
+    value: float
+    lower: float
+    cover: bool
 
 
 def otsu(values: np.ndarray, lo: float, hi: float, bins: int = 256) -> tuple[float, float]:
@@ -60,14 +73,14 @@ def otsu3(
     return float(edges[ia]), float(edges[jb]), frac, means
 
 
-def vegetation_threshold(
+def vegetation_thresholds(
     index: np.ndarray,
     floor: float,
     *,
     min_fraction: float = 0.002,
     cover_ratio: float = 2.5,
     cover_margin: float = 0.0,
-) -> float:
+) -> Thresholds:
     """Threshold of an index image (higher = vegetation), never below ``floor``.
 
     A three-class Otsu splits the frame into soil, a middle class and the greenest class. When
@@ -89,8 +102,24 @@ def vegetation_threshold(
     hi = float(edges[min(int(np.searchsorted(cdf, 0.999)) + 1, 1024)])
     above_floor = 1.0 - float(cdf[min(max(int(np.searchsorted(edges, floor)) - 1, 0), 1023)])
     if hi - lo < 0.01 or above_floor < min_fraction:  # < 2.5 bins: a flat frame
-        return max(floor, float(v.max()) + 1e-6)  # above everything: nothing stands out
+        top = max(floor, float(v.max()) + 1e-6)  # above everything: nothing stands out
+        return Thresholds(top, top, False)
     ta, tb, frac, means = otsu3(v, lo, hi)
+    lower = max(ta, floor)
     if means[1] > floor and frac[1] > cover_ratio * frac[2]:
-        return max(tb - cover_margin * (tb - means[1]), floor)
-    return max(ta, floor)
+        return Thresholds(max(tb - cover_margin * (tb - means[1]), floor), lower, True)
+    return Thresholds(lower, lower, False)
+
+
+def vegetation_threshold(
+    index: np.ndarray,
+    floor: float,
+    *,
+    min_fraction: float = 0.002,
+    cover_ratio: float = 2.5,
+    cover_margin: float = 0.0,
+) -> float:
+    """The threshold the mask takes (``vegetation_thresholds(...).value``)."""
+    return vegetation_thresholds(
+        index, floor, min_fraction=min_fraction, cover_ratio=cover_ratio, cover_margin=cover_margin
+    ).value

@@ -38,6 +38,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import KLT_WINDOW_PX, PointTracker, image_warp, telemetry_warp
+from ..video.relief import Relief, ReliefTracker
 from ..video.resample import axis_scales, block_factor, shrink, to_full_res
 from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
@@ -252,6 +253,7 @@ class FrameResult:
     detections: Detections
     track_id: np.ndarray
     ground_enu: np.ndarray
+    relief: Relief | None = None
 
 
 class FrameObserver(Protocol):
@@ -575,12 +577,26 @@ class FrameProcessor:
         )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
+        # each frame's heights above the ground, for the classical chain to tell a cover crop
+        # from crowns: where those heights drop ground-level green anyway
+        standing_m = self.st.survey.height_filter_m
+        self.relief = (
+            ReliefTracker(camera, self.grey_size, fps, standing_m)
+            if standing_m is not None
+            and self.st.detection.relief
+            and self.st.detection.backend == "classical"
+            else None
+        )
         # the ground the frames are geotagged on: None, the home altitude's plane
         self.ground_model = ground_model(self.st.geolocation, frame_of_reference)
         # seconds spent: image motion, detection, geotags (the detections' ground points and
         # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
+        self.t_rel = 0.0  # the relief (classical backend on a ground cover)
+        # this frame's relief, where the detector asked for it, and the seconds it took
+        self.relief_frame: Relief | None = None
+        self.t_rel_frame = 0.0
 
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
@@ -588,6 +604,8 @@ class FrameProcessor:
         self.out.skipped_frames.append((k, reason))
         self.prev_pose = None
         self.corners.reset()
+        if self.relief is not None:
+            self.relief.reset()
 
     def process(self, k: int, t_utc: float, frame: np.ndarray | DecodedFrame, poses: Poses) -> int:
         """One frame (BGR uint8, or as decoded: made into pixels at the resolution each step
@@ -616,17 +634,25 @@ class FrameProcessor:
         n = self.reduce_by
         n_det = n if n <= max_reduction(gsd, st.detection) else 1
         image_motion = motion in ("image", "both")
-        small = img.reduced(n) if n > 1 and (image_motion or n_det > 1) else None
-        if image_motion:
+        grey_needed = image_motion or self.relief is not None
+        small = img.reduced(n) if n > 1 and (grey_needed or n_det > 1) else None
+        g = None
+        if grey_needed:
             if small is None:
                 small = img.bgr()
             g = shrink(cv2.cvtColor(small, cv2.COLOR_BGR2GRAY), self.grey_size)
+        if image_motion and g is not None:
             if self.prev_grey is not None:
                 warp = image_warp(self.prev_grey, g, self.img_scale, self.corners)
             self.prev_grey = g
         if warp is None and motion in ("telemetry", "both") and self.prev_pose is not None:
             warp = telemetry_warp(self.prev_pose[0], self.prev_pose[1], C, R, cam, crown_z)
         t1 = time.perf_counter()
+        relief_of = None
+        if self.relief is not None and g is not None:
+            self.relief.add(k, g, C, R, ground_z)
+            relief_of = self._relief_now
+        t_relief = time.perf_counter()
 
         def gsd_here(uv: np.ndarray) -> np.ndarray:  # metres per pixel at pixels (N, 2)
             return gsd_at_pixels(uv, C, R, cam, crown_z)
@@ -634,7 +660,14 @@ class FrameProcessor:
         if n_det > 1 and small is not None:
             det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n_det)
         else:
-            det = detect_canopies(img.bgr(), gsd, st.detection, gsd_at=gsd_here)
+            det = detect_canopies(
+                img.bgr(),
+                gsd,
+                st.detection,
+                gsd_at=gsd_here,
+                relief=relief_of,
+                standing_m=st.survey.height_filter_m or 0.0,
+            )
         t_detected = time.perf_counter()
         ground, _ = pixel_to_ground(det.uv, C, R, cam, crown_z)
         t2 = time.perf_counter()
@@ -672,7 +705,9 @@ class FrameProcessor:
         out.frames_processed += 1
         t5 = time.perf_counter()
         self.t_mot += t1 - t0
-        self.t_det += t_detected - t1
+        self.t_det += t_detected - t_relief - self.t_rel_frame
+        self.t_rel += t_relief - t1 + self.t_rel_frame
+        relief, self.relief_frame, self.t_rel_frame = self.relief_frame, None, 0.0
         self.t_geo += (t2 - t_detected) + (t5 - t4)
         self.t_trk += t3 - t2
         self.t_par += t4 - t3
@@ -680,10 +715,20 @@ class FrameProcessor:
         out.frame_poses.append(pose)
         self.prev_pose = (C, R)
         if self.observers:
-            result = FrameResult(img.bgr(), pose, det, fa.track_id, ground)
+            result = FrameResult(img.bgr(), pose, det, fa.track_id, ground, relief)
             for obs in self.observers:
                 obs.frame_done(result)
         return len(det)
+
+    def _relief_now(self) -> np.ndarray | None:
+        """This frame's heights above the ground (the detector asks on a frame with a ground
+        cover), kept for the frame's observers and timed apart from the detection."""
+        assert self.relief is not None
+        t = time.perf_counter()
+        rel = self.relief.relief()
+        self.relief_frame = rel
+        self.t_rel_frame += time.perf_counter() - t
+        return rel.height_m if rel is not None else None
 
     def _ground_z(self, C: np.ndarray, R: np.ndarray, home_plane_z: float) -> float:
         """The ground's ENU height this frame is geotagged on: the home altitude's plane (the
@@ -745,6 +790,7 @@ class FrameProcessor:
             "geotag": 1000 * self.t_geo / n,
             "track": 1000 * self.t_trk / n,
             "parallax": 1000 * self.t_par / n,
+            "relief": 1000 * self.t_rel / n,
         }
         return out
 

@@ -1,0 +1,275 @@
+"""Relief: each pixel's height above the ground plane, from the motion parallax between this
+frame and an earlier one of the same video (plane plus parallax).
+
+The earlier frame's grey copy is warped onto this one by the ground plane's homography from
+the two poses (:func:`~fieldcount.video.motion.telemetry_warp`); the ground then lies still and
+whatever stands up from it is left displaced against the camera's motion. A dense optical flow
+(DIS) between the two measures that displacement; a RANSAC homography fitted to it takes out
+what the poses got wrong (attitude noise, sync error: the ground is the one plane in view). For
+a camera H metres above the ground moving parallel to it, a point h above the ground on the
+ray of a pixel whose ground moved d pixels is displaced by r = d h / (H - h) toward where it
+came from, so
+
+    h = H r / (d + r)
+
+on any pixel of the frame, nadir or tilted. The baseline is chosen so that a crown at the
+height filter's threshold shows ``TARGET_PARALLAX_PX`` of parallax; where the drone hovers or
+turns on the spot there is none and the relief is not measured (None). A relief is measured
+at most every ``REUSE_FRAMES`` frames and carried to the frames between by the ground's
+homography (crowns move against the ground by a fraction of a pixel in that time).
+
+Pure numpy and OpenCV; the state is the ring of earlier grey copies and their poses.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from ..geo.camera import Camera
+from .motion import telemetry_warp
+
+__all__ = ["Relief", "ReliefTracker", "dense_flow", "relief_between"]
+
+# a crown at the threshold height shows this much parallax (pixels of the grey copy) against
+# the ground at the chosen baseline: DIS measures a shift to about a tenth of a pixel on
+# textured ground, so a threshold crown stands five of its errors above the ground
+TARGET_PARALLAX_PX = 0.5
+# the ground may move no more than this share of the grey copy's shorter side between the two
+# frames: both must see most of the same ground
+MAX_BASELINE_SHARE = 0.3
+# and the baseline frame is at most this many seconds back (a ring of grey copies that long)
+MAX_BASELINE_S = 2.5
+# with less ground motion than this share of the target the relief is not measured (hover)
+MIN_BASELINE_SHARE = 0.5
+# a relief is measured at most every this many frames, and carried to the frames between
+REUSE_FRAMES = 3
+# the RANSAC homography that corrects the poses' ground motion: sample spacing (pixels of the
+# grey copy), inlier distance (pixels), the share of samples that must agree (the ground), and
+# the largest correction (share of the shorter side) that is an error of the poses rather than
+# a wrong match
+FIT_STEP_PX = 8
+FIT_INLIER_PX = 0.4
+MIN_GROUND_SHARE = 0.25
+MAX_CORRECTION_SHARE = 0.1
+# the dense flow (DIS) on the grey copy's own pixels: at half resolution its 8-pixel patches
+# span 16 pixels, a crown's edge blurs over the cover beside it, and a piece of that cover
+# becomes a second crown (the development flight grass 102, classical: 8 false trees, against
+# none at full resolution); patches every 4 pixels, no variational refinement (it smooths the
+# flow over the crown's edge again, at twice the cost)
+FLOW_FINEST_SCALE = 0
+FLOW_PATCH_PX = 8
+FLOW_STRIDE_PX = 4
+FLOW_REFINE_ITERATIONS = 0
+# pixels of the warped earlier frame closer than this to its border are not compared
+BORDER_PX = 3
+
+
+@dataclass(frozen=True)
+class Relief:
+    """Heights above the ground plane over a grey copy of one frame.
+
+    ``height_m``: (h, w) float32, metres above the ground plane, NaN where not measured (the
+    part of this frame the earlier one did not see). ``scale``: the copy's pixels per
+    full-resolution pixel along x and y (2,). ``baseline_px``: the ground's median motion
+    between the two frames in the copy's pixels; ``gap_frames``: how many frames back the
+    earlier one is; ``ground_share``: the share of samples on the fitted ground plane;
+    ``age_frames``: how many frames ago it was measured (0: on this frame)."""
+
+    height_m: np.ndarray
+    scale: np.ndarray
+    baseline_px: float
+    gap_frames: int
+    ground_share: float
+    age_frames: int = 0
+
+    @property
+    def measured_share(self) -> float:
+        """The share of the frame whose height is measured."""
+        return float(np.isfinite(self.height_m).mean())
+
+
+def _scaled(W: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """A full-resolution 3x3 image map in the pixels of a copy scaled by ``scale`` (2,)
+    (pixel centres: x_small = s (x + 0.5) - 0.5)."""
+    sx, sy = float(scale[0]), float(scale[1])
+    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    M = S @ W @ np.linalg.inv(S)
+    return M / M[2, 2]
+
+
+def _apply(M: np.ndarray, xy: np.ndarray) -> np.ndarray:
+    """Points (..., 2) through the homography M (3, 3)."""
+    shape = xy.shape
+    out = cv2.perspectiveTransform(np.ascontiguousarray(xy.reshape(-1, 1, 2)), M)
+    return out.reshape(shape)
+
+
+def dense_flow() -> cv2.DISOpticalFlow:
+    """The DIS optical flow the relief is measured with (its settings above)."""
+    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    dis.setFinestScale(FLOW_FINEST_SCALE)
+    dis.setPatchSize(FLOW_PATCH_PX)
+    dis.setPatchStride(FLOW_STRIDE_PX)
+    dis.setVariationalRefinementIterations(FLOW_REFINE_ITERATIONS)
+    return dis
+
+
+def _inside(xy: np.ndarray, w: int, h: int) -> np.ndarray:
+    """Points (..., 2) at least ``BORDER_PX`` inside a w x h image."""
+    return (
+        (xy[..., 0] >= BORDER_PX)
+        & (xy[..., 0] <= w - 1 - BORDER_PX)
+        & (xy[..., 1] >= BORDER_PX)
+        & (xy[..., 1] <= h - 1 - BORDER_PX)
+    )
+
+
+def relief_between(
+    earlier: np.ndarray,
+    current: np.ndarray,
+    ground_warp: np.ndarray,
+    camera_height_m: float,
+    flow: cv2.DISOpticalFlow | None = None,
+) -> tuple[np.ndarray, float, float] | None:
+    """Heights above the ground (h, w) float32 m (NaN: not seen in ``earlier``) of the grey
+    image ``current`` (h, w) uint8, from ``earlier`` (the same size) and the ground plane's
+    homography ``ground_warp`` (3, 3) from ``earlier``'s pixels to ``current``'s, for a camera
+    ``camera_height_m`` above that plane; with the ground's median motion (pixels) and the
+    share of samples on the ground plane. None where the ground plane is not found (too few
+    samples agree, or the correction it needs is not an error of the poses)."""
+    h, w = current.shape
+    xy = np.stack(np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)), -1)
+    inv = np.linalg.inv(ground_warp)
+    back = _apply(inv, xy)  # where each pixel's ground was in the earlier frame
+    seen = _inside(back, w, h)
+    warped = cv2.warpPerspective(earlier, ground_warp, (w, h), flags=cv2.INTER_LINEAR)
+    # what the earlier frame did not see is this frame's own: still, like the ground (a
+    # border smeared into it would pull the flow of the seen part beside it off, over the
+    # span of the flow's coarsest patches)
+    warped[~seen] = current[~seen]
+    dis = flow or dense_flow()
+    f = dis.calc(current, warped, None)  # current(x) ~ warped(x + f(x))
+    half = FIT_STEP_PX // 2
+    p = xy[half::FIT_STEP_PX, half::FIT_STEP_PX][seen[half::FIT_STEP_PX, half::FIT_STEP_PX]]
+    if len(p) < 16:
+        return None
+    q = p + f[p[:, 1].astype(int), p[:, 0].astype(int)]
+    fit, inl = cv2.findHomography(p, q, cv2.RANSAC, FIT_INLIER_PX)
+    if fit is None or inl is None:
+        return None
+    ground_share = float(inl.mean())
+    if ground_share < MIN_GROUND_SHARE:
+        return None
+    corner = np.array([[[0, 0], [w - 1, 0], [0, h - 1], [w - 1, h - 1]]], np.float32)
+    if np.abs(_apply(fit, corner) - corner).max() > MAX_CORRECTION_SHARE * min(w, h):
+        return None
+    # the parallax: the flow left over once the ground's own (the fitted plane) is taken out
+    res = xy + f - _apply(fit, xy)
+    # the ground's motion at each pixel: from where it was in the earlier frame to here
+    g = xy - back
+    d = np.sqrt(g[..., 0] ** 2 + g[..., 1] ** 2)
+    # a standing point is displaced against the ground's motion: r = -res . g / |g|
+    r = -(res[..., 0] * g[..., 0] + res[..., 1] * g[..., 1]) / np.maximum(d, 1e-6)
+    ok = seen & (d + r > 0)
+    height = np.full((h, w), np.nan, np.float32)
+    height[ok] = camera_height_m * r[ok] / (d[ok] + r[ok])
+    return height, float(np.median(d[ok])) if ok.any() else 0.0, ground_share
+
+
+class ReliefTracker:
+    """The relief of the frames of a video, each against the earlier frame at the right
+    baseline.
+
+    ``camera``: full-resolution intrinsics; ``size``: the grey copies' (width, height);
+    ``fps``: the frames' rate (the ring of earlier copies spans ``MAX_BASELINE_S``);
+    ``threshold_m``: the smallest height worth telling from the ground (it sets the baseline).
+    Each frame is added (``add``); its relief is measured only when asked for (``relief``).
+    """
+
+    def __init__(self, camera: Camera, size: tuple[int, int], fps: float, threshold_m: float):
+        self.camera = camera
+        self.size = size
+        self.scale = np.array([size[0] / camera.width, size[1] / camera.height], float)
+        self.threshold_m = threshold_m
+        self.ring: deque[tuple[int, np.ndarray, np.ndarray, np.ndarray, float]] = deque(
+            maxlen=max(2, int(math.ceil(MAX_BASELINE_S * fps)))
+        )
+        self.flow = dense_flow()
+        # the last relief measured, with its frame's pose: carried to the next frames
+        self.last: tuple[Relief, int, np.ndarray, np.ndarray] | None = None
+        self.measured = 0  # reliefs measured (not carried)
+
+    def reset(self) -> None:
+        """Forget the earlier frames (a frame without a pose broke the sequence)."""
+        self.ring.clear()
+        self.last = None
+
+    def target_px(self, camera_height_m: float) -> float:
+        """The ground motion (pixels of the copy) at which a crown ``threshold_m`` high shows
+        ``TARGET_PARALLAX_PX`` of parallax, capped at ``MAX_BASELINE_SHARE`` of the copy."""
+        h0 = self.threshold_m
+        want = TARGET_PARALLAX_PX * max(camera_height_m - h0, h0) / h0
+        return min(want, MAX_BASELINE_SHARE * min(self.size))
+
+    def add(self, k: int, grey: np.ndarray, C: np.ndarray, R: np.ndarray, ground_z: float) -> None:
+        """Frame ``k``: ``grey`` (height, width) uint8 of ``size``; ``C``, ``R``: the camera's
+        ENU position (3,) m and camera-to-ENU rotation (3, 3); ``ground_z``: the ground
+        plane's ENU height (m)."""
+        self.ring.append((k, grey, C, R, ground_z))
+
+    def relief(self) -> Relief | None:
+        """The relief of the frame added last: carried from the last one measured, when that
+        is less than ``REUSE_FRAMES`` back; else measured against the most recent earlier
+        frame whose ground motion reaches the target (or, short of it, the one that moves
+        most, from half the target on). None: no such frame (hover, a turn, the start)."""
+        if not self.ring:
+            return None
+        k, grey, C, R, ground_z = self.ring[-1]
+        if self.last is not None and 0 <= k - self.last[1] < REUSE_FRAMES:
+            rel, k0, C0, R0 = self.last
+            W = _scaled(telemetry_warp(C0, R0, C, R, self.camera, ground_z), self.scale)
+            w, h = self.size
+            height = cv2.warpPerspective(
+                rel.height_m,
+                W,
+                (w, h),
+                flags=cv2.INTER_LINEAR,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=float("nan"),
+            )
+            return Relief(
+                height, rel.scale, rel.baseline_px, rel.gap_frames, rel.ground_share, k - k0
+            )
+        H = float(C[2] - ground_z)
+        rel = self._measure(k, grey, C, R, ground_z, H) if H > self.threshold_m else None
+        self.last = (rel, k, C, R) if rel is not None else None
+        return rel
+
+    def _measure(
+        self, k: int, grey: np.ndarray, C: np.ndarray, R: np.ndarray, ground_z: float, H: float
+    ) -> Relief | None:
+        target = self.target_px(H)
+        w, h = self.size
+        centre = np.array([[[0.5 * (w - 1), 0.5 * (h - 1)]]], np.float32)
+        best = None
+        for kp, gp, Cp, Rp, _ in list(self.ring)[-2::-1]:  # the most recent earlier first
+            W = _scaled(telemetry_warp(Cp, Rp, C, R, self.camera, ground_z), self.scale)
+            moved = float(np.linalg.norm(_apply(W, centre) - centre))
+            if best is None or moved > best[0]:
+                best = (moved, kp, gp, W)
+            if moved >= target:
+                break
+        if best is None or best[0] < MIN_BASELINE_SHARE * target:
+            return None
+        _, kp, gp, W = best
+        got = relief_between(gp, grey, W, H, self.flow)
+        if got is None:
+            return None
+        self.measured += 1
+        height, baseline, share = got
+        return Relief(height, self.scale, baseline, k - kp, share)

@@ -1,0 +1,139 @@
+"""The relief: heights above the ground from the parallax between two frames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from fieldcount.video.relief import REUSE_FRAMES, ReliefTracker, relief_between
+
+H_M = 30.0  # the camera's height above the ground
+SIZE = (480, 270)
+
+
+def _texture(shape: tuple[int, int], seed: int, sigma: float = 1.5) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    t = cv2.GaussianBlur(rng.uniform(0, 255, shape).astype(np.float32), (0, 0), sigma)
+    return cv2.normalize(t, None, 30, 220, cv2.NORM_MINMAX)
+
+
+def _pair(ground_px: float, crowns: list[tuple[float, float, float, float]], seed: int = 0):
+    """Two grey frames (earlier, current) of a textured ground that moves ``ground_px`` down
+    the image, with crowns (u, v, radius px, height m) at (u, v) in the current frame, each
+    moving ground_px H / (H - h) (its parallax) with its own texture."""
+    w, h = SIZE
+    big = _texture((h + 200, w + 200), seed)
+    yy, xx = np.mgrid[0:h, 0:w]
+    frames = []
+    for shift in (0.0, ground_px):
+        M = np.float32([[1, 0, -100], [0, 1, -100 + shift]])
+        frames.append(cv2.warpAffine(big, M, (w, h), flags=cv2.INTER_LINEAR))
+    for i, (u, v, r, hm) in enumerate(crowns):
+        moved = ground_px * H_M / (H_M - hm)
+        leaf = _texture((h, w), seed + 1 + i, sigma=1.0) * 0.6
+        for f, cv in ((frames[0], v - moved), (frames[1], v)):
+            M = np.float32([[1, 0, 0], [0, 1, cv - v]])  # the leaves move with the crown
+            tex = cv2.warpAffine(leaf, M, (w, h), flags=cv2.INTER_LINEAR)
+            inside = (xx - u) ** 2 + (yy - cv) ** 2 <= r * r
+            f[inside] = tex[inside]
+    return [np.clip(f, 0, 255).astype(np.uint8) for f in frames]
+
+
+def _shift(dv: float) -> np.ndarray:
+    W = np.eye(3)
+    W[1, 2] = dv
+    return W
+
+
+def test_a_crown_reads_its_height_and_the_ground_reads_zero():
+    crowns = [(150.0, 150.0, 25.0, 3.0), (330.0, 140.0, 18.0, 1.2)]
+    earlier, current = _pair(36.0, crowns)
+    got = relief_between(earlier, current, _shift(36.0), H_M)
+    assert got is not None
+    height, baseline, share = got
+    assert baseline == pytest.approx(36.0, abs=0.5)
+    yy, xx = np.mgrid[0 : SIZE[1], 0 : SIZE[0]]
+    ground = np.ones(height.shape, bool)
+    for u, v, r, hm in crowns:
+        d2 = (xx - u) ** 2 + (yy - v) ** 2
+        core = d2 <= (0.5 * r) ** 2
+        assert np.nanmedian(height[core]) == pytest.approx(hm, rel=0.15)
+        ground &= d2 > (2.0 * r) ** 2
+    g = height[ground & np.isfinite(height)]
+    assert np.percentile(np.abs(g), 95) < 0.2
+    # the band the earlier frame did not see has no height
+    assert np.isnan(height[:30]).all()
+    assert np.isfinite(height[60:]).mean() > 0.95
+
+
+
+def test_a_wrong_ground_motion_from_the_poses_is_corrected():
+    """The poses' ground motion off by 1.5 px (attitude noise, sync error): the fitted ground
+    plane takes it out and the crown still reads its height."""
+    crowns = [(200.0, 160.0, 28.0, 2.5)]
+    earlier, current = _pair(36.0, crowns, seed=5)
+    wrong = _shift(36.0)
+    wrong[0, 2] = 1.5
+    got = relief_between(earlier, current, wrong, H_M)
+    assert got is not None
+    height = got[0]
+    yy, xx = np.mgrid[0 : SIZE[1], 0 : SIZE[0]]
+    core = (xx - 200) ** 2 + (yy - 160) ** 2 <= 14**2
+    assert np.nanmedian(height[core]) == pytest.approx(2.5, rel=0.15)
+    far = ((xx - 200) ** 2 + (yy - 160) ** 2 > 60**2) & np.isfinite(height)
+    assert np.percentile(np.abs(height[far]), 95) < 0.2
+
+
+# a nadir camera flying north over flat ground, level (body FRD in ENU: north, east, down)
+FRD_NORTH = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+GROUND_M_PER_PX = 0.02  # the ground's texture
+
+
+def _flight(n: int, step_m: float):
+    """Grey frames (n) of a flat textured ground seen from 30 m, the camera moving
+    ``step_m`` north a frame, with its poses (C, R)."""
+    from fieldcount.geo.camera import Camera, camera_poses, ground_to_pixel_homography
+
+    cam = Camera(SIZE[0], SIZE[1], 400.0, 400.0, 239.5, 134.5)
+    ortho = _texture((1400, 1400), 11, sigma=2.0).astype(np.uint8)
+    s, x0, y0 = GROUND_M_PER_PX, -14.0, 14.0
+    A = np.array([[s, 0.0, x0], [0.0, -s, y0], [0.0, 0.0, 1.0]])  # ortho pixel -> ENU
+    pos = np.array([[0.0, -6.0 + i * step_m, H_M] for i in range(n)])
+    C, R = camera_poses(cam, pos, np.repeat(FRD_NORTH[None], n, 0))
+    frames = [
+        cv2.warpPerspective(ortho, ground_to_pixel_homography(C[i], R[i], cam) @ A, SIZE)
+        for i in range(n)
+    ]
+    return cam, frames, C, R
+
+
+def test_the_tracker_waits_for_a_baseline_then_measures_and_carries_the_relief():
+    cam, frames, C, R = _flight(40, 0.1)  # 1.33 px of ground a frame
+    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
+    target = rt.target_px(H_M)
+    got = []
+    for k in range(40):
+        rt.add(k, frames[k], C[k], R[k], 0.0)
+        got.append(rt.relief())
+    first = next(k for k, r in enumerate(got) if r is not None)
+    # nothing until the ground has moved half the target
+    assert 0.5 * target / 1.34 <= first <= 0.5 * target / 1.33 + 2
+    last = got[-1]
+    assert last is not None and last.baseline_px >= 0.9 * target
+    flat = last.height_m[np.isfinite(last.height_m)]
+    assert last.measured_share > 0.8 and np.percentile(np.abs(flat), 95) < 0.15
+    # measured every REUSE_FRAMES frames, carried between
+    ages = [r.age_frames for r in got[first:]]
+    assert set(ages) == set(range(REUSE_FRAMES)) and rt.measured == ages.count(0)
+    rt.reset()
+    rt.add(40, frames[-1], C[-1], R[-1], 0.0)
+    assert rt.relief() is None
+
+
+def test_a_hovering_drone_has_no_relief():
+    cam, frames, C, R = _flight(1, 0.0)
+    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
+    for k in range(30):
+        rt.add(k, frames[0], C[0], R[0], 0.0)
+        assert rt.relief() is None
