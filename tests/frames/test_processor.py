@@ -109,3 +109,32 @@ def test_ground_corners_keep_their_windows_off_small_crowns():
     assert off.tolist() == [False, True, False, True, False, False]
     # no crowns: every corner
     assert windows_off_crowns(corners, half, np.zeros((0, 2)), np.zeros(0)).all()
+
+
+@pytest.mark.parametrize(
+    ("backend", "min_height_m", "relief", "measured"),
+    [
+        ("classical", 0.4, True, True),
+        ("classical", None, True, False),  # no height filter: nothing to tell cover from crowns
+        ("classical", 0.4, False, False),
+        ("learned", 0.4, True, False),
+    ],
+)
+def test_the_relief_is_measured_for_the_classical_chain_where_heights_judge(
+    backend, min_height_m, relief, measured
+):
+    from fieldcount.frames.processor import FrameProcessor
+    from fieldcount.geo.frames import LocalFrame
+
+    st = Settings()
+    st = dataclasses.replace(
+        st,
+        detection=dataclasses.replace(st.detection, backend=backend, relief=relief),
+        survey=dataclasses.replace(st.survey, min_height_m=min_height_m),
+    )
+    cam = Camera(1280, 720, 900.0, 900.0, 639.5, 359.5)
+    fp = FrameProcessor(cam, 25.0, LocalFrame(45.0, 7.0, 100.0), st)
+    assert (fp.relief is not None) is measured
+    if measured:  # on the motion step's grey copy, its ring two and a half seconds long
+        assert fp.relief.size == fp.grey_size and fp.relief.ring.maxlen == 63
+    assert "relief" in fp.result().timings_ms

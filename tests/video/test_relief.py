@@ -67,7 +67,6 @@ def test_a_crown_reads_its_height_and_the_ground_reads_zero():
     assert np.isfinite(height[60:]).mean() > 0.95
 
 
-
 def test_a_wrong_ground_motion_from_the_poses_is_corrected():
     """The poses' ground motion off by 1.5 px (attitude noise, sync error): the fitted ground
     plane takes it out and the crown still reads its height."""

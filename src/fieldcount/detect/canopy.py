@@ -139,9 +139,14 @@ def detect_canopies(
 
 
 # a crown's edge in the relief: half way up (``CROWN_EDGE_SHARE``) from the ground to the
-# highest point within this many pixels of the relief (the span the flow's patches blur)
+# highest point within this many pixels of the relief (twice the flow's patches: they spread a
+# crown's height over the cover beside it, and the half height of a spread step is the step);
+# then this many pixels of the rim off, what the patches spread beyond the half height (on
+# the development flight grass 102, frames 560-700: the masks' radius 1.22 of the truth's
+# without, 1.01 with 2 pixels, 0.86 with 4)
 CROWN_EDGE_PX = 16
 CROWN_EDGE_SHARE = 0.5
+CROWN_SPREAD_PX = 2
 
 # a crown's leaves, the gaps and shade between them are one canopy: where a crown's index
 # straddles the threshold (a mottled crown on green cover, whose threshold is the cover's
@@ -164,17 +169,19 @@ def _standing(
     """The canopy mask (H, W) uint8 of a frame with a ground cover: ``mask`` (the colour
     threshold's), and any vegetation (index above ``lower``) whose height in ``relief_m`` is
     ``standing_m`` or more and at least ``CROWN_EDGE_SHARE`` of the highest point within
-    ``CROWN_EDGE_PX`` pixels of the relief (its flow's patches spread a crown's height over the
-    cover beside it; the half height of a spread step is the step)."""
+    ``CROWN_EDGE_PX`` pixels of the relief, less ``CROWN_SPREAD_PX`` of its rim."""
     h, w = idx.shape
-    ker = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * CROWN_EDGE_PX + 1,) * 2)
     rel = np.nan_to_num(relief_m, nan=0.0)  # unknown: as the ground, which adds nothing
-    top = cv2.dilate(rel, ker)
-    if rel.shape != (h, w):
-        rel = cv2.resize(rel, (w, h))
-        top = cv2.resize(top, (w, h))
-    tall = (idx > lower) & (rel >= standing_m) & (rel >= CROWN_EDGE_SHARE * top)
-    return (mask.astype(bool) | tall).astype(np.uint8)
+    top = cv2.dilate(
+        rel, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * CROWN_EDGE_PX + 1,) * 2)
+    )
+    tall = ((rel >= standing_m) & (rel >= CROWN_EDGE_SHARE * top)).astype(np.uint8)
+    tall = cv2.erode(
+        tall, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * CROWN_SPREAD_PX + 1,) * 2)
+    )
+    if tall.shape != (h, w):
+        tall = cv2.resize(tall, (w, h), interpolation=cv2.INTER_NEAREST)
+    return (mask.astype(bool) | ((idx > lower) & (tall > 0))).astype(np.uint8)
 
 
 def _majority(mask: np.ndarray, sigma_px: float) -> np.ndarray:

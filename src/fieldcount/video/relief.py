@@ -111,7 +111,7 @@ def _apply(M: np.ndarray, xy: np.ndarray) -> np.ndarray:
 
 def dense_flow() -> cv2.DISOpticalFlow:
     """The DIS optical flow the relief is measured with (its settings above)."""
-    dis = cv2.DISOpticalFlow_create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
+    dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
     dis.setFinestScale(FLOW_FINEST_SCALE)
     dis.setPatchSize(FLOW_PATCH_PX)
     dis.setPatchStride(FLOW_STRIDE_PX)
@@ -153,7 +153,8 @@ def relief_between(
     # span of the flow's coarsest patches)
     warped[~seen] = current[~seen]
     dis = flow or dense_flow()
-    f = dis.calc(current, warped, None)  # current(x) ~ warped(x + f(x))
+    # current(x) ~ warped(x + f(x)); the array is the output only (no initial flow is used)
+    f: np.ndarray = dis.calc(current, warped, np.zeros((h, w, 2), np.float32))
     half = FIT_STEP_PX // 2
     p = xy[half::FIT_STEP_PX, half::FIT_STEP_PX][seen[half::FIT_STEP_PX, half::FIT_STEP_PX]]
     if len(p) < 16:
@@ -246,9 +247,9 @@ class ReliefTracker:
                 height, rel.scale, rel.baseline_px, rel.gap_frames, rel.ground_share, k - k0
             )
         H = float(C[2] - ground_z)
-        rel = self._measure(k, grey, C, R, ground_z, H) if H > self.threshold_m else None
-        self.last = (rel, k, C, R) if rel is not None else None
-        return rel
+        got = self._measure(k, grey, C, R, ground_z, H) if self.threshold_m < H else None
+        self.last = (got, k, C, R) if got is not None else None
+        return got
 
     def _measure(
         self, k: int, grey: np.ndarray, C: np.ndarray, R: np.ndarray, ground_z: float, H: float
