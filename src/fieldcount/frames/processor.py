@@ -38,7 +38,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import KLT_WINDOW_PX, PointTracker, image_warp, telemetry_warp
-from ..video.relief import Relief, ReliefTracker
+from ..video.relief import ReliefTracker
 from ..video.resample import axis_scales, block_factor, shrink, to_full_res
 from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
@@ -253,7 +253,6 @@ class FrameResult:
     detections: Detections
     track_id: np.ndarray
     ground_enu: np.ndarray
-    relief: Relief | None = None
 
 
 class FrameObserver(Protocol):
@@ -594,9 +593,7 @@ class FrameProcessor:
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
         self.t_rel = 0.0  # the relief (classical backend on a ground cover)
-        # this frame's relief, where the detector asked for it, and the seconds it took
-        self.relief_frame: Relief | None = None
-        self.t_rel_frame = 0.0
+        self.t_rel_frame = 0.0  # this frame's relief, where the detector asked for it
 
     def skip(self, k: int, reason: str) -> None:
         """A frame that cannot be used (no pose, sky, undecodable): counted, motion reset."""
@@ -707,7 +704,7 @@ class FrameProcessor:
         self.t_mot += t1 - t0
         self.t_det += t_detected - t_relief - self.t_rel_frame
         self.t_rel += t_relief - t1 + self.t_rel_frame
-        relief, self.relief_frame, self.t_rel_frame = self.relief_frame, None, 0.0
+        self.t_rel_frame = 0.0
         self.t_geo += (t2 - t_detected) + (t5 - t4)
         self.t_trk += t3 - t2
         self.t_par += t4 - t3
@@ -715,18 +712,17 @@ class FrameProcessor:
         out.frame_poses.append(pose)
         self.prev_pose = (C, R)
         if self.observers:
-            result = FrameResult(img.bgr(), pose, det, fa.track_id, ground, relief)
+            result = FrameResult(img.bgr(), pose, det, fa.track_id, ground)
             for obs in self.observers:
                 obs.frame_done(result)
         return len(det)
 
     def _relief_now(self) -> np.ndarray | None:
         """This frame's heights above the ground (the detector asks on a frame with a ground
-        cover), kept for the frame's observers and timed apart from the detection."""
+        cover), timed apart from the detection."""
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()
-        self.relief_frame = rel
         self.t_rel_frame += time.perf_counter() - t
         return rel.height_m if rel is not None else None
 

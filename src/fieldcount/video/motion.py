@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from ..geo.camera import Camera, ground_to_pixel_homography
+from .resample import scale_matrix
 
 # the side of the window (pixels of the image the corners are tracked in) a corner's motion
 # is measured over: whatever lies in it moves the corner, not the corner's own point alone
@@ -121,10 +122,7 @@ def image_warp(
     M = image_similarity(prev, cur, tracker=tracker)
     if M is None:
         return None
-    sx, sy = np.broadcast_to(np.asarray(scale, float), (2,))
-    S = np.diag([sx, sy, 1.0])
-    # pixel centres: x_small = s (x + 0.5) - 0.5
-    S[0, 2], S[1, 2] = 0.5 * sx - 0.5, 0.5 * sy - 0.5
+    S = scale_matrix(np.broadcast_to(np.asarray(scale, float), (2,)))
     W = np.linalg.inv(S) @ np.vstack([M, [0.0, 0.0, 1.0]]) @ S
     return W
 

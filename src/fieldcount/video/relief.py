@@ -32,6 +32,7 @@ import numpy as np
 
 from ..geo.camera import Camera
 from .motion import telemetry_warp
+from .resample import scale_matrix
 
 __all__ = ["Relief", "ReliefTracker", "dense_flow", "relief_between"]
 
@@ -94,10 +95,8 @@ class Relief:
 
 
 def _scaled(W: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """A full-resolution 3x3 image map in the pixels of a copy scaled by ``scale`` (2,)
-    (pixel centres: x_small = s (x + 0.5) - 0.5)."""
-    sx, sy = float(scale[0]), float(scale[1])
-    S = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+    """A full-resolution 3x3 image map in the pixels of a copy scaled by ``scale`` (2,)."""
+    S = scale_matrix(scale)
     M = S @ W @ np.linalg.inv(S)
     return M / M[2, 2]
 

@@ -51,6 +51,13 @@ def axis_scales(full: tuple[int, int], small: tuple[int, int]) -> np.ndarray:
     return np.array([small[0] / full[0], small[1] / full[1]], float)
 
 
+def scale_matrix(scales: np.ndarray) -> np.ndarray:
+    """The 3x3 map from full-resolution pixels to those of an image resized by ``scales``
+    (2,) (pixel centres: x_small = s (x + 0.5) - 0.5)."""
+    sx, sy = float(scales[0]), float(scales[1])
+    return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
 def to_full_res(uv: np.ndarray, scales: np.ndarray) -> np.ndarray:
     """Pixel positions (N, 2) in an image resized by ``scales`` (see :func:`axis_scales`)
     back in full-resolution pixels (pixel centres: x_small = s (x + 0.5) - 0.5)."""
