@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from fieldcount.config import DetectionConfig
 from fieldcount.detect import detect_canopies
-from fieldcount.detect.canopy import POWER_BLOCK, power_owner
+from fieldcount.detect.canopy import POWER_BLOCK, power_owner, relief_at
 from fieldcount.detect.score import score_frame
 from fieldcount.sizes import size_classes
 
@@ -92,10 +92,31 @@ def test_crowns_no_greener_than_the_cover_are_found_by_their_height():
     truth = np.array([(u, v) for u, v, _ in green + plain], float)
     assert len(det) == len(truth)
     assert np.linalg.norm(det.uv[:, None] - truth[None], axis=2).min(axis=0).max() < 6.0
+    # each canopy carries its height in the relief, the green ones too
+    assert det.relief_m is not None and np.allclose(det.relief_m, 2.5)
+    assert colour_only.relief_m is None  # no relief asked for: no heights
     # nothing stands there: the relief adds no crown (and an unknown relief is no relief)
     flat = detect_canopies(frame, GSD, CLASSICAL, relief=lambda: np.zeros_like(relief))
     assert len(flat) == len(green)
     assert len(detect_canopies(frame, GSD, CLASSICAL, relief=lambda: None)) == len(green)
+
+
+def test_a_canopy_s_relief_height_is_its_core_s_median():
+    """The height read at a canopy is the relief over its core, not its rim (where the flow
+    mixes it with the ground), on the relief's own grid; unknown where most of it is NaN."""
+    relief = np.zeros((180, 320), np.float32)  # a quarter of a 1280x720 frame's resolution
+    cv2.circle(relief, (80, 90), 12, 3.0, -1)  # a 3 m crown, radius 48 full-res px
+    relief[40:60, 200:240] = np.nan  # unknown there
+    uv = np.array([[321.5, 361.5], [900.0, 500.0], [881.5, 201.5], [321.5, 361.5]])
+    radius = np.array([48.0, 40.0, 30.0, 90.0])
+    got = relief_at(relief, uv, radius, (1280, 720))
+    assert got[0] == pytest.approx(3.0) and got[1] == pytest.approx(0.0)
+    assert np.isnan(got[2])
+    # a disc twice the crown's: its core is the crown's whole disc, its median still 3 m
+    assert got[3] == pytest.approx(3.0)
+    # a core of the relief's single pixel
+    tiny = relief_at(relief, uv[:1], np.array([0.5]), (1280, 720))
+    assert tiny[0] == pytest.approx(3.0)
 
 
 def test_weeds_rejected_by_size_and_flatness_when_asked():

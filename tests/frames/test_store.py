@@ -35,6 +35,8 @@ def _fill(tv: TrackedVideo, frames: int, rng: np.random.Generator) -> None:
             score=rng.random(n),
             ground_enu=rng.random((n, 3)),
             shading_enu=rng.random((n, 2)),
+            # a relief on some frames only (a ground cover), NaN on the others
+            relief_m=rng.random(n) * 3 if k % 3 else None,
         )
         for t in list(live):
             live[t] -= 1
@@ -68,6 +70,16 @@ def test_spilled_rows_equal_the_ones_in_memory(small_chunks):
     _same(disk.table(), mem.table())
     _same(disk.frames_rows(37, 120), mem.table().take_frames(37, 120))
     assert set(np.unique(disk.frames_rows(37, 120).frame)) == set(range(37, 121))
+
+
+def test_a_column_left_out_holds_its_default_and_a_needed_one_is_asked_for():
+    rows = dict(frame=[4, 4], t_utc=1.0, track_id=[1, 2], uv=np.zeros((2, 2)), partial=False)
+    rows |= dict(diameter_m=[1.0, 2.0], ground_enu=np.zeros((2, 3)), shading_enu=0.0)
+    obs = proc.Observations.of(**rows)
+    assert np.isnan(obs.score).all() and np.isnan(obs.relief_m).all()
+    assert obs.frame.tolist() == [4, 4] and obs.shading_enu.shape == (2, 2)
+    with pytest.raises(KeyError):
+        proc.Observations.of(**{k: v for k, v in rows.items() if k != "ground_enu"})
 
 
 def test_track_windows_give_every_track_all_its_rows_once(small_chunks):

@@ -3,6 +3,7 @@
 import dataclasses
 
 import numpy as np
+import pytest
 from builders import sloped_ground_corners
 
 import fieldcount.frames.processor as proc
@@ -18,11 +19,12 @@ H = 30.0
 R_DOWN = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
 
 
-def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
+def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0, relief=None):
     """A camera flying north at H over ``objects`` ((x, y, crown height, diameter), and
     optionally its own geotag noise, m); each is a track seen in every frame while within 9 m
     along track. Observations are flat geotags on the ground plane (what the processor
-    writes), with noise."""
+    writes), with noise; ``relief``: each object's height in its frames' relief (m, NaN or
+    None: none, the default)."""
     rng = np.random.default_rng(seed)
     tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
     for k in range(frames):
@@ -36,6 +38,7 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
             g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, own[0] if own else noise_m, 2)
             rows.append((t, g, d * H / (H - h)))
         n = len(rows)
+        rel = [np.nan if relief is None or relief[r[0]] is None else relief[r[0]] for r in rows]
         tv.add(
             frame=np.full(n, k),
             t_utc=np.full(n, float(k)),
@@ -46,6 +49,7 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0):
             score=np.ones(n),
             ground_enu=np.array([[*r[1], 0.0] for r in rows]).reshape(-1, 3),
             shading_enu=np.zeros((n, 2)),
+            relief_m=np.array(rel, float),
         )
     tv.tracks = summarise(tv.frame, tv.track_id, tv.partial, tv.diameter_m, tv.score)
     tv.confirmed = list(tv.tracks.values())
@@ -331,6 +335,75 @@ def test_a_piece_of_a_standing_crown_is_not_a_tree():
         build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=0.0)).count
         == len(grid) + 2
     )
+
+
+def test_a_standing_piece_between_two_crowns_of_a_row_is_not_a_tree():
+    """The relief shows the cover between two crowns of a row standing at their height (the
+    flow follows the crowns over the gap): a track 1.6 m from one 2.5 m crown's centre, off
+    the planting grid, shown standing, overlapping that crown's disc, is dropped as a piece of
+    it; a crown shown standing off the grid that overlaps none is kept; without a grid to judge
+    by nothing is dropped."""
+    rng = np.random.default_rng(8)
+    grid = _orchard(rng)
+    bridge = (0.0, 0.6, 2.8, 1.5)  # between (0, -1) and (0, 3)
+    apart = (3.0, -3.0, 1.5, 1.5)  # between the rows, 3.6 m from the nearest crown
+    tv = _flight(grid + [bridge, apart])
+    cfg = SurveyConfig(min_observations=3)
+    h, sd = tracks_to_points(tv, cfg).heights()
+    assert (h[len(grid) :] - 2 * sd[len(grid) :] > 0.4).all()  # both shown standing
+    inv = build_inventory(tv, cfg)
+    assert inv.pieces_dropped == 1 and inv.count == len(grid) + 1
+    assert np.linalg.norm(inv.xy_enu - bridge[:2], axis=1).min() > 1.0
+    assert np.linalg.norm(inv.xy_enu - apart[:2], axis=1).min() < 0.3
+    # trees at random places make no grid: the bridge is kept
+    moved = [(x + rng.uniform(-2, 2), y + rng.uniform(-1.3, 1.3), hh, d) for x, y, hh, d in grid]
+    loose = build_inventory(_flight(moved + [bridge, apart]), cfg)
+    assert loose.pieces_dropped == 0
+
+
+def test_green_that_the_relief_reads_on_the_ground_is_dropped_whatever_its_fit():
+    """A cover blob at the place of a missing tree, geotagged so noisily that it gets no height
+    (kept by every other rule: it stands at a place of the grid), and one whose wandering
+    outline fits a false 1.7 m: where their frames' relief reads them at 0.0 m they are
+    dropped as ground-level green; a tree that the relief reads standing is kept, and so is
+    everything where there is no relief."""
+    rng = np.random.default_rng(9)
+    missing = [(6.0, 3.0), (-6.0, -5.0)]
+    grid = _orchard(rng, missing)
+    blob = (*missing[0], 0.1, 1.5, 0.5)
+    false_fit = (*missing[1], 1.7, 1.5)
+    n = len(grid)
+    relief = [0.6 * h for _, _, h, _ in grid] + [0.0, 0.0]
+    cfg = SurveyConfig(min_observations=3)
+    without = build_inventory(_flight(grid + [blob, false_fit]), cfg)
+    assert without.count == n + 2
+    inv = build_inventory(_flight(grid + [blob, false_fit], relief=relief), cfg)
+    assert inv.count == n and inv.ground_level_dropped == 2
+    assert np.sort(inv.height_m) == pytest.approx(np.sort([g[2] for g in grid]), abs=0.15)
+    # every tree's relief reads it at ground level on a flight whose crowns fit standing: the
+    # relief, not the fit, decides (a relief that read real crowns flat would drop them too)
+    assert build_inventory(_flight(grid, relief=[0.0] * n), cfg).count == 0
+
+
+def test_a_tree_s_group_is_flat_only_where_every_track_that_tells_is():
+    """One pass of a tree read standing in the relief and another read flat (the cover beside
+    it, merged with it): the tree stands; a track with too few relief readings does not tell."""
+    tt = trees.TrackTrees(
+        np.arange(5),
+        np.zeros((5, 2)),
+        np.zeros(5),
+        np.ones(5),
+        np.full(5, 50),
+        [np.arange(3)] * 5,
+        relief_m=np.array([1.2, 0.1, 0.0, 0.05, 1.5]),
+        relief_frames=np.array([40, 60, 50, 30, trees.RELIEF_MIN_OBSERVATIONS - 1]),
+    )
+    members = [np.array([0, 1]), np.array([2, 3]), np.array([2, 4]), np.array([4])]
+    cfg = SurveyConfig()
+    flat = trees._flat_in_relief(tt, members, np.ones(4, bool), cfg)
+    assert flat.tolist() == [False, True, True, False]
+    off = trees._flat_in_relief(tt, members, np.ones(4, bool), SurveyConfig(min_height_m=None))
+    assert not off.any()
 
 
 def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_made():

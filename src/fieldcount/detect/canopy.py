@@ -15,6 +15,7 @@ separate touching canopies:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 
@@ -87,11 +88,13 @@ def detect_canopies(
     ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
     larger GSD); without it ``gsd_m`` holds for all. ``reduced_by`` (learned backend only): the
     frame is the full-resolution one area-averaged by this whole factor (see ``detect_learned``).
-    ``relief`` (classical backend; a video's frame): called on a frame with a green ground
-    cover, it gives each pixel's height above the ground (h, w) float32 m on any grid over the
-    frame, NaN where unknown, or None (:mod:`fieldcount.video.relief`). Where the height is
-    known, vegetation of any green that stands ``standing_m`` above the ground is canopy too:
-    a crown no greener than the cover is kept, which colour alone cannot tell from it.
+    ``relief`` (classical backend; a video's frame): gives each pixel's height above the
+    ground (h, w) float32 m on any grid over the frame, NaN where unknown, or None
+    (:mod:`fieldcount.video.relief`). Each canopy found carries its height there
+    (``Detections.relief_m``, for the survey to judge a track without a parallax height by);
+    and on a frame with a green ground cover, where the height is known, vegetation of any
+    green that stands ``standing_m`` above the ground is canopy too: a crown no greener than
+    the cover is kept, which colour alone cannot tell from it.
 
     Example:
         >>> import numpy as np
@@ -120,8 +123,8 @@ def detect_canopies(
     )
     thr = th.value
     mask: np.ndarray = (idx > thr).astype(np.uint8)
-    relief_m = relief() if relief is not None and th.cover else None
-    if relief_m is not None:
+    relief_m = relief() if relief is not None else None
+    if relief_m is not None and th.cover:
         mask = _standing(mask, idx, th.lower, relief_m, standing_m)
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
@@ -134,8 +137,45 @@ def detect_canopies(
         mask, cv2.MORPH_CLOSE, cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
     )
     if cfg.separation == "blob":
-        return _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, (W, H), gsd_at)
-    return _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at)
+        det = _blobs(idx, mask, thr, s, gsd_m, r_min, r_max, cfg, (W, H), gsd_at)
+    else:
+        det = _components(idx, grey, mask, thr, s, gsd_m, r_min, cfg, gsd_at)
+    if relief_m is not None:
+        det = dataclasses.replace(det, relief_m=relief_at(relief_m, det.uv, det.radius_px, (W, H)))
+    return det
+
+
+# a canopy's height is the relief's median over its core: this share of its radius about the
+# centre (the rim is where the flow's patches mix the crown with the ground beside it)
+RELIEF_CORE_SHARE = 0.5
+# ... read where at least this share of the core has a height (else NaN: unknown)
+RELIEF_KNOWN_SHARE = 0.5
+
+
+def relief_at(
+    relief_m: np.ndarray, uv: np.ndarray, radius_px: np.ndarray, size: tuple[int, int]
+) -> np.ndarray:
+    """The height above the ground (N,) m of canopies centred at full-resolution pixels ``uv``
+    (N, 2) with radii ``radius_px`` (N,) in a frame of ``size`` (W, H) px: the median of the
+    relief ``relief_m`` (h, w) float m (any grid over the frame, NaN unknown) over each one's
+    core (``RELIEF_CORE_SHARE`` of its radius, at least the relief's own pixel), NaN where
+    under ``RELIEF_KNOWN_SHARE`` of it is known."""
+    rh, rw = relief_m.shape
+    sx, sy = rw / size[0], rh / size[1]
+    out = np.full(len(uv), np.nan)
+    for i, ((u, v), r) in enumerate(zip(np.asarray(uv, float), np.asarray(radius_px), strict=True)):
+        cu, cv_ = (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5
+        rr = max(RELIEF_CORE_SHARE * float(r) * min(sx, sy), 1.0)
+        x0, x1 = max(int(math.floor(cu - rr)), 0), min(int(math.ceil(cu + rr)) + 1, rw)
+        y0, y1 = max(int(math.floor(cv_ - rr)), 0), min(int(math.ceil(cv_ + rr)) + 1, rh)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        yy, xx = np.mgrid[y0:y1, x0:x1]
+        core = relief_m[y0:y1, x0:x1][(xx - cu) ** 2 + (yy - cv_) ** 2 <= rr * rr]
+        known = core[np.isfinite(core)]
+        if len(core) and len(known) >= RELIEF_KNOWN_SHARE * len(core):
+            out[i] = float(np.median(known))
+    return out
 
 
 # a crown's edge in the relief: half way up (``CROWN_EDGE_SHARE``) from the ground to the

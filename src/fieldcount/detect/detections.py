@@ -17,7 +17,9 @@ __all__ = ["Detections"]
 class Detections(ColumnTable):
     """One frame's canopies as parallel arrays (N,): pixel centroid ``uv`` (N, 2), area and
     equivalent radius in pixels, diameter in metres, bounding box (x, y, w, h), partial (cut
-    by the frame edge: diameter not trusted), score in [0, 1], circularity, solidity."""
+    by the frame edge: diameter not trusted), score in [0, 1], circularity, solidity; where the
+    frame had a relief (a video's, see :mod:`fieldcount.video.relief`), each canopy's height
+    above the ground there (N,) m, NaN where unknown."""
 
     uv: np.ndarray
     area_px: np.ndarray
@@ -30,6 +32,7 @@ class Detections(ColumnTable):
     solidity: np.ndarray
     threshold: float = math.nan
     shading: np.ndarray | None = None  # (N, 2): brightness-centroid offset / radius (image axes)
+    relief_m: np.ndarray | None = None  # (N,) height above the ground at the centre, m
 
     def __len__(self) -> int:
         return len(self.uv)

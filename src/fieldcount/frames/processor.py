@@ -7,6 +7,7 @@ motion from telemetry, the images, or both.
 from __future__ import annotations
 
 import dataclasses
+import math
 import tempfile
 import time
 import warnings
@@ -97,7 +98,11 @@ OBS_COLUMNS: dict[str, tuple[tuple[int, ...], type]] = {
     "score": ((), np.float64),
     "ground_enu": ((3,), np.float64),
     "shading_enu": ((2,), np.float64),
+    "relief_m": ((), np.float64),
 }
+# the columns a frame's rows may leave out, and what they hold then (a detector without a
+# score, a frame without a relief)
+OBS_DEFAULTS: dict[str, float] = {"score": math.nan, "relief_m": math.nan}
 
 
 @dataclass(frozen=True)
@@ -113,14 +118,21 @@ class Observations(ColumnTable):
     score: np.ndarray  # (N,) the detector's score (NaN: none)
     ground_enu: np.ndarray  # (N, 3) geotag, local ENU m
     shading_enu: np.ndarray  # (N, 2) the sunlit side's direction on the ground
+    relief_m: np.ndarray  # (N,) the crown's height above the ground in its frame's relief (NaN)
 
     @classmethod
-    def of(cls, **cols: np.ndarray) -> Observations:
-        """One frame's rows: every column of ``OBS_COLUMNS``, scalars broadcast to its length."""
-        n = len(cols["track_id"])
+    def of(cls, **cols: np.ndarray | float | None) -> Observations:
+        """One frame's rows: every column of ``OBS_COLUMNS`` (those of ``OBS_DEFAULTS`` may be
+        left out, or None), scalars broadcast to its length."""
+        n = len(np.asarray(cols["track_id"]))
         out = {}
         for k, (shape, dtype) in OBS_COLUMNS.items():
-            a: np.ndarray = np.asarray(cols[k], dtype)
+            v: np.ndarray | float | None = cols.get(k)
+            if v is None:
+                if k not in OBS_DEFAULTS:
+                    raise KeyError(f"observations without their {k!r} column")
+                v = OBS_DEFAULTS[k]
+            a: np.ndarray = np.asarray(v, dtype)
             if a.shape != (n, *shape):
                 a = np.broadcast_to(a, (n, *shape)).copy()
             out[k] = a
@@ -271,7 +283,8 @@ class TrackedVideo:
     Observations are kept as one numpy chunk per frame (about 90 bytes an observation, so a
     long flight's memory grows with its trees, not with Python objects); the columns
     (``frame``, ``t_utc``, ``track_id``, ``uv`` (N, 2) px, ``partial``, ``diameter_m``,
-    ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2)) are joined on first use.
+    ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2), ``relief_m``) are joined on
+    first use.
     ``frame_poses`` holds the pose of each processed frame (:class:`PoseLog`) and
     ``skipped_frames`` (frame, reason) per skipped one.
     """
@@ -370,7 +383,7 @@ class TrackedVideo:
         g[:, 2] += h
         return np.where(np.isfinite(g), g, obs.ground_enu)
 
-    def add(self, **cols: np.ndarray) -> None:
+    def add(self, **cols: np.ndarray | float | None) -> None:
         """Append one frame's observations (every column of ``OBS_COLUMNS``, same length)."""
         self.add_table(Observations.of(**cols))
 
@@ -531,6 +544,7 @@ class TrackedVideo:
     score = property(lambda self: self.column("score"))
     ground_enu = property(lambda self: self.column("ground_enu"))
     shading_enu = property(lambda self: self.column("shading_enu"))
+    relief_m = property(lambda self: self.column("relief_m"))
 
 
 class FrameProcessor:
@@ -695,9 +709,10 @@ class FrameProcessor:
             uv=det.uv,
             partial=det.partial,
             diameter_m=det.diameter_m,
-            score=det.score if det.score is not None else np.full(len(det), np.nan),
+            score=det.score,
             ground_enu=ground,
             shading_enu=shade,
+            relief_m=det.relief_m,
         )
         out.frames_processed += 1
         t5 = time.perf_counter()

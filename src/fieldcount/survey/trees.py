@@ -74,6 +74,10 @@ class TrackTrees:
     # see fits()); NaN: no fit
     fit_height_m: np.ndarray | None = None
     fit_height_sd_m: np.ndarray | None = None
+    # (K,) the median of its observations' heights in their frames' relief (m, NaN: none;
+    # see fieldcount.video.relief) and how many observations had one
+    relief_m: np.ndarray | None = None
+    relief_frames: np.ndarray | None = None
 
     def take(self, keep: np.ndarray) -> TrackTrees:
         """The tracks where ``keep`` (K,) bool is true, every field alike."""
@@ -178,6 +182,7 @@ def tracks_to_points(
     frames: list[np.ndarray] = [np.zeros(0, np.int64)] * n
     fit_xy, fit_h, fit_sd = np.full((n, 2), np.nan), np.full(n, np.nan), np.full(n, np.nan)
     geo_plane = np.zeros(n)  # each track's geotag plane above the fit plane (median), m
+    relief_a, relief_n = np.full(n, np.nan), np.zeros(n, np.int64)
 
     def read_windows() -> Iterator[_Window]:  # a window of frames at a time, with their rows
         for pick, obs in tv.track_windows(ids, first, last):
@@ -194,6 +199,7 @@ def tracks_to_points(
         j = w.tracks
         has[j] = True
         xy_a[j], spread_a[j], nobs[j], shading[j] = w.median_xy, w.spread_m, w.n_obs, w.shading
+        relief_a[j], relief_n[j] = w.relief_m, w.relief_frames
         for i, f in zip(j, w.frames, strict=True):
             frames[i] = f
         geo_plane[j] = group_median(w.group, w.plane_z - FIT_PLANE_Z, len(j))
@@ -285,6 +291,8 @@ def tracks_to_points(
         ground_like[has],
         fit_above[has],
         fit_above_sd[has],
+        relief_a[has],
+        relief_n[has],
     )
 
 
@@ -342,6 +350,8 @@ class _Window:
     H_geotag: np.ndarray  # (N,) camera height above the geotag's own plane (its frame's)
     plane_z: np.ndarray  # (N,) the geotag's plane, ENU height
     ground_z: np.ndarray  # (N,) the ground's ENU height its frame was geotagged on
+    relief_m: np.ndarray  # (K,) median height in its frames' relief, m (NaN: none)
+    relief_frames: np.ndarray  # (K,) its observations with a height in the relief
 
 
 def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.ndarray) -> _Window:
@@ -353,6 +363,8 @@ def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.
     lo = np.searchsorted(st, ids[pick], "left")
     hi = np.searchsorted(st, ids[pick], "right")
     keep, used, med, spread, nobs, shade, frames = [], [], [], [], [], [], []
+    rel_med, rel_n = [], []
+    relief = obs.relief_m
     for i, a, b in zip(pick, lo, hi, strict=True):
         rows = order[a:b]
         m = rows[ok[rows]]
@@ -367,6 +379,10 @@ def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.
         nobs.append(int(b - a))
         shade.append(obs.shading_enu[m].mean(axis=0))
         frames.append(np.unique(fr[rows]))
+        r = relief[rows]
+        r = r[np.isfinite(r)]
+        rel_med.append(float(np.median(r)) if len(r) else np.nan)
+        rel_n.append(len(r))
     rows = np.concatenate(used) if used else np.zeros(0, int)
     group = np.repeat(np.arange(len(keep)), [len(m) for m in used]).astype(np.int64)
     C, ground_z = tv.cameras_at(fr[rows])
@@ -389,6 +405,8 @@ def _window_rows(tv: TrackedVideo, obs: Observations, ids: np.ndarray, pick: np.
         H_geotag,
         plane_z,
         ground_z,
+        np.array(rel_med, float),
+        np.array(rel_n, np.int64),
     )
 
 
@@ -927,6 +945,7 @@ def build_inventory(
     fits = [combined_height(f_h[m], f_sd[m]) for m in members]
     group_fit = np.array(fits, float).reshape(-1, 2)
     on_ground = _ground_level_trees(group_h, group_d, candidate, cfg, group_fit)
+    on_ground |= _flat_in_relief(tt, members, candidate, cfg)
     heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
     judged = candidate & ~heightless & ~on_ground
     standing = _standing(group_h, judged, gxy, group_obs, cfg)
@@ -1013,6 +1032,42 @@ def _ground_level_trees(
     # and its own fit, two deviations up, still below where a tree of its size stands: a
     # height too uncertain to tell (0.2 +- 0.8 m) is no evidence either way, and keeps it
     return candidate & like & (h + 2.0 * sd < hp)
+
+
+# a candidate whose every track's frames' relief reads it this share of the ground-level
+# threshold or less is green on the ground, whatever the tracks' parallax fits say (a cover
+# blob whose outline changes from frame to frame wanders, and its fit with it: 1.73 m for one
+# that the relief read at 0.00 m in 218 frames on the development flight grass 104,
+# classical). On the development flights grass 101 and 104 the false trees' tracks read -0.05
+# to 0.04 m; a real tree's group may hold a track of the cover beside it that reads 0.1 m,
+# but one of its tracks reads 0.46 m or more (the relief reads a crown lower than its top:
+# about 0.6 of the tree's height)
+RELIEF_FLAT_SHARE = 0.5
+# ... each track over at least this many observations (a relief is measured every
+# REUSE_FRAMES (3) frames and carried between, so two measurements at least); a track with
+# fewer does not tell
+RELIEF_MIN_OBSERVATIONS = 4
+
+
+def _flat_in_relief(
+    tt: TrackTrees, members: Sequence[np.ndarray], candidate: np.ndarray, cfg: SurveyConfig
+) -> np.ndarray:
+    """Candidate trees (G,) bool (each group's indices into ``tt``'s tracks in ``members``)
+    every track of which that tells (``RELIEF_MIN_OBSERVATIONS`` with a height in their
+    frames' relief, ``tt.relief_frames``) reads at most ``RELIEF_FLAT_SHARE`` of
+    ``cfg.height_filter_m`` (its observations' median, ``tt.relief_m``), and that has one
+    such track at least. Off where the filter is, and for tracks without a relief (a still,
+    the learned backend, a hover)."""
+    out = np.zeros(len(members), bool)
+    min_h = cfg.height_filter_m
+    if min_h is None or tt.relief_m is None or tt.relief_frames is None:
+        return out
+    tells = tt.relief_frames >= RELIEF_MIN_OBSERVATIONS
+    flat = tells & (tt.relief_m <= RELIEF_FLAT_SHARE * min_h)
+    for g in np.flatnonzero(candidate):
+        m = members[int(g)]
+        out[g] = bool(tells[m].any() and (flat[m] == tells[m]).all())
+    return out
 
 
 # a candidate without a height is dropped only this many planting distances (the median
@@ -1179,7 +1234,13 @@ def _pieces_of_crowns(
     trees make a planting grid, at a place of it (within ``OFF_GRID`` of a spacing) shared
     only with other candidates not shown standing, all but the best seen of them
     (``observations`` (G,)): a place holds one tree, and the detector cut a small crown on
-    green ground into two or three blobs seen in the same frames."""
+    green ground into two or three blobs seen in the same frames. And where they make a grid,
+    a candidate off it whose disc overlaps that of a standing crown at a place of it (their
+    centres closer than their radii together), standing or not: two crowns do not fill one
+    space, and what the relief shows standing between two crowns of a row, or beside one, is
+    at their height (on the development flights grass 101, 104-106, classical: 12 such pieces
+    0.43-0.56 of a spacing off the grid, midway between two trees of a row, every tree
+    within 0.21 of one)."""
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
@@ -1195,12 +1256,33 @@ def _pieces_of_crowns(
     if st.lattice is None or st.row is None or st.pos is None or st.dist_m is None:
         return out
     cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
-    at_place = candidate & ~out & (st.dist_m <= OFF_GRID * cell)
+    on_grid = np.asarray(st.dist_m) <= OFF_GRID * cell
+    out |= _overlapping_grid_crowns(st.stands & on_grid, diameter_m, candidate & ~on_grid, xy_enu)
+    at_place = candidate & ~out & on_grid
     for members in _by_place(st.row, st.pos, np.flatnonzero(at_place)):
         if len(members) < 2 or st.stands[members].any():
             continue
         keep = max(members, key=lambda i: (observations[i], -i))
         out[[i for i in members if i != keep]] = True
+    return out
+
+
+def _overlapping_grid_crowns(
+    crowns: np.ndarray, diameter_m: np.ndarray, which: np.ndarray, xy_enu: np.ndarray
+) -> np.ndarray:
+    """Of ``which`` (G,) bool, those whose disc (centre ``xy_enu`` (G, 2) ENU m, diameter
+    ``diameter_m`` (G,) m) overlaps that of one of ``crowns`` (G,) bool."""
+    out = np.zeros(len(which), bool)
+    idx, loose = np.flatnonzero(crowns), np.flatnonzero(which)
+    if not len(idx) or not len(loose):
+        return out
+    d = np.nan_to_num(diameter_m, nan=0.0)
+    reach = float(0.5 * (d[idx].max() + d[loose].max()))
+    nears = cKDTree(xy_enu[idx]).query_ball_point(xy_enu[loose], reach)
+    for i, near in zip(loose, nears, strict=True):
+        if near:
+            gap = np.linalg.norm(xy_enu[idx[near]] - xy_enu[i], axis=1)
+            out[i] = bool((gap < 0.5 * (d[idx[near]] + d[i])).any())
     return out
 
 
