@@ -432,8 +432,10 @@ class DetectionConfig(Validated):
     relief: bool = setting(
         True,
         doc="classical backend, a video whose crown heights drop ground-level green "
-        "(survey.min_height_m): on a frame with a ground cover, canopy is the vegetation that "
-        "stands survey.min_height_m above the ground in the motion parallax",
+        "(survey.min_height_m): each frame's heights above the ground from the motion "
+        "parallax; each canopy carries its own (the survey drops green they read on the "
+        "ground), and on a frame with a ground cover, canopy is also the vegetation that "
+        "stands survey.min_height_m above the ground",
     )
 
     def _check(self) -> None:
