@@ -114,9 +114,10 @@ def test_a_canopy_s_relief_height_is_its_core_s_median():
     assert np.isnan(got[2])
     # a disc twice the crown's: its core is the crown's whole disc, its median still 3 m
     assert got[3] == pytest.approx(3.0)
-    # a core of the relief's single pixel
-    tiny = relief_at(relief, uv[:1], np.array([0.5]), (1280, 720))
-    assert tiny[0] == pytest.approx(3.0)
+    # a canopy narrower than the flow's patches (radius 3 relief px here) is not read: the
+    # flow averages it with the ground around it
+    assert np.isnan(relief_at(relief, uv[:1], np.array([12.0]), (1280, 720))[0])
+    assert relief_at(relief, uv[:1], np.array([16.0]), (1280, 720))[0] == pytest.approx(3.0)
 
 
 def test_weeds_rejected_by_size_and_flatness_when_asked():

@@ -23,6 +23,7 @@ import cv2
 import numpy as np
 
 from ..config import DetectionConfig
+from ..video.relief import FLOW_PATCH_PX
 from ..video.resample import to_full_res
 from .detections import Detections
 from .indices import vegetation_index
@@ -150,6 +151,11 @@ def detect_canopies(
 RELIEF_CORE_SHARE = 0.5
 # ... read where at least this share of the core has a height (else NaN: unknown)
 RELIEF_KNOWN_SHARE = 0.5
+# ... and only for a canopy whose radius spans half the flow's patches (relief pixels): a
+# narrower one is averaged with the ground around it and reads low (on the development flight
+# high 101, 100 m above the ground, five 0.8-1.1 m crowns 1.5-2 relief pixels across were
+# read on the ground and dropped)
+RELIEF_MIN_RADIUS_PX = FLOW_PATCH_PX / 2
 
 
 def relief_at(
@@ -159,11 +165,14 @@ def relief_at(
     (N, 2) with radii ``radius_px`` (N,) in a frame of ``size`` (W, H) px: the median of the
     relief ``relief_m`` (h, w) float m (any grid over the frame, NaN unknown) over each one's
     core (``RELIEF_CORE_SHARE`` of its radius, at least the relief's own pixel), NaN where
-    under ``RELIEF_KNOWN_SHARE`` of it is known."""
+    under ``RELIEF_KNOWN_SHARE`` of it is known or its radius is under
+    ``RELIEF_MIN_RADIUS_PX`` relief pixels."""
     rh, rw = relief_m.shape
     sx, sy = rw / size[0], rh / size[1]
     out = np.full(len(uv), np.nan)
     for i, ((u, v), r) in enumerate(zip(np.asarray(uv, float), np.asarray(radius_px), strict=True)):
+        if float(r) * min(sx, sy) < RELIEF_MIN_RADIUS_PX:
+            continue
         cu, cv_ = (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5
         rr = max(RELIEF_CORE_SHARE * float(r) * min(sx, sy), 1.0)
         x0, x1 = max(int(math.floor(cu - rr)), 0), min(int(math.ceil(cu + rr)) + 1, rw)
