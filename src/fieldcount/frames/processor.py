@@ -280,7 +280,7 @@ class FrameObserver(Protocol):
 class TrackedVideo:
     """Observations (one row per detection assigned to a track) and the tracks.
 
-    Observations are kept as one numpy chunk per frame (about 90 bytes an observation, so a
+    Observations are kept as one numpy chunk per frame (about 105 bytes an observation, so a
     long flight's memory grows with its trees, not with Python objects); the columns
     (``frame``, ``t_utc``, ``track_id``, ``uv`` (N, 2) px, ``partial``, ``diameter_m``,
     ``score``, ``ground_enu`` (N, 3) m, ``shading_enu`` (N, 2), ``relief_m``) are joined on
