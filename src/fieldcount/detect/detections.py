@@ -32,7 +32,7 @@ class Detections(ColumnTable):
     solidity: np.ndarray
     threshold: float = math.nan
     shading: np.ndarray | None = None  # (N, 2): brightness-centroid offset / radius (image axes)
-    relief_m: np.ndarray | None = None  # (N,) height above the ground at the centre, m
+    relief_m: np.ndarray | None = None  # (N,) height above the ground over its core, m
 
     def __len__(self) -> int:
         return len(self.uv)

@@ -606,7 +606,7 @@ class FrameProcessor:
         # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
-        self.t_rel = 0.0  # the relief (classical backend on a ground cover)
+        self.t_rel = 0.0  # the relief (classical backend where heights judge the tracks)
         self.t_rel_frame = 0.0  # this frame's relief, where the detector asked for it
 
     def skip(self, k: int, reason: str) -> None:
@@ -733,8 +733,8 @@ class FrameProcessor:
         return len(det)
 
     def _relief_now(self) -> np.ndarray | None:
-        """This frame's heights above the ground (the detector asks on a frame with a ground
-        cover), timed apart from the detection."""
+        """This frame's heights above the ground (the classical detector asks on every
+        frame), timed apart from the detection."""
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()

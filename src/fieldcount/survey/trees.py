@@ -1244,20 +1244,14 @@ def _pieces_of_crowns(
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
-    loose = np.flatnonzero(candidate & ~st.above)
-    idx = np.flatnonzero(st.stands)
-    reach = PIECE_OF_CROWN * np.nan_to_num(diameter_m[idx], nan=0.0)
-    # the standing centres within the largest reach of each loose candidate, in one query
-    nears = cKDTree(xy_enu[idx]).query_ball_point(xy_enu[loose], float(reach.max()))
-    for i, near in zip(loose, nears, strict=True):
-        if near:
-            d = np.linalg.norm(xy_enu[idx[near]] - xy_enu[i], axis=1)
-            out[i] = bool((d < reach[near]).any())
+    d = np.nan_to_num(diameter_m, nan=0.0)
+    out = _within_reach(st.stands, PIECE_OF_CROWN * d, candidate & ~st.above, xy_enu)
     if st.lattice is None or st.row is None or st.pos is None or st.dist_m is None:
         return out
     cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
     on_grid = np.asarray(st.dist_m) <= OFF_GRID * cell
-    out |= _overlapping_grid_crowns(st.stands & on_grid, diameter_m, candidate & ~on_grid, xy_enu)
+    # discs that overlap: centres closer than the two radii together
+    out |= _within_reach(st.stands & on_grid, 0.5 * d, candidate & ~on_grid, xy_enu, 0.5 * d)
     at_place = candidate & ~out & on_grid
     for members in _by_place(st.row, st.pos, np.flatnonzero(at_place)):
         if len(members) < 2 or st.stands[members].any():
@@ -1267,22 +1261,29 @@ def _pieces_of_crowns(
     return out
 
 
-def _overlapping_grid_crowns(
-    crowns: np.ndarray, diameter_m: np.ndarray, which: np.ndarray, xy_enu: np.ndarray
+def _within_reach(
+    crowns: np.ndarray,
+    reach_m: np.ndarray,
+    which: np.ndarray,
+    xy_enu: np.ndarray,
+    own_m: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Of ``which`` (G,) bool, those whose disc (centre ``xy_enu`` (G, 2) ENU m, diameter
-    ``diameter_m`` (G,) m) overlaps that of one of ``crowns`` (G,) bool."""
+    """Of ``which`` (G,) bool, those whose centre (``xy_enu`` (G, 2) ENU m) is closer to that
+    of one of ``crowns`` (G,) bool than that crown's ``reach_m`` (G,) m plus its own
+    ``own_m`` (G,) m (default 0) (G,) bool."""
     out = np.zeros(len(which), bool)
-    idx, loose = np.flatnonzero(crowns), np.flatnonzero(which)
-    if not len(idx) or not len(loose):
+    idx, pts = np.flatnonzero(crowns), np.flatnonzero(which)
+    if not len(idx) or not len(pts):
         return out
-    d = np.nan_to_num(diameter_m, nan=0.0)
-    reach = float(0.5 * (d[idx].max() + d[loose].max()))
-    nears = cKDTree(xy_enu[idx]).query_ball_point(xy_enu[loose], reach)
-    for i, near in zip(loose, nears, strict=True):
+    own = np.zeros(len(which)) if own_m is None else own_m
+    # the crowns within the largest reach of each point, in one query
+    nears = cKDTree(xy_enu[idx]).query_ball_point(
+        xy_enu[pts], float(reach_m[idx].max() + own[pts].max())
+    )
+    for i, near in zip(pts, nears, strict=True):
         if near:
             gap = np.linalg.norm(xy_enu[idx[near]] - xy_enu[i], axis=1)
-            out[i] = bool((gap < 0.5 * (d[idx[near]] + d[i])).any())
+            out[i] = bool((gap < reach_m[idx[near]] + own[i]).any())
     return out
 
 
