@@ -431,11 +431,13 @@ class DetectionConfig(Validated):
     edge_margin_px: int = setting(2, lo=0, hi=200)
     relief: bool = setting(
         True,
-        doc="classical backend, a video whose crown heights drop ground-level green "
-        "(survey.min_height_m): each frame's heights above the ground from the motion "
-        "parallax; each canopy carries its own (the survey drops green they read on the "
-        "ground), and on a frame with a ground cover, canopy is also the vegetation that "
-        "stands survey.min_height_m above the ground",
+        doc="a video whose crown heights drop ground-level green (survey.min_height_m): "
+        "each frame's heights above the ground from the motion parallax; each canopy "
+        "carries its own (the survey drops green they read on the ground and counts a "
+        "track seen in few frames that they read standing); classical: on a frame with a "
+        "ground cover, canopy is also the vegetation that stands survey.min_height_m above "
+        "the ground; learned: a weaker peak (down to 0.4 of learned_threshold) is a crown "
+        "where it stands survey.min_height_m up",
     )
 
     def _check(self) -> None:

@@ -120,6 +120,51 @@ def test_a_canopy_s_relief_height_is_its_core_s_median():
     assert relief_at(relief, uv[:1], np.array([16.0]), (1280, 720))[0] == pytest.approx(3.0)
 
 
+def test_the_learned_backend_keeps_a_weak_peak_where_the_relief_shows_it_standing(monkeypatch):
+    """With a relief, the network is asked for peaks down to WEAK_PEAK_SHARE of its threshold:
+    a weak one counts where its core stands the height filter's threshold up, not where it
+    reads on the ground or is unknown; a strong one counts wherever it is, and every one
+    carries its relief height. Without a relief only the threshold's peaks are asked for."""
+    import fieldcount.detect.learned as learned
+    from fieldcount.detect import Detections
+    from fieldcount.detect.canopy import WEAK_PEAK_SHARE
+
+    uv = np.array([[200.0, 200.0], [600.0, 200.0], [1000.0, 200.0], [600.0, 520.0]])
+    score = np.array([0.9, 0.15, 0.15, 0.15])  # strong on flat ground; three weak
+    asked: list[float | None] = []
+
+    def fake(frame, gsd_m, cfg, gsd_at=None, reduced_by=1, lowest=None):
+        asked.append(lowest)
+        n = len(uv)
+        r = np.full(n, 40.0)
+        ones = np.ones(n)
+        return Detections(
+            uv,
+            np.pi * r**2,
+            r,
+            2 * r * gsd_m,
+            np.zeros((n, 4), int),
+            np.zeros(n, bool),
+            score,
+            ones,
+            ones,
+            cfg.learned_threshold,
+        )
+
+    monkeypatch.setattr(learned, "detect_learned", fake)
+    relief = np.zeros((180, 320), np.float32)
+    cv2.circle(relief, (150, 50), 12, 1.0, -1)  # the second stands 1 m up
+    relief[120:140, 140:160] = np.nan  # the fourth is not seen
+    frame = np.zeros((720, 1280, 3), np.uint8)
+    cfg = DetectionConfig(backend="learned")
+    det = detect_canopies(frame, GSD, cfg, relief=lambda: relief, standing_m=0.4)
+    assert asked[-1] == pytest.approx(WEAK_PEAK_SHARE * cfg.learned_threshold)
+    assert det.uv.tolist() == uv[:2].tolist()
+    assert det.relief_m is not None and det.relief_m.tolist() == pytest.approx([0.0, 1.0])
+    plain = detect_canopies(frame, GSD, cfg, relief=lambda: None)
+    assert asked[-1] is None and len(plain) == 4 and plain.relief_m is None
+
+
 def test_weeds_rejected_by_size_and_flatness_when_asked():
     weeds = [(200, 200, 8), (250, 500, 10), (900, 600, 16)]  # 0.4 m, 0.5 m, 0.8 m, flat
     det = detect_canopies(scene([(640, 360, 50)], weeds=weeds), GSD, CLASSICAL)

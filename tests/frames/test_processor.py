@@ -117,12 +117,11 @@ def test_ground_corners_keep_their_windows_off_small_crowns():
         ("classical", 0.4, True, True),
         ("classical", None, True, False),  # no height filter: nothing to tell cover from crowns
         ("classical", 0.4, False, False),
-        ("learned", 0.4, True, False),
+        ("learned", 0.4, True, True),
+        ("learned", None, True, False),
     ],
 )
-def test_the_relief_is_measured_for_the_classical_chain_where_heights_judge(
-    backend, min_height_m, relief, measured
-):
+def test_the_relief_is_measured_where_heights_judge(backend, min_height_m, relief, measured):
     from fieldcount.frames.processor import FrameProcessor
     from fieldcount.geo.frames import LocalFrame
 

@@ -426,6 +426,62 @@ def test_a_place_of_the_grid_holds_one_tree_however_many_pieces_the_detector_mad
         assert (np.linalg.norm(inv.xy_enu - [x, y], axis=1) < 1.2).sum() == 1
 
 
+def test_what_is_not_shown_standing_at_a_standing_crown_s_place_is_a_piece_of_it():
+    """A small piece (0.8 m, no height) 1.2 m from a 1.8 m crown's centre, beyond half its
+    diameter but at its place of the grid, for the whole pass: a piece of that crown, dropped;
+    the same piece at an empty place of the grid is kept."""
+    rng = np.random.default_rng(11)
+    gap = (6.0, 3.0)
+    grid = [(x, y, h, 1.8) for x, y, h, _ in _orchard(rng, [gap])]
+    beside = (0.0, -1.0 + 1.2, 1.5, 0.8, 0.6)  # 1.2 m north of the crown at (0, -1)
+    at_gap = (gap[0], gap[1] + 0.2, 1.5, 0.8, 0.6)
+    cfg = SurveyConfig(min_observations=3)
+    h = tracks_to_points(_flight(grid + [beside, at_gap]), cfg).heights()[0]
+    assert np.isnan(h[len(grid) :]).all()
+    inv = build_inventory(_flight(grid + [beside, at_gap]), cfg)
+    assert inv.pieces_dropped == 1 and inv.count == len(grid) + 1
+    assert np.linalg.norm(inv.xy_enu - beside[:2], axis=1).min() > 1.0
+    assert np.linalg.norm(inv.xy_enu - at_gap[:2], axis=1).min() < 0.3
+
+
+def test_an_intermittent_track_counts_where_its_relief_reads_it_standing():
+    """Two intermittent tracks without a parallax fit (geotagged too noisily): one at an empty
+    place that its frames' relief reads 0.8 m up counts; one read at 0.1 m, or with fewer
+    than RELIEF_MIN_OBSERVATIONS readings, does not; without a relief neither does."""
+    rng = np.random.default_rng(12)
+    gaps = [(6.0, 3.0), (-6.0, -5.0)]
+    grid = _orchard(rng, gaps)
+    n = len(grid)
+    small = (*gaps[0], 1.3, 0.9, 0.6)
+    weed = (*gaps[1], 0.1, 0.9, 0.6)
+
+    def flight(relief):
+        tv = _flight(grid + [small, weed], relief=relief)
+        tv.intermittent = [tv.confirmed[n], tv.confirmed[n + 1]]
+        tv.confirmed = tv.confirmed[:n]
+        return tv
+
+    cfg = SurveyConfig(min_observations=3)
+    crowns = [0.6 * h for _, _, h, _ in grid]
+    tv = flight(crowns + [0.8, 0.1])
+    h = tracks_to_points(tv, cfg, tracks=tv.confirmed + tv.intermittent).heights()[0]
+    assert np.isnan(h[n:]).all()  # neither has a height of its own
+    inv = build_inventory(tv, cfg)
+    assert inv.count == n + 1 and tv.intermittent[0].track_id in inv.tree_of_track
+    assert build_inventory(flight(crowns + [None, None]), cfg).count == n
+    tt = trees.TrackTrees(
+        np.arange(3),
+        np.zeros((3, 2)),
+        np.zeros(3),
+        np.ones(3),
+        np.full(3, 50),
+        [np.arange(3)] * 3,
+        relief_m=np.array([0.8, 0.8, 0.1]),
+        relief_frames=np.array([40, trees.RELIEF_MIN_OBSERVATIONS - 1, 40]),
+    )
+    assert trees._stand_in_relief(tt, 0.4).tolist() == [True, False, False]
+
+
 def test_a_candidate_without_a_height_is_judged_on_its_loose_fits():
     """Among 30 trees of 2-3 m, candidates with no determined height are judged on their
     tracks' loose fits: a patch fitted at 0.1 +- 0.9 m (a green patch seen in 60 frames) is

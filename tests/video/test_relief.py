@@ -6,7 +6,12 @@ import cv2
 import numpy as np
 import pytest
 
-from fieldcount.video.relief import REUSE_FRAMES, ReliefTracker, relief_between
+from fieldcount.video.relief import (
+    MAX_CARRY_FRAMES,
+    MAX_CARRY_PX,
+    ReliefTracker,
+    relief_between,
+)
 
 H_M = 30.0  # the camera's height above the ground
 SIZE = (480, 270)
@@ -122,12 +127,37 @@ def test_the_tracker_waits_for_a_baseline_then_measures_and_carries_the_relief()
     assert last is not None and last.baseline_px >= 0.9 * target
     flat = last.height_m[np.isfinite(last.height_m)]
     assert last.measured_share > 0.8 and np.percentile(np.abs(flat), 95) < 0.15
-    # measured every REUSE_FRAMES frames, carried between
+    # 1.33 px a frame: carried MAX_CARRY_FRAMES frames (16 px) before the ground has moved
+    # MAX_CARRY_PX, then measured again
+    assert 1.34 * MAX_CARRY_FRAMES < MAX_CARRY_PX
     ages = [r.age_frames for r in got[first:]]
-    assert set(ages) == set(range(REUSE_FRAMES)) and rt.measured == ages.count(0)
+    assert set(ages) == set(range(MAX_CARRY_FRAMES)) and rt.measured == ages.count(0)
     rt.reset()
     rt.add(40, frames[-1], C[-1], R[-1], 0.0)
     assert rt.relief() is None
+
+
+def test_a_relief_is_carried_until_the_ground_has_moved_its_reach():
+    cam, frames, C, R = _flight(60, 0.4)  # 5.33 px of ground a frame
+    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
+    got = []
+    for k in range(60):
+        rt.add(k, frames[k], C[k], R[k], 0.0)
+        got.append(rt.relief())
+    first = next(k for k, r in enumerate(got) if r is not None)
+    ages = [r.age_frames for r in got[first:] if r is not None]
+    # carried while under MAX_CARRY_PX: 4 frames of 5.33 px (21 px), not the fifth (27 px)
+    assert max(ages) == int(MAX_CARRY_PX // 5.33) and ages.count(0) >= 5
+    assert rt.measured == ages.count(0)
+    # the carried ground reads as flat as where it was measured
+    i = next(i for i in range(first, 60) if got[i] is not None and got[i].age_frames == max(ages))
+    fresh, carried = got[i - max(ages)], got[i]
+    assert fresh is not None and carried is not None and carried.measured_share > 0.6
+
+    def p95(r) -> float:
+        return float(np.percentile(np.abs(r.height_m[np.isfinite(r.height_m)]), 95))
+
+    assert p95(carried) <= p95(fresh) + 0.02
 
 
 def test_a_hovering_drone_has_no_relief():

@@ -89,13 +89,14 @@ def detect_canopies(
     ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
     larger GSD); without it ``gsd_m`` holds for all. ``reduced_by`` (learned backend only): the
     frame is the full-resolution one area-averaged by this whole factor (see ``detect_learned``).
-    ``relief`` (classical backend; a video's frame): gives each pixel's height above the
-    ground (h, w) float32 m on any grid over the frame, NaN where unknown, or None
-    (:mod:`fieldcount.video.relief`). Each canopy found carries its height there
-    (``Detections.relief_m``, for the survey to judge a track without a parallax height by);
-    and on a frame with a green ground cover, where the height is known, vegetation of any
-    green that stands ``standing_m`` above the ground is canopy too: a crown no greener than
-    the cover is kept, which colour alone cannot tell from it.
+    ``relief`` (a video's frame): gives each pixel's height above the ground (h, w) float32 m
+    on any grid over the frame, NaN where unknown, or None (:mod:`fieldcount.video.relief`).
+    Each canopy found carries its height there (``Detections.relief_m``, for the survey to
+    judge a track without a parallax height by). Classical: on a frame with a green ground
+    cover, where the height is known, vegetation of any green that stands ``standing_m`` above
+    the ground is canopy too (a crown no greener than the cover is kept, which colour alone
+    cannot tell from it). Learned: a peak down to ``WEAK_PEAK_SHARE`` of the threshold is a
+    crown where its core stands ``standing_m`` above the ground.
 
     Example:
         >>> import numpy as np
@@ -109,7 +110,19 @@ def detect_canopies(
     if cfg.backend == "learned":
         from .learned import detect_learned  # the network's module needs this one's Detections
 
-        return detect_learned(frame, gsd_m, cfg, gsd_at, reduced_by)
+        relief_m = relief() if relief is not None else None
+        if relief_m is None:
+            return detect_learned(frame, gsd_m, cfg, gsd_at, reduced_by)
+        threshold = cfg.learned_threshold
+        det = detect_learned(
+            frame, gsd_m, cfg, gsd_at, reduced_by, lowest=WEAK_PEAK_SHARE * threshold
+        )
+        size = (frame.shape[1] * reduced_by, frame.shape[0] * reduced_by)
+        det = dataclasses.replace(det, relief_m=relief_at(relief_m, det.uv, det.radius_px, size))
+        assert det.relief_m is not None
+        # a weak peak is a crown where the relief shows it standing (NaN: unknown, dropped)
+        with np.errstate(invalid="ignore"):
+            return det.take((det.score >= threshold) | (det.relief_m >= standing_m))
     if reduced_by != 1:
         raise ValueError("the classical backend takes the full-resolution frame")
     if not (gsd_m > 0 and math.isfinite(gsd_m)):
@@ -146,6 +159,13 @@ def detect_canopies(
     return det
 
 
+# the learned backend with a relief: heatmap peaks down to this share of its threshold are
+# crowns where the relief at their core stands ``standing_m`` (the height filter's threshold)
+# above the ground. The network answers weakly to a small crown on green cover (on the
+# development flight grass 103, seven of nine missed crowns had peaks of 0.1-0.25), and as
+# weakly to a weed clump or a planting gap (young 101), which the relief reads on the ground
+WEAK_PEAK_SHARE = 0.4
+
 # a canopy's height is the relief's median over its core: this share of its radius about the
 # centre (the rim is where the flow's patches mix the crown with the ground beside it)
 RELIEF_CORE_SHARE = 0.5
@@ -158,32 +178,52 @@ RELIEF_KNOWN_SHARE = 0.5
 RELIEF_MIN_RADIUS_PX = FLOW_PATCH_PX / 2
 
 
+# the core is read at a fixed pattern of points, the nodes of a square grid this many a side
+# that fall inside it, each at its nearest relief pixel: one lookup for all the canopies of a
+# frame (a loop over them cost 6 ms a frame on the development flight grass 101 at 720p; the
+# pattern's medians differ from the whole core's by under 0.03 m on 95 % of random discs
+# over the reliefs of the development flight grass 102)
+RELIEF_SAMPLES_SIDE = 9
+_SIDE = np.linspace(-1.0, 1.0, RELIEF_SAMPLES_SIDE)
+_GRID = np.stack(np.meshgrid(_SIDE, _SIDE), -1).reshape(-1, 2)
+RELIEF_PATTERN = _GRID[(_GRID**2).sum(1) <= 1.0]  # (K, 2) offsets in units of the core's radius
+
+
 def relief_at(
     relief_m: np.ndarray, uv: np.ndarray, radius_px: np.ndarray, size: tuple[int, int]
 ) -> np.ndarray:
     """The height above the ground (N,) m of canopies centred at full-resolution pixels ``uv``
     (N, 2) with radii ``radius_px`` (N,) in a frame of ``size`` (W, H) px: the median of the
     relief ``relief_m`` (h, w) float m (any grid over the frame, NaN unknown) over each one's
-    core (``RELIEF_CORE_SHARE`` of its radius, at least the relief's own pixel), NaN where
-    under ``RELIEF_KNOWN_SHARE`` of it is known or its radius is under
-    ``RELIEF_MIN_RADIUS_PX`` relief pixels."""
+    core (``RELIEF_CORE_SHARE`` of its radius, at least the relief's own pixel), read at
+    ``RELIEF_PATTERN``; NaN where under ``RELIEF_KNOWN_SHARE`` of the core's points inside the
+    relief are known, or where the radius is under ``RELIEF_MIN_RADIUS_PX`` relief pixels."""
     rh, rw = relief_m.shape
     sx, sy = rw / size[0], rh / size[1]
+    s = min(sx, sy)
+    uv = np.asarray(uv, float).reshape(-1, 2)
+    radius = np.asarray(radius_px, float).reshape(-1)
     out = np.full(len(uv), np.nan)
-    for i, ((u, v), r) in enumerate(zip(np.asarray(uv, float), np.asarray(radius_px), strict=True)):
-        if float(r) * min(sx, sy) < RELIEF_MIN_RADIUS_PX:
-            continue
-        cu, cv_ = (u + 0.5) * sx - 0.5, (v + 0.5) * sy - 0.5
-        rr = max(RELIEF_CORE_SHARE * float(r) * min(sx, sy), 1.0)
-        x0, x1 = max(int(math.floor(cu - rr)), 0), min(int(math.ceil(cu + rr)) + 1, rw)
-        y0, y1 = max(int(math.floor(cv_ - rr)), 0), min(int(math.ceil(cv_ + rr)) + 1, rh)
-        if x1 <= x0 or y1 <= y0:
-            continue
-        yy, xx = np.mgrid[y0:y1, x0:x1]
-        core = relief_m[y0:y1, x0:x1][(xx - cu) ** 2 + (yy - cv_) ** 2 <= rr * rr]
-        known = core[np.isfinite(core)]
-        if len(core) and len(known) >= RELIEF_KNOWN_SHARE * len(core):
-            out[i] = float(np.median(known))
+    if not len(uv):
+        return out
+    # pixel centres: full-resolution (u + 0.5) is the relief's (x + 0.5) / s
+    rr = np.maximum(RELIEF_CORE_SHARE * radius * s, 1.0)[:, None]
+    x = np.rint((uv[:, :1] + 0.5) * sx - 0.5 + rr * RELIEF_PATTERN[:, 0]).astype(int)
+    y = np.rint((uv[:, 1:] + 0.5) * sy - 0.5 + rr * RELIEF_PATTERN[:, 1]).astype(int)
+    inside = (x >= 0) & (x < rw) & (y >= 0) & (y < rh)
+    values = relief_m[np.clip(y, 0, rh - 1), np.clip(x, 0, rw - 1)].astype(float)
+    values[~inside] = np.nan
+    known = np.isfinite(values).sum(1)
+    ok = (
+        (radius * s >= RELIEF_MIN_RADIUS_PX)
+        & (known > 0)
+        & (known >= RELIEF_KNOWN_SHARE * inside.sum(1))
+    )
+    if ok.any():
+        ranked = np.sort(values[ok], axis=1)  # NaN sorts last
+        n = known[ok]
+        rows = np.arange(len(n))
+        out[ok] = 0.5 * (ranked[rows, (n - 1) // 2] + ranked[rows, n // 2])
     return out
 
 

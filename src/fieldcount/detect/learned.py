@@ -195,13 +195,16 @@ def detect_learned(
     cfg: DetectionConfig | None = None,
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
     reduced_by: int = 1,
+    lowest: float | None = None,
 ) -> Detections:
     """Crowns in a BGR uint8 ``frame`` of ``gsd_m`` metres per pixel (see module doc), as the
     same :class:`Detections` the classical backend returns (full-resolution pixels, metres).
 
     ``reduced_by`` > 1: ``frame`` is the full-resolution frame already area-averaged by this
     whole factor (a copy the caller made for other work, at least as fine as the network's
-    input); ``gsd_m``, ``gsd_at`` and the results stay in full-resolution pixels."""
+    input); ``gsd_m``, ``gsd_at`` and the results stay in full-resolution pixels. ``lowest``:
+    the lowest heatmap peak returned (default ``cfg.learned_threshold``; a caller that judges
+    the weaker ones by other evidence asks for them, their ``score`` tells them apart)."""
     cfg = cfg or DetectionConfig()
     if not (gsd_m > 0 and math.isfinite(gsd_m)):
         raise ValueError(f"gsd_m must be a positive number of metres per pixel, got {gsd_m!r}")
@@ -219,6 +222,7 @@ def detect_learned(
         img = cv2.resize(frame, (Wn, Hn), interpolation=cv2.INTER_LINEAR)
     else:
         img = frame
+    peak_floor = cfg.learned_threshold if lowest is None else lowest
     xs_l, ys_l, sc_l, d_l = [], [], [], []
     heatmap = run_heatmap_flipped if cfg.learned_flips else run_heatmap
     step = TILE_PX - TILE_OVERLAP_PX
@@ -228,7 +232,7 @@ def detect_learned(
             tile = img[y0 : y0 + TILE_PX, x0 : x0 + TILE_PX]
             th, tw = tile.shape[:2]
             heat, logd = heatmap(net, tile)
-            x, y, sc, d = _peaks(heat, logd, cfg.learned_threshold)
+            x, y, sc, d = _peaks(heat, logd, peak_floor)
             u = (x + 0.5) * OUTPUT_STRIDE - 0.5 + x0  # net pixels, whole image
             v = (y + 0.5) * OUTPUT_STRIDE - 0.5 + y0
             core = (

@@ -590,14 +590,12 @@ class FrameProcessor:
         )
         self.corners = PointTracker()
         self.ground = GroundParallax(fps)
-        # each frame's heights above the ground, for the classical chain to tell a cover crop
-        # from crowns: where those heights drop ground-level green anyway
+        # each frame's heights above the ground, for the detector to tell a cover crop from
+        # crowns (either backend): where those heights drop ground-level green anyway
         standing_m = self.st.survey.height_filter_m
         self.relief = (
             ReliefTracker(camera, self.grey_size, fps, standing_m)
-            if standing_m is not None
-            and self.st.detection.relief
-            and self.st.detection.backend == "classical"
+            if standing_m is not None and self.st.detection.relief
             else None
         )
         # the ground the frames are geotagged on: None, the home altitude's plane
@@ -606,7 +604,7 @@ class FrameProcessor:
         # sunlit sides, the observations' rows), tracking, the ground's parallax; and waiting
         # for the decoder (added by the caller that reads the frames)
         self.t_mot = self.t_det = self.t_geo = self.t_trk = self.t_par = self.t_wait = 0.0
-        self.t_rel = 0.0  # the relief (classical backend where heights judge the tracks)
+        self.t_rel = 0.0  # the relief (where heights judge the tracks)
         self.t_rel_frame = 0.0  # this frame's relief, where the detector asked for it
 
     def skip(self, k: int, reason: str) -> None:
@@ -669,7 +667,15 @@ class FrameProcessor:
             return gsd_at_pixels(uv, C, R, cam, crown_z)
 
         if n_det > 1 and small is not None:
-            det = detect_canopies(small, gsd, st.detection, gsd_at=gsd_here, reduced_by=n_det)
+            det = detect_canopies(
+                small,
+                gsd,
+                st.detection,
+                gsd_at=gsd_here,
+                reduced_by=n_det,
+                relief=relief_of,
+                standing_m=st.survey.height_filter_m or 0.0,
+            )
         else:
             det = detect_canopies(
                 img.bgr(),
@@ -733,8 +739,8 @@ class FrameProcessor:
         return len(det)
 
     def _relief_now(self) -> np.ndarray | None:
-        """This frame's heights above the ground (the classical detector asks on every
-        frame), timed apart from the detection."""
+        """This frame's heights above the ground (the detector asks on every frame), timed
+        apart from the detection."""
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()

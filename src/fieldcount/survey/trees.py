@@ -896,7 +896,7 @@ def build_inventory(
         # on green cover as often as a weed clump) counts where its parallax shows it standing
         f_h, f_sd = everything.fits(height_systematic_sd_m)
         together = _stand_together(everything.xy_enu, f_h, f_sd, intermittent, min_h)
-        standing = ~intermittent | tall | together
+        standing = ~intermittent | tall | together | _stand_in_relief(everything, min_h)
         everything, h_all, sd_all, tall = (
             everything.take(standing),
             h_all[standing],
@@ -1043,10 +1043,23 @@ def _ground_level_trees(
 # but one of its tracks reads 0.46 m or more (the relief reads a crown lower than its top:
 # about 0.6 of the tree's height)
 RELIEF_FLAT_SHARE = 0.5
-# ... each track over at least this many observations (a relief is measured every
-# REUSE_FRAMES (3) frames and carried between, so two measurements at least); a track with
-# fewer does not tell
+# ... each track over at least this many observations (a relief is measured every 9-12
+# frames at 30-35 m and carried between, so these may come from one measurement); a track
+# with fewer does not tell
 RELIEF_MIN_OBSERVATIONS = 4
+
+
+def _stand_in_relief(tt: TrackTrees, min_height_m: float) -> np.ndarray:
+    """Tracks (T,) bool that their frames' relief reads at ``min_height_m`` or more (the
+    median of their observations', ``tt.relief_m``, over at least ``RELIEF_MIN_OBSERVATIONS``
+    of them): an intermittent track there is a crown, whatever its parallax fit (a small crown
+    on green cover, seen in a few frames, has too few for one). The relief reads a crown at
+    about 0.6 of its height, so one it reads at the threshold stands well above it. All False
+    without a relief."""
+    if tt.relief_m is None or tt.relief_frames is None:
+        return np.zeros(len(tt.track_id), bool)
+    with np.errstate(invalid="ignore"):
+        return (tt.relief_frames >= RELIEF_MIN_OBSERVATIONS) & (tt.relief_m >= min_height_m)
 
 
 def _flat_in_relief(
@@ -1232,9 +1245,12 @@ def _pieces_of_crowns(
     threshold, with the centre (``xy_enu`` (G, 2) ENU m) within ``PIECE_OF_CROWN`` of the
     diameter (``diameter_m`` (G,), m) of a candidate shown standing; and where the standing
     trees make a planting grid, at a place of it (within ``OFF_GRID`` of a spacing) shared
-    only with other candidates not shown standing, all but the best seen of them
-    (``observations`` (G,)): a place holds one tree, and the detector cut a small crown on
-    green ground into two or three blobs seen in the same frames. And where they make a grid,
+    with a candidate shown standing, all those not shown standing; shared only with other
+    candidates not shown standing, all but the best seen of them (``observations`` (G,)): a
+    place holds one tree, and the detector cut a small crown on green ground into two or
+    three blobs seen in the same frames (learned, with weak peaks judged by the relief, on the
+    development flights grass 102 and 103: six 0.75-1.15 m "trees" without a height, 1.0-1.5
+    m from a standing crown of their place, beyond half its diameter). And where they make a grid,
     a candidate off it whose disc overlaps that of a standing crown at a place of it (their
     centres closer than their radii together), standing or not: two crowns do not fill one
     space, and what the relief shows standing between two crowns of a row, or beside one, is
@@ -1254,7 +1270,10 @@ def _pieces_of_crowns(
     out |= _within_reach(st.stands & on_grid, 0.5 * d, candidate & ~on_grid, xy_enu, 0.5 * d)
     at_place = candidate & ~out & on_grid
     for members in _by_place(st.row, st.pos, np.flatnonzero(at_place)):
-        if len(members) < 2 or st.stands[members].any():
+        if len(members) < 2:
+            continue
+        if st.stands[members].any():
+            out[[i for i in members if not st.stands[i]]] = True
             continue
         keep = max(members, key=lambda i: (observations[i], -i))
         out[[i for i in members if i != keep]] = True

@@ -14,15 +14,18 @@ came from, so
 
 on any pixel of the frame, nadir or tilted. The baseline is chosen so that a crown at the
 height filter's threshold shows ``TARGET_PARALLAX_PX`` of parallax; where the drone hovers or
-turns on the spot there is none and the relief is not measured (None). A relief is measured
-at most every ``REUSE_FRAMES`` frames and carried to the frames between by the ground's
-homography (crowns move against the ground by a fraction of a pixel in that time).
+turns on the spot there is none and the relief is not measured (None). A relief, once
+measured, is carried to the next frames by the ground's homography until the ground has moved
+``MAX_CARRY_PX`` since (a crown a tenth of the camera's height tall lags by a ninth of that),
+at most ``MAX_CARRY_FRAMES`` frames.
 
 Pure numpy and OpenCV; the state is the ring of earlier grey copies and their poses.
 """
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -47,8 +50,18 @@ MAX_BASELINE_SHARE = 0.3
 MAX_BASELINE_S = 2.5
 # with less ground motion than this share of the target the relief is not measured (hover)
 MIN_BASELINE_SHARE = 0.5
-# a relief is measured at most every this many frames, and carried to the frames between
-REUSE_FRAMES = 3
+# a relief is carried to the next frames while the ground has moved less than this many pixels
+# of the grey copy since it was measured: a crown of height h, H below the camera, moves
+# against the ground by h / (H - h) of the ground's motion, so one a tenth of H tall lags by
+# under 3 px, a third of the flow's patches. The dense flow is the relief's cost (35 ms a
+# 480x270 copy on one core), now measured on every 9th-12th frame at 30-35 m and 6 m/s instead
+# of every 3rd. Against the truth's crowns (development flights grass 102 and 104, frames
+# 500-600 and 900-1000, each crown's relief over its core as the detector reads it) the
+# carried reliefs read the crowns as the fresh ones do: median 0.53-0.63 of the tree's
+# height with this carry, 0.55-0.65 measured on every frame, no crown under 0.2 m either way
+MAX_CARRY_PX = 24.0
+# ... and at most this many frames (a slow pass)
+MAX_CARRY_FRAMES = 12
 # the RANSAC homography that corrects the poses' ground motion: sample spacing (pixels of the
 # grey copy), inlier distance (pixels), the share of samples that must agree (the ground), and
 # the largest correction (share of the shorter side) that is an error of the poses rather than
@@ -108,6 +121,12 @@ def _apply(M: np.ndarray, xy: np.ndarray) -> np.ndarray:
     return out.reshape(shape)
 
 
+def _centre_motion(W: np.ndarray, w: int, h: int) -> float:
+    """How far (pixels) the homography W (3, 3) moves the centre of a w x h image."""
+    centre = np.array([[[0.5 * (w - 1), 0.5 * (h - 1)]]], np.float32)
+    return float(np.linalg.norm(_apply(W, centre) - centre))
+
+
 def dense_flow() -> cv2.DISOpticalFlow:
     """The DIS optical flow the relief is measured with (its settings above)."""
     dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
@@ -116,6 +135,14 @@ def dense_flow() -> cv2.DISOpticalFlow:
     dis.setPatchStride(FLOW_STRIDE_PX)
     dis.setVariationalRefinementIterations(FLOW_REFINE_ITERATIONS)
     return dis
+
+
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(w: int, h: int) -> np.ndarray:
+    """Each pixel's (x, y) (h, w, 2) float32 of a w x h image (read only: shared)."""
+    xy = np.stack(np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)), -1)
+    xy.flags.writeable = False
+    return xy
 
 
 def _inside(xy: np.ndarray, w: int, h: int) -> np.ndarray:
@@ -142,7 +169,7 @@ def relief_between(
     share of samples on the ground plane. None where the ground plane is not found (too few
     samples agree, or the correction it needs is not an error of the poses)."""
     h, w = current.shape
-    xy = np.stack(np.meshgrid(np.arange(w, dtype=np.float32), np.arange(h, dtype=np.float32)), -1)
+    xy = _pixel_grid(w, h)
     inv = np.linalg.inv(ground_warp)
     back = _apply(inv, xy)  # where each pixel's ground was in the earlier frame
     seen = _inside(back, w, h)
@@ -176,8 +203,8 @@ def relief_between(
     # a standing point is displaced against the ground's motion: r = -res . g / |g|
     r = -(res[..., 0] * g[..., 0] + res[..., 1] * g[..., 1]) / np.maximum(d, 1e-6)
     ok = seen & (d + r > 0)
-    height = np.full((h, w), np.nan, np.float32)
-    height[ok] = camera_height_m * r[ok] / (d[ok] + r[ok])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        height = np.where(ok, camera_height_m * r / (d + r), np.nan).astype(np.float32)
     return height, float(np.median(d[ok])) if ok.any() else 0.0, ground_share
 
 
@@ -223,28 +250,28 @@ class ReliefTracker:
         self.ring.append((k, grey, C, R, ground_z))
 
     def relief(self) -> Relief | None:
-        """The relief of the frame added last: carried from the last one measured, when that
-        is less than ``REUSE_FRAMES`` back; else measured against the most recent earlier
+        """The relief of the frame added last: carried from the last one measured, while the
+        ground has moved less than ``MAX_CARRY_PX`` since (and it is less than
+        ``MAX_CARRY_FRAMES`` back); else measured against the most recent earlier
         frame whose ground motion reaches the target (or, short of it, the one that moves
         most, from half the target on). None: no such frame (hover, a turn, the start)."""
         if not self.ring:
             return None
         k, grey, C, R, ground_z = self.ring[-1]
-        if self.last is not None and 0 <= k - self.last[1] < REUSE_FRAMES:
+        w, h = self.size
+        if self.last is not None and 0 <= k - self.last[1] < MAX_CARRY_FRAMES:
             rel, k0, C0, R0 = self.last
             W = _scaled(telemetry_warp(C0, R0, C, R, self.camera, ground_z), self.scale)
-            w, h = self.size
-            height = cv2.warpPerspective(
-                rel.height_m,
-                W,
-                (w, h),
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=float("nan"),
-            )
-            return Relief(
-                height, rel.scale, rel.baseline_px, rel.gap_frames, rel.ground_share, k - k0
-            )
+            if _centre_motion(W, w, h) < MAX_CARRY_PX:
+                height = cv2.warpPerspective(
+                    rel.height_m,
+                    W,
+                    (w, h),
+                    flags=cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=float("nan"),
+                )
+                return dataclasses.replace(rel, height_m=height, age_frames=k - k0)
         H = float(C[2] - ground_z)
         got = self._measure(k, grey, C, R, ground_z, H) if self.threshold_m < H else None
         self.last = (got, k, C, R) if got is not None else None
@@ -255,11 +282,10 @@ class ReliefTracker:
     ) -> Relief | None:
         target = self.target_px(H)
         w, h = self.size
-        centre = np.array([[[0.5 * (w - 1), 0.5 * (h - 1)]]], np.float32)
         best = None
         for kp, gp, Cp, Rp, _ in list(self.ring)[-2::-1]:  # the most recent earlier first
             W = _scaled(telemetry_warp(Cp, Rp, C, R, self.camera, ground_z), self.scale)
-            moved = float(np.linalg.norm(_apply(W, centre) - centre))
+            moved = _centre_motion(W, w, h)
             if best is None or moved > best[0]:
                 best = (moved, kp, gp, W)
             if moved >= target:
