@@ -25,9 +25,10 @@ frames: the frame work alone, without the decoder beside it: simulates one fligh
 ``--seconds``), decodes up to 150 frames (40 at 4K) into memory as the pipeline's reader gives
 them (PyAV: the decoder's planes, made into BGR by the frame work), then runs
 ``FrameProcessor.process`` on them with one OpenCV thread, three passes, and prints the best
-pass's ms a frame by stage (the pose included). With ``--detector classical``: the classical
-chain with the relief (``detection.relief``, the heights that tell a cover crop from crowns,
-``relief`` in the stages) and without it, on the same frames in the same process.
+pass's ms a frame by stage (the pose included), for the ``--detector`` (learned, the
+default, or classical) with the relief (``detection.relief``, the heights that tell a cover
+crop from crowns, ``relief`` in the stages) and without it, on the same frames in the same
+process.
 
 memory: simulates 1-, 10- and 60-minute flights (640x360, to keep the render short; 10 minutes
 over 48 rows of 40 trees, 60 minutes over the same orchard flown at a sixth of the speed) and
@@ -360,16 +361,14 @@ def frames(name: str, size: str, seconds: float, detector: str = "learned") -> N
     decoded = [f for f in VideoFile(video).decoded(stop=first + n_max) if f[0] >= first]
     cv2.setNumThreads(1)
     st = Settings()
-    variants = [(detector, st)]
-    if detector == "classical":
-        on = dataclasses.replace(st.detection, backend="classical", relief=True)
-        variants = [
-            ("classical, relief on", dataclasses.replace(st, detection=on)),
-            (
-                "classical, relief off",
-                dataclasses.replace(st, detection=dataclasses.replace(on, relief=False)),
-            ),
-        ]
+    on = dataclasses.replace(st.detection, backend=detector, relief=True)
+    variants = [
+        (f"{detector}, relief on", dataclasses.replace(st, detection=on)),
+        (
+            f"{detector}, relief off",
+            dataclasses.replace(st, detection=dataclasses.replace(on, relief=False)),
+        ),
+    ]
     print(f"{name} {w}x{h}, {len(decoded)} frames decoded first, one OpenCV thread, best of 3:")
     for label, settings in variants:
         best = _frame_loop(prep, decoded, settings)

@@ -161,9 +161,9 @@ def detect_canopies(
 
 # the learned backend with a relief: heatmap peaks down to this share of its threshold are
 # crowns where the relief at their core stands ``standing_m`` (the height filter's threshold)
-# above the ground. The network answers weakly to a small crown on green cover (on the
-# development flight grass 103, seven of nine missed crowns had peaks of 0.1-0.25), and as
-# weakly to a weed clump or a planting gap (young 101), which the relief reads on the ground
+# above the ground. The network's peaks at a small crown on green cover hover around the
+# threshold (the development flight grass 103 missed nine crowns of the cover's colour), and
+# it answers as weakly at a planting gap (young 101), which the relief reads on the ground
 WEAK_PEAK_SHARE = 0.4
 
 # a canopy's height is the relief's median over its core: this share of its radius about the
