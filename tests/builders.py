@@ -290,3 +290,19 @@ def sloped_ground_corners(slope: float, dH: float, seed: int, noise_m: float = 0
         g = C + (g - C) * (H + dH) / H + rng.normal(0, noise_m, 2)
         ground.add(k, vis, g, C, H + dH)
     return pts, ground.reference()
+
+
+def track_trees(n: int, observations: int = 50, **columns):
+    """``n`` tracks at the ENU origin (``TrackTrees``), each seen ``observations`` times in
+    frames 0-2, with the optional ``columns`` given (``shading_enu``, ``relief_m``, ...)."""
+    from fieldcount.survey import TrackTrees
+
+    return TrackTrees(
+        np.arange(n),
+        np.zeros((n, 2)),
+        np.zeros(n),
+        np.ones(n),
+        np.full(n, observations),
+        [np.arange(3)] * n,
+        **{k: np.asarray(v, float) for k, v in columns.items()},
+    )

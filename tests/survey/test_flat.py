@@ -1,20 +1,11 @@
 import numpy as np
+from builders import track_trees
 
-from fieldcount.survey import TrackTrees
 from fieldcount.survey.trees import flat_patches
 
 
 def tracks(shading):
-    n = len(shading)
-    return TrackTrees(
-        np.arange(n),
-        np.zeros((n, 2)),
-        np.zeros(n),
-        np.ones(n),
-        np.full(n, 10),
-        [np.arange(3)] * n,
-        np.asarray(shading, float),
-    )
+    return track_trees(len(shading), observations=10, shading_enu=shading)
 
 
 def test_flat_patches_on_a_sunny_flight():

@@ -4,7 +4,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from builders import sloped_ground_corners
+from builders import sloped_ground_corners, track_trees
 
 import fieldcount.frames.processor as proc
 import fieldcount.survey.trees as trees
@@ -385,18 +385,16 @@ def test_green_that_the_relief_reads_on_the_ground_is_dropped_whatever_its_fit()
     assert build_inventory(_flight(grid, relief=[0.0] * n), cfg).count == 0
 
 
+def _relief_tracks(relief_m: list[float], relief_frames: list[int]) -> trees.TrackTrees:
+    """Tracks at the origin, 50 observations each, with these relief medians and counts."""
+    return track_trees(len(relief_m), relief_m=relief_m, relief_frames=relief_frames)
+
+
 def test_a_tree_s_group_is_flat_only_where_every_track_that_tells_is():
     """One pass of a tree read standing in the relief and another read flat (the cover beside
     it, merged with it): the tree stands; a track with too few relief readings does not tell."""
-    tt = trees.TrackTrees(
-        np.arange(5),
-        np.zeros((5, 2)),
-        np.zeros(5),
-        np.ones(5),
-        np.full(5, 50),
-        [np.arange(3)] * 5,
-        relief_m=np.array([1.2, 0.1, 0.0, 0.05, 1.5]),
-        relief_frames=np.array([40, 60, 50, 30, trees.RELIEF_MIN_OBSERVATIONS - 1]),
+    tt = _relief_tracks(
+        [1.2, 0.1, 0.0, 0.05, 1.5], [40, 60, 50, 30, trees.RELIEF_MIN_OBSERVATIONS - 1]
     )
     members = [np.array([0, 1]), np.array([2, 3]), np.array([2, 4]), np.array([4])]
     cfg = SurveyConfig()
@@ -469,16 +467,7 @@ def test_an_intermittent_track_counts_where_its_relief_reads_it_standing():
     inv = build_inventory(tv, cfg)
     assert inv.count == n + 1 and tv.intermittent[0].track_id in inv.tree_of_track
     assert build_inventory(flight(crowns + [None, None]), cfg).count == n
-    tt = trees.TrackTrees(
-        np.arange(3),
-        np.zeros((3, 2)),
-        np.zeros(3),
-        np.ones(3),
-        np.full(3, 50),
-        [np.arange(3)] * 3,
-        relief_m=np.array([0.8, 0.8, 0.1]),
-        relief_frames=np.array([40, trees.RELIEF_MIN_OBSERVATIONS - 1, 40]),
-    )
+    tt = _relief_tracks([0.8, 0.8, 0.1], [40, trees.RELIEF_MIN_OBSERVATIONS - 1, 40])
     assert trees._stand_in_relief(tt, 0.4).tolist() == [True, False, False]
 
 
