@@ -1070,7 +1070,7 @@ def _flat_in_relief(
     frames' relief, ``tt.relief_frames``) reads at most ``RELIEF_FLAT_SHARE`` of
     ``cfg.height_filter_m`` (its observations' median, ``tt.relief_m``), and that has one
     such track at least. Off where the filter is, and for tracks without a relief (a still,
-    the learned backend, a hover)."""
+    a hover, ``detection.relief`` off)."""
     out = np.zeros(len(members), bool)
     min_h = cfg.height_filter_m
     if min_h is None or tt.relief_m is None or tt.relief_frames is None:
