@@ -118,11 +118,11 @@ def detect_canopies(
             frame, gsd_m, cfg, gsd_at, reduced_by, lowest=WEAK_PEAK_SHARE * threshold
         )
         size = (frame.shape[1] * reduced_by, frame.shape[0] * reduced_by)
-        det = dataclasses.replace(det, relief_m=relief_at(relief_m, det.uv, det.radius_px, size))
-        assert det.relief_m is not None
+        heights = relief_at(relief_m, det.uv, det.radius_px, size)
         # a weak peak is a crown where the relief shows it standing (NaN: unknown, dropped)
         with np.errstate(invalid="ignore"):
-            return det.take((det.score >= threshold) | (det.relief_m >= standing_m))
+            keep = (det.score >= threshold) | (heights >= standing_m)
+        return dataclasses.replace(det, relief_m=heights).take(keep)
     if reduced_by != 1:
         raise ValueError("the classical backend takes the full-resolution frame")
     if not (gsd_m > 0 and math.isfinite(gsd_m)):

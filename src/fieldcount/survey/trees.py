@@ -1043,9 +1043,9 @@ def _ground_level_trees(
 # but one of its tracks reads 0.46 m or more (the relief reads a crown lower than its top:
 # about 0.6 of the tree's height)
 RELIEF_FLAT_SHARE = 0.5
-# ... each track over at least this many observations (a relief is measured every 9-12
-# frames at 30-35 m and carried between, so these may come from one measurement); a track
-# with fewer does not tell
+# ... each track over at least this many observations (a relief is measured about every 9th
+# frame on the grass flights and carried between, so these may come from one measurement); a
+# track with fewer does not tell
 RELIEF_MIN_OBSERVATIONS = 4
 
 

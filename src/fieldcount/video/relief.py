@@ -54,9 +54,9 @@ MIN_BASELINE_SHARE = 0.5
 # of the grey copy since it was measured: a crown of height h, H below the camera, moves
 # against the ground by h / (H - h) of the ground's motion, so one a tenth of H tall lags by
 # under 3 px, a third of the flow's patches. The dense flow is the relief's cost (35 ms a
-# 480x270 copy on one core), now measured on every 9th or 10th frame of the development grass
-# flights (30 m up, 25 frames a second) instead of every 3rd. Against the truth's crowns
-# (grass 102 and 104, frames 500-600 and 900-1000, each crown's relief over its core as the
+# 480x270 copy on one core), now measured on 10 and 11 of 95 frames of the development grass
+# flights 102 and 104 (frames 500-600 and 900-1000; 30 m up, 25 frames a second) instead of
+# every 3rd. Against the truth's crowns there (each crown's relief over its core as the
 # detector reads it) the carried reliefs read the crowns as the fresh ones do: a median 0.53
 # and 0.63 of the tree's height with this carry, 0.55 and 0.65 measured on every frame; under
 # 0.2 % of the readings below 0.2 m either way
