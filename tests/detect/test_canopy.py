@@ -12,6 +12,7 @@ from fieldcount.detect import detect_canopies
 from fieldcount.detect.canopy import POWER_BLOCK, power_owner, relief_at
 from fieldcount.detect.score import score_frame
 from fieldcount.sizes import size_classes
+from fieldcount.video.relief import Relief
 
 GSD = 0.025
 # the classical chain's own tests; properties every backend must have are parametrised
@@ -118,6 +119,17 @@ def test_a_canopy_s_relief_height_is_its_core_s_median():
     # flow averages it with the ground around it
     assert np.isnan(relief_at(relief, uv[:1], np.array([12.0]), (1280, 720))[0])
     assert relief_at(relief, uv[:1], np.array([16.0]), (1280, 720))[0] == pytest.approx(3.0)
+    # a relief carried from an earlier frame (here: 10 full-resolution pixels along x, 2.5 of
+    # its own) is read where the crown now is, as its warped map reads it
+    carry = np.array([[1.0, 0.0, 2.5], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+    carried = Relief(relief, np.array([0.25, 0.25]), 20.0, 5, 0.9, age_frames=3, carry=carry)
+    moved = uv + [10.0, 0.0]
+    got_carried = relief_at(carried, moved, radius, (1280, 720))
+    assert np.array_equal(np.isnan(got_carried), np.isnan(got))
+    assert np.allclose(
+        got_carried, relief_at(carried.height_m, moved, radius, (1280, 720)), equal_nan=True
+    )
+    assert got_carried[0] == pytest.approx(3.0) and got_carried[1] == pytest.approx(0.0)
 
 
 def test_the_learned_backend_keeps_a_weak_peak_where_the_relief_shows_it_standing(monkeypatch):

@@ -9,6 +9,7 @@ import pytest
 from fieldcount.video.relief import (
     MAX_CARRY_FRAMES,
     MAX_CARRY_PX,
+    Relief,
     ReliefTracker,
     relief_between,
 )
@@ -166,3 +167,32 @@ def test_a_hovering_drone_has_no_relief():
     for k in range(30):
         rt.add(k, frames[0], C[0], R[0], 0.0)
         assert rt.relief() is None
+
+
+def test_a_carried_relief_is_read_through_its_carry_as_its_warped_map_holds():
+    """A carried relief reads single pixels through the ground's homography: the values and
+    the unknown pixels its warped whole map holds there, without warping the map."""
+    rng = np.random.default_rng(3)
+    w, h = SIZE
+    measured = cv2.GaussianBlur(rng.uniform(-0.5, 4.0, (h, w)).astype(np.float32), (0, 0), 3)
+    measured[100:140, 200:260] = np.nan  # not seen where it was measured
+    carry = np.array([[1.0, 0.01, 3.3], [-0.004, 0.99, 17.6], [2e-6, 1e-6, 1.0]])
+    rel = Relief(measured, np.array([0.375, 0.375]), 30.0, 8, 0.9, age_frames=5, carry=carry)
+    x = rng.integers(-5, w + 5, 30000)  # more than remap takes along one side
+    y = rng.integers(-5, h + 5, 30000)
+    got = rel.sample(x, y)
+    assert "height_m" not in rel.__dict__  # the whole map was not warped for it
+    whole = rel.height_m
+    inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    want = np.full(len(x), np.nan, np.float32)
+    want[inside] = whole[y[inside], x[inside]]
+    assert np.array_equal(np.isnan(got), np.isnan(want))
+    assert np.isnan(got[~inside]).all() and np.isnan(want).sum() > 100
+    ok = np.isfinite(want)
+    assert np.abs(got[ok] - want[ok]).max() < 1e-3
+    # measured on this frame: its own map, as it was
+    fresh = Relief(measured, np.array([0.375, 0.375]), 30.0, 8, 0.9)
+    assert fresh.height_m is measured
+    assert np.array_equal(
+        fresh.sample(x[inside], y[inside]), measured[y[inside], x[inside]], equal_nan=True
+    )

@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from ..config import DetectionConfig
-from ..video.relief import FLOW_PATCH_PX
+from ..video.relief import FLOW_PATCH_PX, Relief
 from ..video.resample import to_full_res
 from .detections import Detections
 from .indices import vegetation_index
@@ -80,7 +80,7 @@ def detect_canopies(
     cfg: DetectionConfig | None = None,
     gsd_at: Callable[[np.ndarray], np.ndarray] | None = None,
     reduced_by: int = 1,
-    relief: Callable[[], np.ndarray | None] | None = None,
+    relief: Callable[[], Relief | np.ndarray | None] | None = None,
     standing_m: float = 0.4,
 ) -> Detections:
     """Detect canopies in a BGR uint8 frame whose ground sampling distance is ``gsd_m`` metres
@@ -89,8 +89,9 @@ def detect_canopies(
     ``gsd_at(uv) -> (N,)`` gives the GSD at any pixels (a tilted frame: far crowns have a
     larger GSD); without it ``gsd_m`` holds for all. ``reduced_by`` (learned backend only): the
     frame is the full-resolution one area-averaged by this whole factor (see ``detect_learned``).
-    ``relief`` (a video's frame): gives each pixel's height above the ground (h, w) float32 m
-    on any grid over the frame, NaN where unknown, or None (:mod:`fieldcount.video.relief`).
+    ``relief`` (a video's frame): gives the frame's heights above the ground, a ``Relief``
+    (:mod:`fieldcount.video.relief`) or a map (h, w) float32 m on any grid over the frame, NaN
+    where unknown; or None.
     Each canopy found carries its height there (``Detections.relief_m``, for the survey to
     judge a track without a parallax height by). Classical: on a frame with a green ground
     cover, where the height is known, vegetation of any green that stands ``standing_m`` above
@@ -139,7 +140,8 @@ def detect_canopies(
     mask: np.ndarray = (idx > thr).astype(np.uint8)
     relief_m = relief() if relief is not None else None
     if relief_m is not None and th.cover:
-        mask = _standing(mask, idx, th.lower, relief_m, standing_m)
+        whole = relief_m.height_m if isinstance(relief_m, Relief) else relief_m
+        mask = _standing(mask, idx, th.lower, whole, standing_m)
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
@@ -190,15 +192,16 @@ RELIEF_PATTERN = _GRID[(_GRID**2).sum(1) <= 1.0]  # (K, 2) offsets in units of t
 
 
 def relief_at(
-    relief_m: np.ndarray, uv: np.ndarray, radius_px: np.ndarray, size: tuple[int, int]
+    relief_m: Relief | np.ndarray, uv: np.ndarray, radius_px: np.ndarray, size: tuple[int, int]
 ) -> np.ndarray:
     """The height above the ground (N,) m of canopies centred at full-resolution pixels ``uv``
     (N, 2) with radii ``radius_px`` (N,) in a frame of ``size`` (W, H) px: the median of the
-    relief ``relief_m`` (h, w) float m (any grid over the frame, NaN unknown) over each one's
+    relief ``relief_m`` (a ``Relief``, or a map (h, w) float m on any grid over the frame, NaN
+    unknown) over each one's
     core (``RELIEF_CORE_SHARE`` of its radius, at least the relief's own pixel), read at
     ``RELIEF_PATTERN``; NaN where under ``RELIEF_KNOWN_SHARE`` of the core's points inside the
     relief are known, or where the radius is under ``RELIEF_MIN_RADIUS_PX`` relief pixels."""
-    rh, rw = relief_m.shape
+    rh, rw = (relief_m.measured_m if isinstance(relief_m, Relief) else relief_m).shape
     sx, sy = rw / size[0], rh / size[1]
     s = min(sx, sy)
     uv = np.asarray(uv, float).reshape(-1, 2)
@@ -211,8 +214,11 @@ def relief_at(
     x = np.rint((uv[:, :1] + 0.5) * sx - 0.5 + rr * RELIEF_PATTERN[:, 0]).astype(int)
     y = np.rint((uv[:, 1:] + 0.5) * sy - 0.5 + rr * RELIEF_PATTERN[:, 1]).astype(int)
     inside = (x >= 0) & (x < rw) & (y >= 0) & (y < rh)
-    values = relief_m[np.clip(y, 0, rh - 1), np.clip(x, 0, rw - 1)].astype(float)
-    values[~inside] = np.nan
+    if isinstance(relief_m, Relief):  # a carried one is read through its carry, not warped
+        values = relief_m.sample(x, y).astype(float)
+    else:
+        values = relief_m[np.clip(y, 0, rh - 1), np.clip(x, 0, rw - 1)].astype(float)
+        values[~inside] = np.nan
     known = np.isfinite(values).sum(1)
     ok = (
         (radius * s >= RELIEF_MIN_RADIUS_PX)

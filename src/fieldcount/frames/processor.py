@@ -39,7 +39,7 @@ from ..table import ColumnTable
 from ..telemetry.trajectory import Poses, Trajectory
 from ..track.tracker import Tracker, TrackSummary, confirmed_tracks, in_view, summarise
 from ..video.motion import KLT_WINDOW_PX, PointTracker, image_warp, telemetry_warp
-from ..video.relief import ReliefTracker
+from ..video.relief import Relief, ReliefTracker
 from ..video.resample import axis_scales, block_factor, shrink, to_full_res
 from ..video.source import DecodedFrame, VideoFile, VideoInfo
 
@@ -738,14 +738,17 @@ class FrameProcessor:
                 obs.frame_done(result)
         return len(det)
 
-    def _relief_now(self) -> np.ndarray | None:
+    def _relief_now(self) -> Relief | None:
         """This frame's heights above the ground (the detector asks on every frame), timed
         apart from the detection."""
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()
+        if rel is not None and self.st.detection.backend == "classical":
+            # its cover frames take the whole map: warped here, so that the time is the relief's
+            rel.height_m  # noqa: B018 (computes and keeps it)
         self.t_rel_frame += time.perf_counter() - t
-        return rel.height_m if rel is not None else None
+        return rel
 
     def _ground_z(self, C: np.ndarray, R: np.ndarray, home_plane_z: float) -> float:
         """The ground's ENU height this frame is geotagged on: the home altitude's plane (the

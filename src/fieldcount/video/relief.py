@@ -74,33 +74,93 @@ MAX_CORRECTION_SHARE = 0.1
 # the dense flow (DIS) on the grey copy's own pixels: at half resolution its 8-pixel patches
 # span 16 pixels, a crown's edge blurs over the cover beside it, and a piece of that cover
 # becomes a second crown (the development flight grass 102, classical: 8 false trees, against
-# none at full resolution); patches every 4 pixels, no variational refinement (it smooths the
-# flow over the crown's edge again, at twice the cost)
+# none at full resolution); patches every 5 pixels: every 4 cost 1.3-1.4 times as much and
+# read the truth's crowns and the ground between them no better (on 100 frames each of the
+# development flights grass 102 and 104: crowns a median 0.628 and 0.465 of their heights
+# against 0.636 and 0.468; 1.04 % and 0 % of the ground above 0.2 m against 1.07 % and
+# 0.04 %); no variational refinement (it smooths the flow over the crown's edge again, at
+# twice the cost)
 FLOW_FINEST_SCALE = 0
 FLOW_PATCH_PX = 8
-FLOW_STRIDE_PX = 4
+FLOW_STRIDE_PX = 5
 FLOW_REFINE_ITERATIONS = 0
 # pixels of the warped earlier frame closer than this to its border are not compared
 BORDER_PX = 3
+# a carried relief's pixels are looked up in rows this long (``cv2.remap``'s maps stay under
+# 32767 a side however many canopies a frame has)
+REMAP_ROW_PX = 1024
 
 
 @dataclass(frozen=True)
 class Relief:
     """Heights above the ground plane over a grey copy of one frame.
 
-    ``height_m``: (h, w) float32, metres above the ground plane, NaN where not measured (the
-    part of this frame the earlier one did not see). ``scale``: the copy's pixels per
-    full-resolution pixel along x and y (2,). ``baseline_px``: the ground's median motion
-    between the two frames in the copy's pixels; ``gap_frames``: how many frames back the
-    earlier one is; ``ground_share``: the share of samples on the fitted ground plane;
-    ``age_frames``: how many frames ago it was measured (0: on this frame)."""
+    ``measured_m``: (h, w) float32, metres above the ground plane, NaN where not measured (the
+    part of the frame the earlier one did not see), on the grey copy of the frame it was
+    measured on. ``scale``: the copy's pixels per full-resolution pixel along x and y (2,).
+    ``baseline_px``: the ground's median motion between the two frames in the copy's pixels;
+    ``gap_frames``: how many frames back the earlier one is; ``ground_share``: the share of
+    samples on the fitted ground plane; ``age_frames``: how many frames ago it was measured (0:
+    on this frame); ``carry``: (3, 3) the ground's homography from the copy it was measured on
+    to this frame's (None: measured on this frame).
 
-    height_m: np.ndarray
+    A carried relief is warped onto this frame only when its whole map is asked for
+    (``height_m``); ``sample`` reads single pixels through ``carry`` instead (the same bilinear
+    values ``height_m`` holds there), so a frame whose canopies alone are looked up pays no
+    warp of the whole map (0.7 ms a 480x270 copy on one core)."""
+
+    measured_m: np.ndarray
     scale: np.ndarray
     baseline_px: float
     gap_frames: int
     ground_share: float
     age_frames: int = 0
+    carry: np.ndarray | None = None
+
+    @functools.cached_property
+    def height_m(self) -> np.ndarray:
+        """(h, w) float32 m on this frame's grey copy, NaN where unknown."""
+        if self.carry is None:
+            return self.measured_m
+        h, w = self.measured_m.shape
+        return cv2.warpPerspective(
+            self.measured_m,
+            self.carry,
+            (w, h),
+            flags=cv2.INTER_LINEAR,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=float("nan"),
+        )
+
+    def sample(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The heights (float32 m, the shape of ``x``) at whole pixels ``x``, ``y`` of this
+        frame's grey copy (ints of one shape); NaN outside the copy or where unknown."""
+        x = np.asarray(x)
+        y = np.asarray(y)
+        h, w = self.measured_m.shape
+        inside = (x >= 0) & (x < w) & (y >= 0) & (y < h)
+        if self.carry is None or "height_m" in self.__dict__:  # the map is at hand
+            out = self.height_m[np.clip(y, 0, h - 1), np.clip(x, 0, w - 1)]
+        else:
+            n = x.size
+            # remap takes maps under 32767 a side: the points as rows of REMAP_ROW_PX
+            rows = max(1, -(-n // REMAP_ROW_PX))
+            xy = np.zeros((rows * REMAP_ROW_PX, 2), np.float32)
+            xy[:n, 0], xy[:n, 1] = x.ravel(), y.ravel()
+            src = _apply(np.linalg.inv(self.carry), xy)  # where each pixel was measured
+            out = (
+                cv2.remap(
+                    self.measured_m,
+                    np.ascontiguousarray(src[:, 0].reshape(rows, REMAP_ROW_PX)),
+                    np.ascontiguousarray(src[:, 1].reshape(rows, REMAP_ROW_PX)),
+                    cv2.INTER_LINEAR,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=float("nan"),
+                )
+                .ravel()[:n]
+                .reshape(x.shape)
+            )
+        return np.where(inside, out, np.float32(np.nan))
 
     @property
     def measured_share(self) -> float:
@@ -264,15 +324,7 @@ class ReliefTracker:
             rel, k0, C0, R0 = self.last
             W = _scaled(telemetry_warp(C0, R0, C, R, self.camera, ground_z), self.scale)
             if _centre_motion(W, w, h) < MAX_CARRY_PX:
-                height = cv2.warpPerspective(
-                    rel.height_m,
-                    W,
-                    (w, h),
-                    flags=cv2.INTER_LINEAR,
-                    borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=float("nan"),
-                )
-                return dataclasses.replace(rel, height_m=height, age_frames=k - k0)
+                return dataclasses.replace(rel, age_frames=k - k0, carry=W)
         H = float(C[2] - ground_z)
         got = self._measure(k, grey, C, R, ground_z, H) if self.threshold_m < H else None
         self.last = (got, k, C, R) if got is not None else None
