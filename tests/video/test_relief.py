@@ -90,14 +90,42 @@ def test_a_wrong_ground_motion_from_the_poses_is_corrected():
     assert np.percentile(np.abs(height[far]), 95) < 0.2
 
 
+def test_a_turn_of_the_camera_adds_no_parallax():
+    """Between the two frames the camera also turned (a gust): the ground moved 36 px for the
+    move and 30 px more for the turn, which moves the crowns alike. Given the move's own
+    homography the crowns read their heights; taking the whole motion for the move reads them
+    at about 36 / 66 of that."""
+    crowns = [(150.0, 170.0, 25.0, 3.0), (330.0, 160.0, 18.0, 1.2)]
+    earlier, current = _pair(36.0, crowns, seed=2)
+    turned = np.float32([[1, 0, 0], [0, 1, 30.0]])  # the turn: every point 30 px further
+    current = cv2.warpAffine(current, turned, SIZE, flags=cv2.INTER_LINEAR)
+    yy, xx = np.mgrid[0 : SIZE[1], 0 : SIZE[0]]
+
+    def cores(height: np.ndarray) -> list[float]:
+        out = []
+        for u, v, r, _ in crowns:
+            core = (xx - u) ** 2 + (yy - v - 30.0) ** 2 <= (0.5 * r) ** 2
+            out.append(float(np.nanmedian(height[core])))
+        return out
+
+    got = relief_between(earlier, current, _shift(66.0), H_M, translation_warp=_shift(36.0))
+    assert got is not None and got[1] == pytest.approx(36.0, abs=0.5)
+    for read, (_, _, _, hm) in zip(cores(got[0]), crowns, strict=True):
+        assert read == pytest.approx(hm, rel=0.15)
+    whole = relief_between(earlier, current, _shift(66.0), H_M)
+    assert whole is not None
+    for read, (_, _, _, hm) in zip(cores(whole[0]), crowns, strict=True):
+        assert read < 0.7 * hm
+
+
 # a nadir camera flying north over flat ground, level (body FRD in ENU: north, east, down)
 FRD_NORTH = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 GROUND_M_PER_PX = 0.02  # the ground's texture
 
 
-def _flight(n: int, step_m: float):
+def _flight(n: int, step_m: float, roll_deg_per_frame: float = 0.0):
     """Grey frames (n) of a flat textured ground seen from 30 m, the camera moving
-    ``step_m`` north a frame, with its poses (C, R)."""
+    ``step_m`` north a frame and rolling ``roll_deg_per_frame``, with its poses (C, R)."""
     from fieldcount.geo.camera import Camera, camera_poses, ground_to_pixel_homography
 
     cam = Camera(SIZE[0], SIZE[1], 400.0, 400.0, 239.5, 134.5)
@@ -105,7 +133,16 @@ def _flight(n: int, step_m: float):
     s, x0, y0 = GROUND_M_PER_PX, -14.0, 14.0
     A = np.array([[s, 0.0, x0], [0.0, -s, y0], [0.0, 0.0, 1.0]])  # ortho pixel -> ENU
     pos = np.array([[0.0, -6.0 + i * step_m, H_M] for i in range(n)])
-    C, R = camera_poses(cam, pos, np.repeat(FRD_NORTH[None], n, 0))
+    roll = np.radians(roll_deg_per_frame) * np.arange(n)
+    Rx = np.zeros((n, 3, 3))  # about the body's forward axis
+    Rx[:, 0, 0] = 1.0
+    Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2] = (
+        np.cos(roll),
+        -np.sin(roll),
+        np.sin(roll),
+        np.cos(roll),
+    )
+    C, R = camera_poses(cam, pos, FRD_NORTH[None] @ Rx)
     frames = [
         cv2.warpPerspective(ortho, ground_to_pixel_homography(C[i], R[i], cam) @ A, SIZE)
         for i in range(n)
@@ -159,6 +196,26 @@ def test_a_relief_is_carried_until_the_ground_has_moved_its_reach():
         return float(np.percentile(np.abs(r.height_m[np.isfinite(r.height_m)]), 95))
 
     assert p95(carried) <= p95(fresh) + 0.02
+
+
+def test_the_baseline_is_the_camera_s_move_not_its_turn():
+    """A camera that rolls 0.2 degrees a frame (1.4 px of ground) while it moves 1.33 px: the
+    earlier frame is chosen by the move alone, and the carry too."""
+    cam, frames, C, R = _flight(60, 0.1, roll_deg_per_frame=0.2)
+    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
+    target = rt.target_px(H_M)
+    got = []
+    for k in range(60):
+        rt.add(k, frames[k], C[k], R[k], 0.0)
+        got.append(rt.relief())
+    fresh = [r for r in got if r is not None and r.age_frames == 0]
+    assert fresh
+    last = fresh[-1]
+    assert last.gap_frames >= 0.95 * target / 1.34 and last.baseline_px >= 0.9 * target
+    flat = last.height_m[np.isfinite(last.height_m)]
+    # flat ground reads flat (the warp of a view 6 degrees turned resamples it more: 0.2 m)
+    assert last.measured_share > 0.7 and np.percentile(np.abs(flat), 95) < 0.2
+    assert max(r.age_frames for r in got if r is not None) == MAX_CARRY_FRAMES - 1
 
 
 def test_a_hovering_drone_has_no_relief():

@@ -12,12 +12,15 @@ came from, so
 
     h = H r / (d + r)
 
-on any pixel of the frame, nadir or tilted. The baseline is chosen so that a crown at the
-height filter's threshold shows ``TARGET_PARALLAX_PX`` of parallax; where the drone hovers or
-turns on the spot there is none and the relief is not measured (None). A relief, once
-measured, is carried to the next frames by the ground's homography until the ground has moved
-``MAX_CARRY_PX`` since (a crown a tenth of the camera's height tall lags by a ninth of that),
-at most ``MAX_CARRY_FRAMES`` frames.
+on any pixel of the frame, nadir or tilted, with d the ground's motion due to the camera's
+move alone (the homography from the earlier position turned as this frame is: a turn moves a
+standing point as it moves the ground, and makes no parallax). The baseline is chosen on that
+move so that a crown at the height filter's threshold shows ``TARGET_PARALLAX_PX`` of
+parallax; where the drone hovers or turns on the spot there is none and the relief is not
+measured (None). A relief, once measured, is carried to the next frames by the ground's
+homography until the camera's move has moved the ground ``MAX_CARRY_PX`` since (a crown a
+tenth of the camera's height tall lags by a ninth of that), at most ``MAX_CARRY_FRAMES``
+frames.
 
 Pure numpy and OpenCV; the state is the ring of earlier grey copies and their poses.
 """
@@ -37,7 +40,7 @@ from ..geo.camera import Camera
 from .motion import telemetry_warp
 from .resample import scale_matrix
 
-__all__ = ["Relief", "ReliefTracker", "dense_flow", "relief_between"]
+__all__ = ["Relief", "ReliefTracker", "dense_flow", "relief_between", "translation_homography"]
 
 # a crown at the threshold height shows this much parallax (pixels of the grey copy) against
 # the ground at the chosen baseline: DIS measures a shift to about a tenth of a pixel on
@@ -50,16 +53,14 @@ MAX_BASELINE_SHARE = 0.3
 MAX_BASELINE_S = 2.5
 # with less ground motion than this share of the target the relief is not measured (hover)
 MIN_BASELINE_SHARE = 0.5
-# a relief is carried to the next frames while the ground has moved less than this many pixels
-# of the grey copy since it was measured: a crown of height h, H below the camera, moves
-# against the ground by h / (H - h) of the ground's motion, so one a tenth of H tall lags by
-# under 3 px, a third of the flow's patches. The dense flow is the relief's cost (35 ms a
-# 480x270 copy on one core), now measured on 10 and 11 of 95 frames of the development grass
-# flights 102 and 104 (frames 500-600 and 900-1000; 30 m up, 25 frames a second) instead of
-# every 3rd. Against the truth's crowns there (each crown's relief over its core as the
-# detector reads it) the carried reliefs read the crowns as the fresh ones do: a median 0.53
-# and 0.63 of the tree's height with this carry, 0.55 and 0.65 measured on every frame; under
-# 0.2 % of the readings below 0.2 m either way
+# a relief is carried to the next frames while the camera's move has moved the ground less
+# than this many pixels of the grey copy since it was measured: a crown of height h, H below
+# the camera, moves against the ground by h / (H - h) of that motion, so one a tenth of H
+# tall lags by under 3 px, a third of the flow's patches. The dense flow is the relief's cost;
+# with this carry it is measured on 8-14 of 100-150 frames of the development flights grass
+# 102 and 104 and windy 101 (30 m up, 25 frames a second). Against the truth's crowns there
+# (each crown's relief over its core as the detector reads it) the reliefs read a median
+# 0.67-0.69 of the trees' heights, a tenth of the readings under 0.61-0.63
 MAX_CARRY_PX = 24.0
 # ... and at most this many frames (a slow pass)
 MAX_CARRY_FRAMES = 12
@@ -188,6 +189,15 @@ def _centre_motion(W: np.ndarray, w: int, h: int) -> float:
     return float(np.linalg.norm(_apply(W, centre) - centre))
 
 
+def translation_homography(
+    C0: np.ndarray, C1: np.ndarray, R1: np.ndarray, camera: Camera, ground_z: float
+) -> np.ndarray:
+    """The ground plane's image motion (3, 3) for the camera's move alone, from ``C0`` to
+    ``C1`` (ENU m (3,)) with the attitude ``R1`` (camera-to-ENU (3, 3)) at both: the part of
+    the motion that makes parallax (a turn moves near and far points alike)."""
+    return telemetry_warp(C0, R1, C1, R1, camera, ground_z)
+
+
 def dense_flow() -> cv2.DISOpticalFlow:
     """The DIS optical flow the relief is measured with (its settings above)."""
     dis = cv2.DISOpticalFlow.create(cv2.DISOPTICAL_FLOW_PRESET_ULTRAFAST)
@@ -222,13 +232,20 @@ def relief_between(
     ground_warp: np.ndarray,
     camera_height_m: float,
     flow: cv2.DISOpticalFlow | None = None,
+    translation_warp: np.ndarray | None = None,
 ) -> tuple[np.ndarray, float, float] | None:
     """Heights above the ground (h, w) float32 m (NaN: not seen in ``earlier``) of the grey
     image ``current`` (h, w) uint8, from ``earlier`` (the same size) and the ground plane's
     homography ``ground_warp`` (3, 3) from ``earlier``'s pixels to ``current``'s, for a camera
-    ``camera_height_m`` above that plane; with the ground's median motion (pixels) and the
-    share of samples on the ground plane. None where the ground plane is not found (too few
-    samples agree, or the correction it needs is not an error of the poses)."""
+    ``camera_height_m`` above that plane; with the ground's median motion (pixels) due to the
+    camera's translation and the share of samples on the ground plane. None where the ground
+    plane is not found (too few samples agree, or the correction it needs is not an error of
+    the poses).
+
+    ``translation_warp`` (3, 3): the ground's homography for the camera's move alone (from the
+    earlier position with this frame's attitude: ``translation_homography``). Only the move
+    makes parallax; a turn of the camera moves the ground as much and a standing point with it.
+    Without it the whole ``ground_warp`` is taken for the move (a camera that did not turn)."""
     h, w = current.shape
     xy = _pixel_grid(w, h)
     inv = np.linalg.inv(ground_warp)
@@ -258,8 +275,9 @@ def relief_between(
         return None
     # the parallax: the flow left over once the ground's own (the fitted plane) is taken out
     res = xy + f - _apply(fit, xy)
-    # the ground's motion at each pixel: from where it was in the earlier frame to here
-    g = xy - back
+    # the ground's motion at each pixel due to the camera's move: from where the earlier
+    # position, turned as this frame is, saw it to here (a turn adds none of the parallax)
+    g = xy - (back if translation_warp is None else _apply(np.linalg.inv(translation_warp), xy))
     d = np.sqrt(g[..., 0] ** 2 + g[..., 1] ** 2)
     # a standing point is displaced against the ground's motion: r = -res . g / |g|
     r = -(res[..., 0] * g[..., 0] + res[..., 1] * g[..., 1]) / np.maximum(d, 1e-6)
@@ -322,8 +340,10 @@ class ReliefTracker:
         w, h = self.size
         if self.last is not None and 0 <= k - self.last[1] < MAX_CARRY_FRAMES:
             rel, k0, C0, R0 = self.last
-            W = _scaled(telemetry_warp(C0, R0, C, R, self.camera, ground_z), self.scale)
-            if _centre_motion(W, w, h) < MAX_CARRY_PX:
+            # a crown lags the carried ground by its parallax: of the camera's move alone
+            Wt = _scaled(translation_homography(C0, C, R, self.camera, ground_z), self.scale)
+            if _centre_motion(Wt, w, h) < MAX_CARRY_PX:
+                W = _scaled(telemetry_warp(C0, R0, C, R, self.camera, ground_z), self.scale)
                 return dataclasses.replace(rel, age_frames=k - k0, carry=W)
         H = float(C[2] - ground_z)
         got = self._measure(k, grey, C, R, ground_z, H) if self.threshold_m < H else None
@@ -337,16 +357,21 @@ class ReliefTracker:
         w, h = self.size
         best = None
         for kp, gp, Cp, Rp, _ in list(self.ring)[-2::-1]:  # the most recent earlier first
-            W = _scaled(telemetry_warp(Cp, Rp, C, R, self.camera, ground_z), self.scale)
-            moved = _centre_motion(W, w, h)
+            # the baseline is the camera's move: under a gust the ground's whole motion is
+            # mostly the turn, which shows no parallax (the development flight windy 101: a
+            # baseline chosen on the whole motion was 6-11 frames back where 17-22 were
+            # needed, and the crowns read a median 0.25 of their heights)
+            Wt = _scaled(translation_homography(Cp, C, R, self.camera, ground_z), self.scale)
+            moved = _centre_motion(Wt, w, h)
             if best is None or moved > best[0]:
-                best = (moved, kp, gp, W)
+                best = (moved, kp, gp, Cp, Rp, Wt)
             if moved >= target:
                 break
         if best is None or best[0] < MIN_BASELINE_SHARE * target:
             return None
-        _, kp, gp, W = best
-        got = relief_between(gp, grey, W, H, self.flow)
+        _, kp, gp, Cp, Rp, Wt = best
+        W = _scaled(telemetry_warp(Cp, Rp, C, R, self.camera, ground_z), self.scale)
+        got = relief_between(gp, grey, W, H, self.flow, translation_warp=Wt)
         if got is None:
             return None
         self.measured += 1
