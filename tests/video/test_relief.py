@@ -150,14 +150,20 @@ def _flight(n: int, step_m: float, roll_deg_per_frame: float = 0.0):
     return cam, frames, C, R
 
 
-def test_the_tracker_waits_for_a_baseline_then_measures_and_carries_the_relief():
-    cam, frames, C, R = _flight(40, 0.1)  # 1.33 px of ground a frame
+def _reliefs(cam, frames, C, R) -> tuple[ReliefTracker, list]:
+    """Each frame's relief from a fresh tracker (threshold 0.4 m, 25 frames a second)."""
     rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
-    target = rt.target_px(H_M)
     got = []
-    for k in range(40):
+    for k in range(len(frames)):
         rt.add(k, frames[k], C[k], R[k], 0.0)
         got.append(rt.relief())
+    return rt, got
+
+
+def test_the_tracker_waits_for_a_baseline_then_measures_and_carries_the_relief():
+    cam, frames, C, R = _flight(40, 0.1)  # 1.33 px of ground a frame
+    rt, got = _reliefs(cam, frames, C, R)
+    target = rt.target_px(H_M)
     first = next(k for k, r in enumerate(got) if r is not None)
     # nothing until the ground has moved half the target
     assert 0.5 * target / 1.34 <= first <= 0.5 * target / 1.33 + 2
@@ -177,11 +183,7 @@ def test_the_tracker_waits_for_a_baseline_then_measures_and_carries_the_relief()
 
 def test_a_relief_is_carried_until_the_ground_has_moved_its_reach():
     cam, frames, C, R = _flight(60, 0.4)  # 5.33 px of ground a frame
-    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
-    got = []
-    for k in range(60):
-        rt.add(k, frames[k], C[k], R[k], 0.0)
-        got.append(rt.relief())
+    rt, got = _reliefs(cam, frames, C, R)
     first = next(k for k, r in enumerate(got) if r is not None)
     ages = [r.age_frames for r in got[first:] if r is not None]
     # carried while under MAX_CARRY_PX: 4 frames of 5.33 px (21 px), not the fifth (27 px)
@@ -202,12 +204,8 @@ def test_the_baseline_is_the_camera_s_move_not_its_turn():
     """A camera that rolls 0.2 degrees a frame (1.4 px of ground) while it moves 1.33 px: the
     earlier frame is chosen by the move alone, and the carry too."""
     cam, frames, C, R = _flight(60, 0.1, roll_deg_per_frame=0.2)
-    rt = ReliefTracker(cam, SIZE, 25.0, 0.4)
+    rt, got = _reliefs(cam, frames, C, R)
     target = rt.target_px(H_M)
-    got = []
-    for k in range(60):
-        rt.add(k, frames[k], C[k], R[k], 0.0)
-        got.append(rt.relief())
     fresh = [r for r in got if r is not None and r.age_frames == 0]
     assert fresh
     last = fresh[-1]
