@@ -244,7 +244,7 @@ def relief_between(
 
     ``translation_warp`` (3, 3): the ground's homography for the camera's move alone (from the
     earlier position with this frame's attitude: ``translation_homography``). Only the move
-    makes parallax; a turn of the camera moves the ground as much and a standing point with it.
+    makes parallax: a turn moves a standing point exactly as it moves the ground behind it.
     Without it the whole ``ground_warp`` is taken for the move (a camera that did not turn)."""
     h, w = current.shape
     xy = _pixel_grid(w, h)
