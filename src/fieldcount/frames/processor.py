@@ -744,9 +744,8 @@ class FrameProcessor:
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()
-        if rel is not None and self.st.detection.backend == "classical":
-            # its cover frames take the whole map: warped here, so that the time is the relief's
-            rel.height_m  # noqa: B018 (computes and keeps it)
+        # a carried relief's whole map is warped only where the classical chain's cover frame
+        # asks for it (1.0 ms a 480x270 copy on one core), inside the detection's time
         self.t_rel_frame += time.perf_counter() - t
         return rel
 

@@ -108,7 +108,7 @@ class Relief:
     A carried relief is warped onto this frame only when its whole map is asked for
     (``height_m``); ``sample`` reads single pixels through ``carry`` instead (the same bilinear
     values ``height_m`` holds there), so a frame whose canopies alone are looked up pays no
-    warp of the whole map (0.7 ms a 480x270 copy on one core)."""
+    warp of the whole map (1.0 ms a 480x270 copy on one core)."""
 
     measured_m: np.ndarray
     scale: np.ndarray
