@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from fieldcount.config import DetectionConfig
 from fieldcount.detect import detect_canopies
-from fieldcount.detect.canopy import POWER_BLOCK, power_owner, relief_at
+from fieldcount.detect.canopy import POWER_BLOCK, _cover_in_relief, power_owner, relief_at
 from fieldcount.detect.score import score_frame
 from fieldcount.sizes import size_classes
 from fieldcount.video.relief import Relief
@@ -100,6 +100,87 @@ def test_crowns_no_greener_than_the_cover_are_found_by_their_height():
     flat = detect_canopies(frame, GSD, CLASSICAL, relief=lambda: np.zeros_like(relief))
     assert len(flat) == len(green)
     assert len(detect_canopies(frame, GSD, CLASSICAL, relief=lambda: None)) == len(green)
+
+
+def cover_of_the_crowns_green(crowns, seed=3, size=(720, 1280)):
+    """A frame (H, W, 3) uint8 of crowns no greener than the cover they stand on (a little
+    darker), a quarter of it bare soil, and its relief (H/2, W/2) m: the crowns 2.5 m, the
+    ground 0 (the development flight dark 501's look)."""
+    rng = np.random.default_rng(seed)
+    h, w = size
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = (70, 140, 105)  # the cover, BGR
+    yy, xx = np.mgrid[0:h, 0:w]
+    patches = cv2.GaussianBlur(rng.normal(0, 1, (h, w)).astype(np.float32), (0, 0), 25)
+    img[patches > np.quantile(patches, 0.75)] = (60, 90, 120)  # bare soil
+    relief = np.zeros((h // 2, w // 2), np.float32)
+    for u, v, r in crowns:
+        img[(xx - u) ** 2 + (yy - v) ** 2 <= r * r] = (65, 125, 95)
+        cv2.circle(relief, (u // 2, v // 2), r // 2, 2.5, -1)
+    img += rng.normal(0, 4, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8), relief
+
+
+def test_a_cover_colour_cannot_find_is_found_by_the_relief():
+    """Crowns of the cover's own green: the index's three classes see one vegetation class
+    (no cover), and colour alone cuts the cover into dozens of canopies. The relief reads most
+    of that vegetation on the ground, so canopy is what stands: the crowns, each once."""
+    crowns = [(250, 250, 50), (1000, 250, 55), (640, 360, 45), (400, 560, 40), (900, 560, 50)]
+    frame, relief = cover_of_the_crowns_green(crowns)
+    assert len(detect_canopies(frame, GSD, CLASSICAL)) > 3 * len(crowns)  # colour alone
+    det = detect_canopies(frame, GSD, CLASSICAL, relief=lambda: relief, standing_m=0.4)
+    truth = np.array([(u, v) for u, v, _ in crowns], float)
+    assert len(det) == len(truth)
+    assert np.linalg.norm(det.uv[:, None] - truth[None], axis=2).min(axis=0).max() < 6.0
+    assert det.relief_m is not None and np.allclose(det.relief_m, 2.5)
+    # the height filter off: colour as before; and a relief where nothing stands (crowns
+    # painted on the ground, a relief gone wrong) takes nothing away either
+    for rel, standing_m in ((relief, 0.0), (np.zeros_like(relief), 0.4)):
+        kept = detect_canopies(frame, GSD, CLASSICAL, relief=lambda r=rel: r, standing_m=standing_m)
+        assert len(kept) == len(detect_canopies(frame, GSD, CLASSICAL))
+
+
+def test_a_cover_is_read_in_the_relief_only_where_much_of_the_ground_is_green():
+    veg = np.zeros((720, 1280), bool)
+    veg[:, :800] = True  # vegetation on 400 of the relief's 640 columns (half its resolution)
+    relief = np.zeros((360, 640), np.float32)
+    relief[:, :40] = 2.5  # crowns stand on a tenth of it, the rest on the ground: a cover
+    assert _cover_in_relief(veg, relief, 0.4)
+    assert not _cover_in_relief(veg, np.zeros_like(relief), 0.4)  # nothing stands: no say
+    relief[:, :360] = 2.5  # all stands but 40 columns, a sixteenth of the frame: crowns
+    assert not _cover_in_relief(veg, relief, 0.4)
+    relief[:, 40:360] = 0.1  # low (under half the threshold): a cover again
+    assert _cover_in_relief(veg, relief, 0.4)
+    relief[:, 40:300] = 0.3  # between half the threshold and it: neither ground nor standing
+    assert not _cover_in_relief(veg, relief, 0.4)  # 100 columns on the ground: too few
+    relief[:, 40:300] = 0.0
+    relief[:, 400:] = np.nan  # bare soil the flow could not follow: the cover is still there
+    assert _cover_in_relief(veg, relief, 0.4)
+    # a Relief is read as its map
+    measured = Relief(relief, np.array([0.5, 0.5]), 20.0, 5, 0.9)
+    assert _cover_in_relief(veg, measured, 0.4) and not _cover_in_relief(veg, measured, 0.0)
+    relief[:, 40:340] = np.nan  # a quarter of the vegetation with a height: too little to say
+    assert not _cover_in_relief(veg, relief, 0.4)
+    relief[:, 40:] = 0.0
+    assert _cover_in_relief(veg, relief, 0.4)
+    assert not _cover_in_relief(veg, relief, 0.0)  # the height filter off
+    few = np.zeros_like(veg)
+    few[:, :300] = True  # green on the ground over 110 columns of 640: patches, not a cover
+    assert not _cover_in_relief(few, relief, 0.4)
+    # too little vegetation for a cover: the map is never asked for
+    unread = Relief(relief, np.array([0.5, 0.5]), 20.0, 5, 0.9, carry=np.eye(3))
+    few[:, 200:] = False  # a sixth of the frame
+    assert not _cover_in_relief(few, unread, 0.4) and "height_m" not in vars(unread)
+    assert _cover_in_relief(veg, unread, 0.4) and "height_m" in vars(unread)
+    # touching crowns on bare soil, most of the frame: they stand but for the rims, where the
+    # flow mixes them with the ground
+    crowns = np.zeros((720, 1280), np.uint8)
+    heights = np.zeros((360, 640), np.float32)
+    for v in range(60, 720, 120):
+        for u in range(60, 1280, 120):
+            cv2.circle(crowns, (u, v), 60, 1, -1)
+            cv2.circle(heights, (u // 2, v // 2), 28, 3.0, -1)
+    assert crowns.mean() > 0.7 and not _cover_in_relief(crowns > 0, heights, 0.4)
 
 
 def test_a_canopy_s_relief_height_is_its_core_s_median():

@@ -96,8 +96,11 @@ def detect_canopies(
     judge a track without a parallax height by). Classical: on a frame with a green ground
     cover, where the height is known, vegetation of any green that stands ``standing_m`` above
     the ground is canopy too (a crown no greener than the cover is kept, which colour alone
-    cannot tell from it). Learned: a peak down to ``WEAK_PEAK_SHARE`` of the threshold is a
-    crown where its core stands ``standing_m`` above the ground.
+    cannot tell from it); on a frame where colour finds no cover and the relief reads one (see
+    ``RELIEF_COVER_GROUND``: crowns no greener than the cover, which colour alone takes with the
+    cover as one canopy), canopy is the vegetation that stands. Learned: a peak down to
+    ``WEAK_PEAK_SHARE`` of the threshold is a crown where its core stands ``standing_m`` above
+    the ground.
 
     Example:
         >>> import numpy as np
@@ -142,6 +145,12 @@ def detect_canopies(
     if relief_m is not None and th.cover:
         whole = relief_m.height_m if isinstance(relief_m, Relief) else relief_m
         mask = _standing(mask, idx, th.lower, whole, standing_m)
+    elif relief_m is not None and _cover_in_relief(idx > th.lower, relief_m, standing_m):
+        # colour found no cover and the heights do: the crowns are no greener than the cover,
+        # and every green is vegetation. Canopy is what stands
+        whole = relief_m.height_m if isinstance(relief_m, Relief) else relief_m
+        mask = _standing(np.zeros_like(mask), idx, th.lower, whole, standing_m)
+        thr = th.lower
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
     r_max = cfg.max_diameter_m / 2.0 / gsd_w
@@ -256,6 +265,45 @@ CROWN_SPREAD_PX = 2
 # against 0.12 m on the development flights grass 101 and 102
 MAJORITY_SIGMA_M = 0.175
 MAJORITY_SHARE = 0.5
+
+
+# a frame has a ground cover, whatever the colours say, where its vegetation (above the
+# threshold between bare ground and any vegetation) has a height in the relief over
+# RELIEF_COVER_KNOWN at least of it, reads at ground level (under half the height filter's
+# threshold) over RELIEF_COVER_GROUND at least of the frame (a cover is much of the ground, a
+# crown's rim is not) and stands (the threshold or more) over RELIEF_COVER_STANDING at least
+# of its known part. The index's three classes find a cover only where the crowns are greener
+# than it: on the development flight dark 501 (sun, crowns of the cover's green and darker)
+# colour took 71-83 % of each frame with crowns as canopy, and the relief read 47-95 % of that
+# vegetation at ground level, 23-57 % of the frame (the first try of this rule asked for half
+# the vegetation and missed 98 frames at 47-50 %, where half of it stood: many crowns in
+# view). Crowns on bare soil read standing but for their rims; where nothing stands (crowns
+# painted flat on the ground, a relief gone wrong) the colours are kept
+RELIEF_COVER_KNOWN = 0.3
+RELIEF_COVER_GROUND = 0.2
+RELIEF_COVER_STANDING = 0.05
+
+
+def _cover_in_relief(
+    vegetation: np.ndarray, relief: Relief | np.ndarray, standing_m: float
+) -> bool:
+    """Whether the relief (a ``Relief``, or its map (h, w) m, NaN unknown) reads the
+    ``vegetation`` (H, W) bool (any grid over the same frame) as a ground cover with crowns
+    standing on it (see ``RELIEF_COVER_GROUND``); False with no threshold (``standing_m`` 0:
+    the height filter off). A frame with too little vegetation for a cover is answered
+    without the relief's map (a carried relief's map is warped when first asked for)."""
+    if standing_m <= 0 or np.count_nonzero(vegetation) < RELIEF_COVER_GROUND * vegetation.size:
+        return False
+    relief_m = relief.height_m if isinstance(relief, Relief) else relief
+    h, w = relief_m.shape
+    veg = cv2.resize(vegetation.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
+    n_known = int(np.count_nonzero(veg & np.isfinite(relief_m)))
+    if n_known == 0 or n_known < RELIEF_COVER_KNOWN * np.count_nonzero(veg):
+        return False
+    # NaN compares False: unknown is neither on the ground nor standing
+    ground = int(np.count_nonzero(veg & (relief_m < 0.5 * standing_m)))
+    standing = int(np.count_nonzero(veg & (relief_m >= standing_m)))
+    return ground >= RELIEF_COVER_GROUND * veg.size and standing >= RELIEF_COVER_STANDING * n_known
 
 
 def _standing(
