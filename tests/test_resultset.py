@@ -74,6 +74,16 @@ def test_health_verdicts():
     assert "planting grid" in h["problems"][0]
     h = assess_health(10, 100, 500, height_filter_stood_aside=True)
     assert h["verdict"] == "needs_look" and "stand above the ground" in h["problems"][0]
+    # the filter on, and a tenth of the trees with a height: most were never judged
+    h = assess_health(264, 2428, 80000, trees_with_height=26)
+    assert h["verdict"] == "needs_look" and "26 of the 264 trees" in h["problems"][0]
+    for fine in (
+        assess_health(153, 2428, 80000, trees_with_height=108),
+        assess_health(846, 3861, 9000, trees_with_height=469),
+        assess_health(12, 100, 500, trees_with_height=0),  # too few trees to judge the share
+        assess_health(264, 2428, 80000),  # the filter off: nothing to say
+    ):
+        assert fine["verdict"] == "ok"
     (only,) = assess_health(0, 100, 0, height_filter_stood_aside=True)["problems"]
     assert only.startswith("no tree in")  # nothing counted: the filter's note would mislead
 

@@ -256,6 +256,26 @@ def test_health_follows_the_planting_grid_into_the_report(results, monkeypatch):
     assert s["area_covered_ha"] == section["surveyed_area_ha"]
 
 
+def test_health_says_when_few_trees_had_a_height_for_the_filter(results):
+    """With the ground-level filter on, a run where few of the trees have a crown height
+    needs a look (the filter judged too few); the demo's own run has every tree's height."""
+    res, _ = results
+    build_report(res)
+    s = json.loads((res / "summary.json").read_text())
+    assert s["survey"]["ground_level_filter"] == "on" and s["health"]["verdict"] == "ok"
+    trees = s["counts"]["trees"]
+    s["survey"]["crown_heights"]["trees_with_height"] = 2
+    (res / "summary.json").write_text(json.dumps(s))
+    build_report(res)
+    s = json.loads((res / "summary.json").read_text())
+    assert s["health"]["verdict"] == "needs_look"
+    assert any(f"only 2 of the {trees} trees" in p for p in s["health"]["problems"])
+    s["survey"]["ground_level_filter"] = "off"  # not judged by height at all: nothing to say
+    (res / "summary.json").write_text(json.dumps(s))
+    build_report(res)
+    assert json.loads((res / "summary.json").read_text())["health"]["verdict"] == "ok"
+
+
 def test_zones_by_crown_height_from_the_report_command(results):
     import csv
 

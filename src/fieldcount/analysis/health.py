@@ -5,7 +5,14 @@ which see the planting grid, so ``fieldcount report`` refreshes it too."""
 
 from __future__ import annotations
 
-__all__ = ["HEALTH_OK", "HEALTH_LOOK", "FULL_POSE_SHARE", "MAX_MISSING_SHARE", "assess_health"]
+__all__ = [
+    "HEALTH_OK",
+    "HEALTH_LOOK",
+    "FULL_POSE_SHARE",
+    "MAX_MISSING_SHARE",
+    "MIN_HEIGHT_SHARE",
+    "assess_health",
+]
 
 HEALTH_OK = "ok"
 HEALTH_LOOK = "needs_look"  # the run finished, but its result needs a look (exit 3 with --strict)
@@ -13,6 +20,13 @@ HEALTH_LOOK = "needs_look"  # the run finished, but its result needs a look (exi
 FULL_POSE_SHARE = 0.99
 # more missing planting places than this share of the grid: the count is implausible
 MAX_MISSING_SHARE = 0.5
+# with the ground-level filter on, fewer trees than this share with a crown height from their
+# parallax: the filter judged too few, and green on the ground may be among the rest. The
+# development flight grass_dark 501 before its fix counted 264 trees for 142, 26 with a height
+# (10 %); the runs that were right had 55-100 % (a real photo flown at 100 m: 469 of 846)
+MIN_HEIGHT_SHARE = 0.25
+# ... judged on at least this many trees (a handful says nothing)
+MIN_TREES_FOR_HEIGHT_SHARE = 20
 
 
 def assess_health(
@@ -23,12 +37,15 @@ def assess_health(
     pose_cause: str = "",
     missing_trees: int | None = None,
     height_filter_stood_aside: bool = False,
+    trees_with_height: int | None = None,
 ) -> dict[str, object]:
     """The verdict: ``pose_share`` of the frames had a pose (None: not checked), for the
     likely cause ``pose_cause``; ``missing_trees`` on the planting grid (None: no grid);
     ``frames_processed`` None for a result not made from one video (a merged field);
     ``height_filter_stood_aside``: the ground-level filter was on, but no crowns of the
-    flight were seen to stand, so it kept every candidate."""
+    flight were seen to stand, so it kept every candidate; ``trees_with_height``: how many of
+    the trees have a crown height from their parallax, where the filter was on (None: off or
+    not known)."""
     problems: list[str] = []
     if pose_share is not None and pose_share < FULL_POSE_SHARE:
         cause = f" ({pose_cause})" if pose_cause else ""
@@ -55,6 +72,18 @@ def assess_health(
             "no crowns were seen to stand above the ground (their parallax reads ground level), "
             "so ground-level green was not told from trees and every candidate counted: check "
             "the video's sync with the log (--video-start) and the camera file"
+        )
+    if (
+        trees_with_height is not None
+        and not height_filter_stood_aside
+        and trees >= MIN_TREES_FOR_HEIGHT_SHARE
+        and trees_with_height < MIN_HEIGHT_SHARE * trees
+    ):
+        problems.append(
+            f"only {trees_with_height} of the {trees} trees have a crown height from their "
+            "parallax, so the ground-level filter could not judge the rest and green on the "
+            "ground may be counted among them: try --detector learned (see docs/detection.md), "
+            "and check the video's sync with the log (--video-start)"
         )
     if missing_trees and trees and missing_trees > MAX_MISSING_SHARE * (trees + missing_trees):
         problems.append(

@@ -321,7 +321,18 @@ def _health(summary: RunSummary, trees: int, section: dict) -> dict[str, Any]:
         str(overlap.get("likely_cause", "")),
         section.get("missing_trees") if section.get("planting_grid", {}).get("found") else None,
         survey.get("ground_level_filter") == "stood_aside",
+        _trees_with_height(survey),
     )
+
+
+def _trees_with_height(survey: dict) -> int | None:
+    """How many trees have a crown height, where the ground-level filter judged them
+    (``survey.ground_level_filter`` "on"); None otherwise or where not recorded."""
+    heights = survey.get("crown_heights")
+    if survey.get("ground_level_filter") != "on" or not isinstance(heights, dict):
+        return None
+    n = heights.get("trees_with_height")
+    return int(n) if isinstance(n, int | float) else None
 
 
 def build_report(
