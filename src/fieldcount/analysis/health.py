@@ -23,7 +23,10 @@ MAX_MISSING_SHARE = 0.5
 # with the ground-level filter on, fewer trees than this share with a crown height from their
 # parallax: the filter judged too few, and green on the ground may be among the rest. The
 # development flight grass_dark 501 before its fix counted 264 trees for 142, 26 with a height
-# (10 %); the runs that were right had 55-100 % (a real photo flown at 100 m: 469 of 846)
+# (10 %), and a real photo flown at 100 m with `classical` 13,722 for 773, 1,136 with one
+# (8 %); the thirty-second session's right runs had 71-100 % (grass_dark 501 after the fix:
+# 108 of 153), and an earlier session's learned run of that photo flight 469 of 846 (55 %,
+# detection.md)
 MIN_HEIGHT_SHARE = 0.25
 # ... judged on at least this many trees (a handful says nothing)
 MIN_TREES_FOR_HEIGHT_SHARE = 20

@@ -143,13 +143,12 @@ def detect_canopies(
     mask: np.ndarray = (idx > thr).astype(np.uint8)
     relief_m = relief() if relief is not None else None
     if relief_m is not None and th.cover:
-        whole = relief_m.height_m if isinstance(relief_m, Relief) else relief_m
-        mask = _standing(mask, idx, th.lower, whole, standing_m)
+        mask = _standing(mask, idx, th.lower, _relief_map(relief_m), standing_m)
     elif relief_m is not None and _cover_in_relief(idx > th.lower, relief_m, standing_m):
         # colour found no cover and the heights do: the crowns are no greener than the cover,
         # and every green is vegetation. Canopy is what stands
-        whole = relief_m.height_m if isinstance(relief_m, Relief) else relief_m
-        mask = _standing(np.zeros_like(mask), idx, th.lower, whole, standing_m)
+        zeros = np.zeros_like(mask)
+        mask = _standing(zeros, idx, th.lower, _relief_map(relief_m), standing_m)
         thr = th.lower
     gsd_w = gsd_m / s  # metres per work pixel
     r_min = cfg.min_diameter_m / 2.0 / gsd_w
@@ -284,6 +283,12 @@ RELIEF_COVER_GROUND = 0.2
 RELIEF_COVER_STANDING = 0.05
 
 
+def _relief_map(relief: Relief | np.ndarray) -> np.ndarray:
+    """The whole map (h, w) float32 m, NaN unknown, of a ``Relief`` (a carried one warped onto
+    this frame, once: ``height_m`` keeps it) or of a map."""
+    return relief.height_m if isinstance(relief, Relief) else relief
+
+
 def _cover_in_relief(
     vegetation: np.ndarray, relief: Relief | np.ndarray, standing_m: float
 ) -> bool:
@@ -294,7 +299,7 @@ def _cover_in_relief(
     without the relief's map (a carried relief's map is warped when first asked for)."""
     if standing_m <= 0 or np.count_nonzero(vegetation) < RELIEF_COVER_GROUND * vegetation.size:
         return False
-    relief_m = relief.height_m if isinstance(relief, Relief) else relief
+    relief_m = _relief_map(relief)
     h, w = relief_m.shape
     veg = cv2.resize(vegetation.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
     n_known = int(np.count_nonzero(veg & np.isfinite(relief_m)))

@@ -744,8 +744,9 @@ class FrameProcessor:
         assert self.relief is not None
         t = time.perf_counter()
         rel = self.relief.relief()
-        # a carried relief's whole map is warped only where the classical chain's cover frame
-        # asks for it (1.0 ms a 480x270 copy on one core), inside the detection's time
+        # a carried relief's whole map is warped only where the classical chain asks for it (a
+        # frame with a cover, or with enough vegetation to ask the relief whether it has one:
+        # 1.0 ms a 480x270 copy on one core), inside the detection's time
         self.t_rel_frame += time.perf_counter() - t
         return rel
 
