@@ -10,6 +10,7 @@ import fieldcount.frames.processor as proc
 import fieldcount.survey.trees as trees
 from fieldcount.config import SurveyConfig
 from fieldcount.frames.processor import FramePose, PoseLog, TrackedVideo
+from fieldcount.geo.camera import Camera
 from fieldcount.geo.frames import LocalFrame
 from fieldcount.geo.parallax import GroundParallax
 from fieldcount.survey.trees import build_inventory, combined_height, low_crowns, tracks_to_points
@@ -21,10 +22,10 @@ R_DOWN = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
 
 def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0, relief=None):
     """A camera flying north at H over ``objects`` ((x, y, crown height, diameter), and
-    optionally its own geotag noise, m); each is a track seen in every frame while within 9 m
-    along track. Observations are flat geotags on the ground plane (what the processor
-    writes), with noise; ``relief``: each object's height in its frames' relief (m, NaN or
-    None: none, the default)."""
+    optionally its own geotag noise, m, and that it is detected only every so many frames);
+    each is a track seen in every frame while within 9 m along track. Observations are flat
+    geotags on the ground plane (what the processor writes), with noise; ``relief``: each
+    object's height in its frames' relief (m, NaN or None: none, the default)."""
     rng = np.random.default_rng(seed)
     tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
     for k in range(frames):
@@ -33,7 +34,7 @@ def _flight(objects, frames=120, speed_m=0.25, noise_m=0.01, seed=0, relief=None
         rows = []
         for t, (x, y, h, d, *own) in enumerate(objects):
             X = np.array([x, y])
-            if abs(y - C[1]) > 9.0:
+            if abs(y - C[1]) > 9.0 or (len(own) > 1 and k % own[1]):
                 continue
             g = C[:2] + (X - C[:2]) * H / (H - h) + rng.normal(0, own[0] if own else noise_m, 2)
             rows.append((t, g, d * H / (H - h)))
@@ -290,6 +291,34 @@ def test_green_at_a_grid_place_beyond_the_orchard_is_dropped_but_an_edge_row_is_
         assert np.linalg.norm(kept - [x, y], axis=1).min() < 1.5
 
 
+def test_a_line_beyond_the_rows_counts_only_where_it_is_seen_as_often_as_trees():
+    """Beside the orchard on either side, a line of four things without a height at places of
+    its grid: on one side trees (an edge row the coverage cut), detected in every frame that
+    shows them, kept; on the other, patches of cover the detector finds in one frame in six,
+    dropped (placed on the crowns' plane, as a track without a height is, they fall on the
+    places 6 m out). Past a row's last tree, such a patch is dropped too, and a tree detected
+    in every frame is kept. Without the camera to tell which frames showed them, the patches
+    are kept as before."""
+    rng = np.random.default_rng(2)
+    grid = _orchard(rng)
+    edge_row = [(-18.0, y, 3.0, 2.5, 0.5) for y in (-9.0, -5.0, -1.0, 3.0)]
+    patches = [(19.8, y, 0.1, 1.2, 0.5, 6) for y in (-9.0, -5.0, -1.0, 3.0)]
+    row_end = (6.0, 15.0, 3.0, 2.5, 0.5)
+    patch_end = (0.0, 15.0, 0.1, 1.2, 0.5, 6)
+    objects = grid + edge_row + patches + [row_end, patch_end]
+    cfg = SurveyConfig(min_observations=3)
+    tv = _flight(objects)
+    assert np.isnan(tracks_to_points(tv, cfg).heights()[0][len(grid) :]).all()
+    blind = build_inventory(tv, cfg).count
+    tv.camera = Camera(1280, 720, 900.0, 900.0, 639.5, 359.5)
+    inv = build_inventory(tv, cfg)
+    assert inv.count == len(grid) + len(edge_row) + 1 == blind - len(patches) - 1
+    for x, y, *_ in [*edge_row, row_end]:
+        assert np.linalg.norm(inv.xy_enu - [x, y], axis=1).min() < 1.5
+    for x, y in [(18.0, p[1]) for p in patches] + [patch_end[:2]]:  # their places
+        assert np.linalg.norm(inv.xy_enu - [x, y], axis=1).min() > 2.0
+
+
 def test_off_the_grid_a_height_above_the_threshold_is_not_enough():
     """Between the rows of a grid of standing trees, a clump fitted at 0.6 +- 0.3 m (above the
     0.4 m threshold, not shown standing) is dropped; the same fit at a place of the grid (a young
@@ -335,6 +364,65 @@ def test_a_piece_of_a_standing_crown_is_not_a_tree():
         build_inventory(tv, SurveyConfig(min_observations=3, min_height_m=0.0)).count
         == len(grid) + 2
     )
+
+
+def test_relief_heights_are_the_readings_scaled_to_the_sure_fits():
+    """The relief reads the sure crowns at 0.7 of their fitted heights: every reading is
+    divided by that, with the scaled readings' spread about the fits as the deviation (at
+    least RELIEF_MIN_SD_M); too few readings of a track, or too few sure crowns to scale by,
+    give none."""
+    rng = np.random.default_rng(2)
+    fit = rng.uniform(2.0, 4.0, 40)
+    relief = 0.7 * fit + rng.normal(0.0, 0.1, 40)
+    frames = np.full(40, 10)
+    frames[-1] = trees.RELIEF_MIN_OBSERVATIONS - 1
+    sure = np.ones(40, bool)
+    sure[-5:] = False
+    h, sd = trees.relief_heights(relief, frames, np.where(sure, fit, np.nan), sure)
+    assert np.isnan(h[-1]) and np.isfinite(h[:-1]).all()
+    assert abs(np.median(h[:-5] / fit[:-5]) - 1.0) < 0.01
+    assert abs(h[-3] - relief[-3] / 0.7) < 0.05
+    assert trees.RELIEF_MIN_SD_M <= sd < 0.3
+    few = np.zeros(40, bool)
+    few[: trees.MIN_HEIGHT_POPULATION - 1] = True
+    assert np.isnan(trees.relief_heights(relief, frames, fit, few)[0]).all()
+
+
+def test_a_crown_without_a_sure_fit_is_placed_at_the_height_its_relief_reads():
+    """A 6 m tree among 3 m ones, its geotags too noisy for a sure fit of its own: the
+    flight's crowns would put it on a 3 m plane, about a metre inward of where it stands
+    (it is 12 m off the track); its frames' relief reads it (at the 0.7 of their heights that
+    the relief reads the others at) and places it on its own."""
+    rng = np.random.default_rng(5)
+    grid = _orchard(rng)
+    tall = (12.0, 3.0, 6.0, 2.5, 0.6)
+    objects = grid + [tall]
+    relief = [0.7 * o[2] for o in objects]
+    cfg = SurveyConfig(min_observations=3)
+    tt = tracks_to_points(_flight(objects, relief=relief), cfg)
+    assert np.isnan(tt.heights()[0][-1])  # no sure fit of its own
+    assert np.linalg.norm(tt.xy_enu[-1] - tall[:2]) < 0.45
+    without = tracks_to_points(_flight(objects), cfg)
+    assert np.linalg.norm(without.xy_enu[-1] - tall[:2]) > 1.0
+
+
+def test_a_standing_piece_of_a_crown_at_its_place_and_height_is_not_a_tree():
+    """The detector cut a crown in two for the whole pass and both pieces read its height: a
+    second track 1.1 m from a 2.5 m, 3 m tall crown's centre, seen in the same frames (so
+    neither the merge nor the lattice pass joins them), shown standing at 3 m, is dropped as a
+    piece; one at the same place and distance shown standing at 0.8 m is another thing, kept."""
+    rng = np.random.default_rng(4)
+    grid = [(x, y, 3.0, d) for x, y, _, d in _orchard(rng)]
+    piece = (0.0, -1.0 + 1.1, 3.0, 1.0)
+    lower = (-6.0 + 1.1, -5.0, 0.8, 1.0)
+    cfg = SurveyConfig(min_observations=3)
+    tv = _flight(grid + [piece, lower])
+    h, sd = tracks_to_points(tv, cfg).heights()
+    assert (h[len(grid) :] - 2.0 * sd[len(grid) :] > cfg.min_height_m).all()
+    inv = build_inventory(tv, cfg)
+    assert inv.pieces_dropped == 1 and inv.count == len(grid) + 1
+    assert np.linalg.norm(inv.xy_enu - piece[:2], axis=1).min() > 1.0
+    assert np.linalg.norm(inv.xy_enu - lower[:2], axis=1).min() < 0.3
 
 
 def test_a_standing_piece_between_two_crowns_of_a_row_is_not_a_tree():

@@ -109,3 +109,22 @@ def test_flat_crown_at_an_empty_grid_place_is_kept():
     kept, labels, _, _ = _merge(t, flat, cfg)
     shaded = _shaded_by_neighbours(t, flat, kept, labels, cfg)
     assert shaded.tolist() == [False] * n + [True, False, False]
+
+
+def test_the_grid_that_joins_passes_is_the_standing_tracks_one_among_green_patches():
+    """The drifted second pass of a row (see above) among 300 patches of green cover scattered
+    over the field (short tracks, no height): among all the groups no grid is found, and the
+    passes stay apart; the grid the tracks shown standing draw joins them as without the
+    patches."""
+    from fieldcount.survey.trees import _lattice_pass
+
+    rng = np.random.default_rng(3)
+    patches = [(rng.uniform(-6.0, 34.0, 2), range(k, k + 4)) for k in range(0, 900, 3)]
+    t = _orchard_tracks(overlap=3, extra=patches)
+    labels, _ = merge_tracks(t, SurveyConfig(merge_radius_m=1.0))
+    standing = np.arange(len(t.track_id)) < 40
+    assert _lattice_pass(t, labels)[1] == 0
+    new, joined, _ = _lattice_pass(t, labels, standing)
+    assert joined >= 8
+    for p in range(8):  # each tree of the first row with its second pass
+        assert new[p] == new[32 + p]

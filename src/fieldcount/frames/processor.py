@@ -53,6 +53,8 @@ __all__ = [
     "FrameProcessor",
     "seen_in_view",
     "counted_tracks",
+    "surely_below",
+    "views_of",
     "summarise_video",
     "track_spans",
     "track_video",
@@ -973,6 +975,36 @@ def _frames_in_view(
 SEEN_RATE_CONFIDENCE = 0.8
 
 
+def surely_below(hits: np.ndarray, frames: np.ndarray, rate: float) -> np.ndarray:
+    """Where ``hits`` (K,) detections in ``frames`` (K,) in view are surely (the rate's upper
+    Clopper-Pearson bound at ``SEEN_RATE_CONFIDENCE``) a rate below ``rate`` (K,) bool: a
+    crown seen briefly (7 of 24 frames in a blurred flight) is not judged on chance, a flicker
+    (3 of 100) is."""
+    n = np.maximum(frames, hits)
+    upper = np.where(
+        hits < n, beta.ppf(SEEN_RATE_CONFIDENCE, hits + 1, np.maximum(n - hits, 1)), 1.0
+    )
+    return upper < rate
+
+
+def views_of(tv: TrackedVideo, xy_enu: np.ndarray) -> list[np.ndarray]:
+    """For each ground point ``xy_enu`` (N, 2) ENU m (on the ground under each frame's
+    camera, the pose table's ground height), the processed frames (sorted, int) whose image
+    holds it well inside (``in_view``), over the whole flight."""
+    cam = tv.camera
+    if cam is None or not tv.frame_poses:
+        return [np.zeros(0, np.int64) for _ in range(len(xy_enu))]
+    pf, C, R, gz = tv.pose_table()
+    out = []
+    for x, y in np.asarray(xy_enu, float).reshape(-1, 2):
+        X = np.column_stack([np.full(len(C), x), np.full(len(C), y), gz])
+        pc = np.einsum("ni,nij->nj", X - C, R)  # world_to_camera, pose by pose
+        ok = pc[:, 2] > 1e-9
+        ok[ok] = in_view(cam.project(pc[ok]), cam.width, cam.height)
+        out.append(pf[ok])
+    return out
+
+
 def counted_tracks(
     tv: TrackedVideo, candidates: list[TrackSummary], min_seen_rate: float, min_frames: int = 10
 ) -> tuple[list[TrackSummary], list[TrackSummary]]:
@@ -990,16 +1022,7 @@ def counted_tracks(
         return list(candidates), []
     rate = np.minimum(hits_in / np.maximum(frames_in, 1), 1.0)
     normal = float(np.median(rate[judged]))
-    # surely below: the rate's upper confidence bound (Clopper-Pearson), not the rate itself,
-    # so that a crown seen briefly (7 of 24 frames in a blurred flight) is not dropped on
-    # chance, while a flicker (3 of 100) is
-    n_in = np.maximum(frames_in, hits_in)
-    upper = np.where(
-        hits_in < n_in,
-        beta.ppf(SEEN_RATE_CONFIDENCE, hits_in + 1, np.maximum(n_in - hits_in, 1)),
-        1.0,
-    )
-    drop = judged & (upper < min_seen_rate * normal)
+    drop = judged & surely_below(hits_in, frames_in, min_seen_rate * normal)
     return (
         [s for s, d in zip(candidates, drop, strict=True) if not d],
         [s for s, d in zip(candidates, drop, strict=True) if d],

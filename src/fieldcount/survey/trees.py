@@ -18,7 +18,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..config import SurveyConfig
-from ..frames.processor import Observations, TrackedVideo
+from ..frames.processor import Observations, TrackedVideo, surely_below, views_of
 from ..geo.parallax import (
     FIT_PLANE_Z,
     GroundReference,
@@ -233,8 +233,15 @@ def tracks_to_points(
         # (as heights above the ground beside each) where the fit is weak (a crown seen in a
         # few frames, or at the image's edge)
         h_use = np.zeros(n)
+        # a crown without a sure fit of its own is placed by its frames' relief too, where
+        # that reads it (as a height, scaled to the flight's sure fits)
+        rel_h, rel_sd = relief_heights(relief_a, relief_n, fit_h - under, sure)
+        # ... where it reads it standing: a relief that reads a crown on the ground failed on
+        # it (an untextured crown under an overcast sky moves with the flow of the ground
+        # around it), and green that is on the ground is not counted whatever its plane
+        rel_h[~(rel_h >= (cfg.min_height_m or 0.0))] = np.nan
         h_use[has] = under[has] + _shrunk_heights(
-            fit_h[has] - under[has], fit_sd[has], sure[has], diam_a[has]
+            fit_h[has] - under[has], fit_sd[has], sure[has], diam_a[has], rel_h[has], rel_sd
         )
         borrow = _Determined(fit_xy, fit_h, sure)
         above, scale = np.full(n, np.nan), np.full(n, np.nan)
@@ -439,11 +446,53 @@ def _height_prior(
     return hp, sp
 
 
+# the relief's readings are scaled to heights on the sure fits of at least this height (m): on
+# lower crowns a ratio is mostly the two readings' noise
+RELIEF_SCALE_MIN_M = 1.0
+# a relief's height is never taken surer than this (m): its readings of one crown come from a
+# few carried maps, and the frames' reliefs share the poses' errors
+RELIEF_MIN_SD_M = 0.15
+
+
+def relief_heights(
+    relief_m: np.ndarray, relief_frames: np.ndarray, fit_m: np.ndarray, sure: np.ndarray
+) -> tuple[np.ndarray, float]:
+    """Each track's height (K,) m above the ground from its frames' relief (the median of its
+    observations' readings ``relief_m`` (K,) m, over ``relief_frames`` (K,) of them; NaN where
+    fewer than ``RELIEF_MIN_OBSERVATIONS``), and that height's standard deviation (m).
+
+    A relief reads a crown at a share of its height that depends on the flight (the dense
+    flow's patches blur a crown's edge into the ground beside it; a small crown reads lower):
+    the readings are divided by their median ratio to the parallax fits ``fit_m`` (K,) m of
+    the ``sure`` (K,) bool tracks at least ``RELIEF_SCALE_MIN_M`` high, and the deviation is
+    the robust spread of the scaled readings about those fits (at least ``RELIEF_MIN_SD_M``).
+    Fewer than ``MIN_HEIGHT_POPULATION`` such tracks: no heights (all NaN), the spread NaN."""
+    n = len(relief_m)
+    with np.errstate(invalid="ignore"):
+        tells = (relief_frames >= RELIEF_MIN_OBSERVATIONS) & np.isfinite(relief_m)
+        ref = tells & sure & np.isfinite(fit_m) & (fit_m >= RELIEF_SCALE_MIN_M)
+    if ref.sum() < MIN_HEIGHT_POPULATION:
+        return np.full(n, np.nan), float("nan")
+    ratio = float(np.median(relief_m[ref] / fit_m[ref]))
+    if not ratio > 0:  # a relief that reads the crowns at or below the ground tells nothing
+        return np.full(n, np.nan), float("nan")
+    resid = relief_m[ref] / ratio - fit_m[ref]
+    sd = max(1.4826 * float(np.median(np.abs(resid - np.median(resid)))), RELIEF_MIN_SD_M)
+    return np.where(tells, relief_m / ratio, np.nan), sd
+
+
 def _shrunk_heights(
-    h: np.ndarray, sd: np.ndarray, sure: np.ndarray, diameter_m: np.ndarray
+    h: np.ndarray,
+    sd: np.ndarray,
+    sure: np.ndarray,
+    diameter_m: np.ndarray,
+    relief_m: np.ndarray | None = None,
+    relief_sd_m: float = float("nan"),
 ) -> np.ndarray:
     """Each track's height (K,) for placing it: its own fit combined (inverse variance) with a
-    prior from the flight's determined crowns; a track with no fit gets the prior. The prior
+    prior from the flight's determined crowns, and for a track not ``sure`` with its relief's
+    height ``relief_m`` (K,) m (NaN: none) at ``relief_sd_m`` (see :func:`relief_heights`);
+    a track with neither gets the prior. The prior
     follows the crown's diameter where the flight's crowns show that a wider crown stands
     taller (a least-squares line through the determined tracks, its predictions kept within
     their range), with the robust spread of the residuals (at least ``MIN_POPULATION_SD_M``).
@@ -463,7 +512,11 @@ def _shrunk_heights(
     hp, sp = _height_prior(h, sure, diameter_m)
     w_own = np.where(fitted, 1.0 / np.where(fitted, sd, 1.0) ** 2, 0.0)
     w_pop = 1.0 / sp**2
-    return (np.where(fitted, h, 0.0) * w_own + hp * w_pop) / (w_own + w_pop)
+    rel = np.zeros(len(h)) if relief_m is None else relief_m
+    read = ~sure & np.isfinite(rel) & np.isfinite(relief_sd_m)
+    w_rel = np.where(read, 1.0 / relief_sd_m**2 if read.any() else 0.0, 0.0)
+    num = np.where(fitted, h, 0.0) * w_own + hp * w_pop + np.where(read, rel, 0.0) * w_rel
+    return num / (w_own + w_pop + w_rel)
 
 
 # ground-level green stands 0 to min_height_m: its heights spread about this much (m)
@@ -668,11 +721,16 @@ def flat_patches(tt: TrackTrees, min_population: int = 10) -> np.ndarray:
     return proj < 0.4 * med
 
 
-def _merge(everything: TrackTrees, flat: np.ndarray, cfg: SurveyConfig):
-    """The tracks that are not flat patches, merged: (tracks, labels, joins, fragments)."""
+def _merge(
+    everything: TrackTrees, flat: np.ndarray, cfg: SurveyConfig, standing: np.ndarray | None = None
+):
+    """The tracks that are not flat patches, merged: (tracks, labels, joins, fragments);
+    ``standing`` (K,) bool: the tracks shown standing (see :func:`_lattice_pass`)."""
     tt = everything.take(~flat) if flat.any() else everything
     labels, _ = merge_tracks(tt, cfg)
-    labels, joined, fragments = _lattice_pass(tt, labels)
+    labels, joined, fragments = _lattice_pass(
+        tt, labels, None if standing is None else standing[~flat]
+    )
     return tt, labels, joined, fragments
 
 
@@ -793,18 +851,32 @@ def _by_place(row: np.ndarray, pos: np.ndarray, which: np.ndarray) -> Iterable[l
     return places.values()
 
 
-def _lattice_pass(tt: TrackTrees, labels: np.ndarray) -> tuple[np.ndarray, int, set]:
+def _lattice_pass(
+    tt: TrackTrees, labels: np.ndarray, standing: np.ndarray | None = None
+) -> tuple[np.ndarray, int, set]:
     """Where the trees stand on a planting grid, two groups at one lattice place (within half a
     spacing) are one tree seen on two passes that the GNSS drift put too far apart for the merge
     radius, or split for a few frames: joined unless they were seen together in more than a
     quarter of the smaller one's frames; and a group off the grid with fewer
     than a tenth of the median group's observations is a fragment (a crown cut at the frame's
     edge, a weed clump seen in passing), dropped. Returns the new labels, how many groups were
-    joined, and the fragments' labels."""
+    joined, and the fragments' labels.
+
+    The grid is the one the groups with a track shown standing (``standing`` (K,) bool per
+    track) draw, where at least ``GRID_MIN_STANDING`` do with ``GRID_ON_SHARE`` of them on it:
+    on green ground the detector's patches of cover can outnumber the trees many times, and
+    among them no grid is found; else (no heights, too few standing) all the groups'."""
     groups, gxy = _group_positions(tt, labels)
     if len(groups) < 8:
         return labels, 0, set()
     lat = fit_lattice(gxy)
+    if standing is not None:
+        stands = np.array([bool(standing[labels == g].any()) for g in groups], bool)
+        if stands.sum() >= GRID_MIN_STANDING:
+            by_trees = fit_lattice(
+                gxy[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE
+            )
+            lat = by_trees if by_trees.found else lat
     if not lat.found:
         return labels, 0, set()
     spacing = min(lat.tree_spacing_m, lat.row_spacing_m)
@@ -905,13 +977,13 @@ def build_inventory(
         )
     low = low_crowns(everything, cfg, height_systematic_sd_m)
     flat = flat_patches(everything) & ~low & ~tall
-    tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
+    tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg, tall)
     # a flat track at an empty place of the grid the other trees draw may be a crown in a
     # neighbour's shadow: merged again with those kept
     shaded = _shaded_by_neighbours(everything, flat, tt, labels, cfg)
     if shaded.any():
         flat &= ~shaded
-        tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg)
+        tt, labels, lattice_merged, fragments = _merge(everything, flat | low, cfg, tall)
     radius = _auto_radius(tt.xy_enu, cfg)
     groups = np.unique(labels)
     t_h, t_sd = tt.heights(height_systematic_sd_m)
@@ -949,8 +1021,13 @@ def build_inventory(
     heightless = _heightless(t_h, t_sd, members, candidate & ~on_ground, gxy, cfg)
     judged = candidate & ~heightless & ~on_ground
     standing = _standing(group_h, judged, gxy, group_obs, cfg)
-    outside = _away_from_standing(standing, judged, gxy)
-    pieces = _pieces_of_crowns(standing, group_d, judged & ~outside, gxy, group_obs)
+
+    def rarely(which: np.ndarray) -> np.ndarray:
+        assert standing is not None  # only called with the standing trees' grid
+        return _rarely_seen(tv, tt, members, gxy, standing.stands, which)
+
+    outside = _away_from_standing(standing, judged, gxy, rarely)
+    pieces = _pieces_of_crowns(standing, group_d, judged & ~outside, gxy, group_obs, group_h)
     tree_id = 0
     for g, m in enumerate(members):
         if not candidate[g] or on_ground[g] or heightless[g] or outside[g] or pieces[g]:
@@ -1202,14 +1279,18 @@ def _standing(
 
 
 def _away_from_standing(
-    st: _Standing | None, candidate: np.ndarray, xy_enu: np.ndarray
+    st: _Standing | None,
+    candidate: np.ndarray,
+    xy_enu: np.ndarray,
+    rarely_seen: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Candidate trees (G,) bool (at ``xy_enu`` (G, 2) ENU m) without a combined crown height
     or with one below ``cfg.min_height_m`` that lie farther than ``ORCHARD_MARGIN`` planting
     distances from every candidate shown standing; and where the standing trees make a
     planting grid, those not shown standing off it (more than ``OFF_GRID`` of a spacing from
-    its places, or past the orchard's rows: :func:`_beyond_rows`). A block of young trees away
-    from the old ones, at heights above the threshold however uncertain, is kept."""
+    its places, or past the orchard's rows: :func:`_beyond_rows`, with ``rarely_seen``). A
+    block of young trees away from the old ones, at heights above the threshold however
+    uncertain, is kept."""
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
@@ -1219,7 +1300,9 @@ def _away_from_standing(
         # one row: its row spacing is NaN, and min() keeps the tree spacing
         cell = min(st.lattice.tree_spacing_m, st.lattice.row_spacing_m)
         off_grid = np.asarray(st.dist_m) > OFF_GRID * cell
-        off_grid |= _beyond_rows(st.row, st.pos, st.stands, candidate & ~off_grid, st.lattice.rows)
+        off_grid |= _beyond_rows(
+            st.row, st.pos, st.stands, candidate & ~off_grid, st.lattice.rows, rarely_seen
+        )
     # off the grid, a height above the threshold is not enough, only one shown standing: a
     # young tree is planted at its place of the grid, and a fit of 0.5 +- 0.3 m there is as
     # likely a weed clump's (a line of them beyond the rows is kept, see _beyond_rows)
@@ -1240,6 +1323,7 @@ def _pieces_of_crowns(
     candidate: np.ndarray,
     xy_enu: np.ndarray,
     observations: np.ndarray,
+    height_m: np.ndarray,
 ) -> np.ndarray:
     """Candidate trees (G,) bool that are pieces of one crown: without a height or below the
     threshold, with the centre (``xy_enu`` (G, 2) ENU m) within ``PIECE_OF_CROWN`` of the
@@ -1256,7 +1340,11 @@ def _pieces_of_crowns(
     space, and what the relief shows standing between two crowns of a row, or beside one, is
     at their height (on the development flights grass 101, 104-106, classical: 12 such pieces
     0.43-0.56 of a spacing off the grid, midway between two trees of a row, every tree
-    within 0.21 of one)."""
+    within 0.21 of one). And two candidates shown standing at one place at one height (their
+    combined heights ``height_m`` (G, 2), m, within two deviations), the one seen less with
+    its centre inside the inner half of the other's disc (on the development flight
+    grass_dark 501, classical: three such 1.0-1.4 m pieces of 1.5-2.6 m crowns, 0.3-1.2 m
+    from their centres)."""
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
@@ -1274,9 +1362,70 @@ def _pieces_of_crowns(
             continue
         if st.stands[members].any():
             out[[i for i in members if not st.stands[i]]] = True
+            # two crowns shown standing at one place at one height (within two deviations),
+            # the one inside the inner half of the other's disc: the detector cut one crown
+            # in two in the same frames (so the merge kept them apart), and both pieces read
+            # its height
+            up = sorted((i for i in members if st.stands[i]), key=lambda i: (-observations[i], i))
+            for i in up[1:]:
+                j = up[0]
+                inside = np.linalg.norm(xy_enu[i] - xy_enu[j]) < PIECE_OF_CROWN * d[j]
+                gap = abs(height_m[i, 0] - height_m[j, 0])
+                out[i] |= bool(inside and gap <= 2.0 * np.hypot(height_m[i, 1], height_m[j, 1]))
             continue
         keep = max(members, key=lambda i: (observations[i], -i))
         out[[i for i in members if i != keep]] = True
+    return out
+
+
+# beyond the places the standing trees hold, a candidate not shown standing counts only where
+# its detection rate over the frames that showed its place is not surely below this share of
+# the standing trees' median rate: a tree in plain view is found in most of the frames that
+# show it, a patch of cover at the detector's threshold in a few (on the development flight
+# grass_dark 501, classical: five such "trees" in a line 6 m outside the outer row and past
+# a row's end, found in 1-12 % of their frames; its trees without a height, 4-100 %, a
+# median 81 %; the standing ones a median 80 %). Loose, as a line of real trees beyond the
+# rows (an edge row the coverage cuts) is found in its frames as often as any other tree
+BEYOND_SEEN_SHARE = 0.25
+# a rate needs at least this many frames that showed the place (fewer: not judged)
+MIN_VIEW_FRAMES = 10
+# the standing trees' median rate is taken over at most this many of them (spread evenly)
+RATE_SAMPLE = 200
+
+
+def _rarely_seen(
+    tv: TrackedVideo,
+    tt: TrackTrees,
+    members: Sequence[np.ndarray],
+    xy_enu: np.ndarray,
+    stands: np.ndarray,
+    which: np.ndarray,
+) -> np.ndarray:
+    """Of the candidate trees ``which`` (G,) bool (their tracks ``members``, indices into
+    ``tt``; at ``xy_enu`` (G, 2) ENU m), those detected surely (:func:`surely_below`) less
+    often than ``BEYOND_SEEN_SHARE`` of the median rate of the trees shown standing
+    (``stands`` (G,) bool) in the frames whose image held their place well inside
+    (:func:`views_of`) (G,) bool; none where fewer than ``MIN_HEIGHT_POPULATION`` standing
+    trees had ``MIN_VIEW_FRAMES`` such frames."""
+    out = np.zeros(len(which), bool)
+    ref = np.flatnonzero(stands)
+    if len(ref) > RATE_SAMPLE:
+        ref = ref[np.linspace(0, len(ref) - 1, RATE_SAMPLE).astype(int)]
+    idx = np.concatenate([ref, np.flatnonzero(which)])
+    views = views_of(tv, xy_enu[idx])
+    hits = np.zeros(len(idx), int)
+    shown = np.array([len(v) for v in views], int)
+    for q, (g, v) in enumerate(zip(idx, views, strict=True)):
+        seen = np.unique(np.concatenate([tt.frames[i] for i in members[int(g)]]))
+        hits[q] = int(np.isin(v, seen, assume_unique=True).sum())
+    judged = shown >= MIN_VIEW_FRAMES
+    rate = hits / np.maximum(shown, 1)
+    r_ok = judged[: len(ref)]
+    if r_ok.sum() < MIN_HEIGHT_POPULATION:
+        return out
+    normal = float(np.median(rate[: len(ref)][r_ok]))
+    w = slice(len(ref), None)
+    out[idx[w]] = judged[w] & surely_below(hits[w], shown[w], BEYOND_SEEN_SHARE * normal)
     return out
 
 
@@ -1307,14 +1456,22 @@ def _within_reach(
 
 
 def _beyond_rows(
-    row: np.ndarray, pos: np.ndarray, stands: np.ndarray, on_grid: np.ndarray, rows: int
+    row: np.ndarray,
+    pos: np.ndarray,
+    stands: np.ndarray,
+    on_grid: np.ndarray,
+    rows: int,
+    rarely_seen: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """Points (N,) bool at lattice places (``row``, ``pos`` (N,) from :func:`nearest_places`)
     outside the orchard the standing points (``stands`` (N,) bool) draw: outside rows
     1..``rows``, or more than ``ROW_END_SLACK`` places past the first or last standing point of
     their row and not joined to it by ``on_grid`` points not standing at the places between;
     not those in a line of at least ``LINE_MIN`` such points within ``LINE_REACH`` places of
-    one another in one row."""
+    one another in one row. And of the points kept beyond the standing points' rows or past
+    the first or last standing point of their row, those that ``rarely_seen`` (N,) bool ->
+    (N,) bool finds detected too seldom in the frames that showed their place (see
+    :func:`_rarely_seen`)."""
     row = np.asarray(row, int)
     pos = np.asarray(pos, int)
     loose = on_grid & ~stands
@@ -1322,6 +1479,7 @@ def _beyond_rows(
     for r, q in zip(row[loose].tolist(), pos[loose].tolist(), strict=True):
         taken.setdefault(r, set()).add(q)
     ends: dict[int, tuple[int, int]] = {}
+    spans: dict[int, tuple[int, int]] = {}  # the standing points' own
     for r in np.unique(row[stands]).tolist():
         q = pos[stands & (row == r)]
         # a row goes on through loose points at places next to each other (its last trees
@@ -1333,9 +1491,14 @@ def _beyond_rows(
         while hi + 1 in got:
             hi += 1
         ends[r] = (min(lo, int(q.min()) - ROW_END_SLACK), max(hi, int(q.max()) + ROW_END_SLACK))
-    lo_a = np.array([ends.get(int(r), (1, 0))[0] for r in row], int)
-    hi_a = np.array([ends.get(int(r), (1, 0))[1] for r in row], int)
-    inside = (row >= 1) & (row <= rows) & (pos >= lo_a) & (pos <= hi_a) & (hi_a >= lo_a)
+        spans[r] = (int(q.min()), int(q.max()))
+
+    def within(limits: dict[int, tuple[int, int]]) -> np.ndarray:
+        lo_a = np.array([limits.get(int(r), (1, 0))[0] for r in row], int)
+        hi_a = np.array([limits.get(int(r), (1, 0))[1] for r in row], int)
+        return (row >= 1) & (row <= rows) & (pos >= lo_a) & (pos <= hi_a) & (hi_a >= lo_a)
+
+    inside, core = within(ends), within(spans)
     out = ~inside
     # a line: the on-grid points of one row not shown standing (the standing trees next to a
     # weed clump make no line with it), sorted by place; a point is in one when its row has
@@ -1348,6 +1511,9 @@ def _beyond_rows(
             if n >= LINE_MIN:
                 out[i] = False
                 break
+    kept_beyond = loose & ~out & ~core
+    if rarely_seen is not None and kept_beyond.any():
+        out |= rarely_seen(kept_beyond)
     return out
 
 
