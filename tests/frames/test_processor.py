@@ -137,3 +137,37 @@ def test_the_relief_is_measured_where_heights_judge(backend, min_height_m, relie
     if measured:  # on the motion step's grey copy, its ring two and a half seconds long
         assert fp.relief.size == fp.grey_size and fp.relief.ring.maxlen == 63
     assert "relief" in fp.result().timings_ms
+
+
+def test_views_of_are_the_frames_whose_image_holds_the_point_well_inside():
+    """A nadir camera 30 m up flying north at 0.25 m a frame: a point on the ground is in view
+    while it lies within the image's half height less the tracker's margin north or south of
+    the camera (9.87 m), and never when it is off to the side beyond the half width; one
+    without a camera has none; surely_below judges a rate on its upper bound."""
+    from fieldcount.frames.processor import (
+        FramePose,
+        TrackedVideo,
+        surely_below,
+        views_of,
+    )
+    from fieldcount.geo.frames import LocalFrame
+    from fieldcount.track.tracker import VIEW_MARGIN
+
+    R = np.diag([1.0, -1.0, -1.0])  # camera x east, y south, looking down
+    tv = TrackedVideo(frame_of_reference=LocalFrame(45.0, 7.0, 100.0))
+    for k in range(200):
+        tv.frame_poses.append(
+            FramePose(k, float(k), np.array([0.0, -25.0 + 0.25 * k, 30.0]), R, 0.0)
+        )
+    assert [len(v) for v in views_of(tv, np.array([[0.0, 0.0]]))] == [0]  # no camera yet
+    tv.camera = Camera(1280, 720, 900.0, 900.0, 639.5, 359.5)
+    (on, off) = views_of(tv, np.array([[0.0, 0.0], [25.0, 0.0]]))
+    reach = (359.5 - VIEW_MARGIN * 1280) * 30.0 / 900.0
+    y = -25.0 + 0.25 * on
+    assert np.abs(y).max() <= reach and len(on) == pytest.approx(2 * reach / 0.25, abs=2)
+    assert len(off) == 0
+    assert surely_below(np.array([3, 60, 7]), np.array([100, 100, 24]), 0.35).tolist() == [
+        True,
+        False,
+        False,
+    ]
