@@ -514,7 +514,7 @@ def _shrunk_heights(
     w_pop = 1.0 / sp**2
     rel = np.zeros(len(h)) if relief_m is None else relief_m
     read = ~sure & np.isfinite(rel) & np.isfinite(relief_sd_m)
-    w_rel = np.where(read, 1.0 / relief_sd_m**2 if read.any() else 0.0, 0.0)
+    w_rel = np.where(read, 1.0 / relief_sd_m**2, 0.0)
     num = np.where(fitted, h, 0.0) * w_own + hp * w_pop + np.where(read, rel, 0.0) * w_rel
     return num / (w_own + w_pop + w_rel)
 
@@ -869,14 +869,14 @@ def _lattice_pass(
     groups, gxy = _group_positions(tt, labels)
     if len(groups) < 8:
         return labels, 0, set()
-    lat = fit_lattice(gxy)
+    lat = None
     if standing is not None:
-        stands = np.array([bool(standing[labels == g].any()) for g in groups], bool)
+        of_group = np.searchsorted(groups, labels)
+        stands = np.bincount(of_group, weights=standing, minlength=len(groups)) > 0
         if stands.sum() >= GRID_MIN_STANDING:
-            by_trees = fit_lattice(
-                gxy[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE
-            )
-            lat = by_trees if by_trees.found else lat
+            lat = fit_lattice(gxy[stands], min_trees=GRID_MIN_STANDING, min_on_grid=GRID_ON_SHARE)
+    if lat is None or not lat.found:
+        lat = fit_lattice(gxy)
     if not lat.found:
         return labels, 0, set()
     spacing = min(lat.tree_spacing_m, lat.row_spacing_m)
