@@ -297,23 +297,26 @@ def test_a_line_beyond_the_rows_counts_only_where_it_is_seen_as_often_as_trees()
     shows them, kept; on the other, patches of cover the detector finds in one frame in six,
     dropped (placed on the crowns' plane, as a track without a height is, they fall on the
     places 6 m out). Past a row's last tree, such a patch is dropped too, and a tree detected
-    in every frame is kept. Without the camera to tell which frames showed them, the patches
-    are kept as before."""
+    in every frame is kept, and so is a small tree there that the detector finds as seldom as
+    the patches but that its frames' relief reads standing. Without the camera to tell which
+    frames showed them, the patches are kept as before."""
     rng = np.random.default_rng(2)
     grid = _orchard(rng)
     edge_row = [(-18.0, y, 3.0, 2.5, 0.5) for y in (-9.0, -5.0, -1.0, 3.0)]
     patches = [(19.8, y, 0.1, 1.2, 0.5, 6) for y in (-9.0, -5.0, -1.0, 3.0)]
     row_end = (6.0, 15.0, 3.0, 2.5, 0.5)
     patch_end = (0.0, 15.0, 0.1, 1.2, 0.5, 6)
-    objects = grid + edge_row + patches + [row_end, patch_end]
+    small = (-6.0, 15.0, 1.0, 0.9, 0.5, 6)
+    objects = grid + edge_row + patches + [row_end, patch_end, small]
+    relief = [None] * (len(objects) - 1) + [0.8]
     cfg = SurveyConfig(min_observations=3)
-    tv = _flight(objects)
+    tv = _flight(objects, relief=relief)
     assert np.isnan(tracks_to_points(tv, cfg).heights()[0][len(grid) :]).all()
     blind = build_inventory(tv, cfg).count
     tv.camera = Camera(1280, 720, 900.0, 900.0, 639.5, 359.5)
     inv = build_inventory(tv, cfg)
-    assert inv.count == len(grid) + len(edge_row) + 1 == blind - len(patches) - 1
-    for x, y, *_ in [*edge_row, row_end]:
+    assert inv.count == len(grid) + len(edge_row) + 2 == blind - len(patches) - 1
+    for x, y, *_ in [*edge_row, row_end, small]:
         assert np.linalg.norm(inv.xy_enu - [x, y], axis=1).min() < 1.5
     for x, y in [(18.0, p[1]) for p in patches] + [patch_end[:2]]:  # their places
         assert np.linalg.norm(inv.xy_enu - [x, y], axis=1).min() > 2.0

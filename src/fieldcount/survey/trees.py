@@ -1024,7 +1024,11 @@ def build_inventory(
 
     def rarely(which: np.ndarray) -> np.ndarray:
         assert standing is not None  # only called with the standing trees' grid
-        return _rarely_seen(tv, tt, members, gxy, standing.stands, which)
+        # a candidate its frames' relief reads standing is judged by that, not by its rate
+        # (a small crown on green cover that the detector finds in a fifth of its frames)
+        read_up = _stand_in_relief(tt, cfg.height_filter_m or 0.0)
+        up = np.array([bool(read_up[m].any()) for m in members], bool).reshape(-1)
+        return _rarely_seen(tv, tt, members, gxy, standing.stands, which & ~up)
 
     outside = _away_from_standing(standing, judged, gxy, rarely)
     pieces = _pieces_of_crowns(standing, group_d, judged & ~outside, gxy, group_obs, group_h)
