@@ -1386,10 +1386,10 @@ def _pieces_of_crowns(
 # its detection rate over the frames that showed its place is not surely below this share of
 # the standing trees' median rate: a tree in plain view is found in most of the frames that
 # show it, a patch of cover at the detector's threshold in a few (on the development flight
-# grass_dark 501, classical: five such "trees" in a line 6 m outside the outer row and past
-# a row's end, found in 1-12 % of their frames; its trees without a height, 4-100 %, a
-# median 81 %; the standing ones a median 80 %). Loose, as a line of real trees beyond the
-# rows (an edge row the coverage cuts) is found in its frames as often as any other tree
+# grass_dark 501, classical: five such "trees", four in a line 6 m outside the outer row and
+# one past a row's end, found in 1-11 % of their frames; its real trees without a height in
+# 27-89 %, those with one in a median 81 %). Loose, as a line of real trees beyond the rows
+# (an edge row the coverage cuts) is found in its frames as often as any other tree
 BEYOND_SEEN_SHARE = 0.25
 # a rate needs at least this many frames that showed the place (fewer: not judged)
 MIN_VIEW_FRAMES = 10
