@@ -1347,8 +1347,8 @@ def _pieces_of_crowns(
     within 0.21 of one). And two candidates shown standing at one place at one height (their
     combined heights ``height_m`` (G, 2), m, within two deviations), the one seen less with
     its centre inside the inner half of the other's disc (on the development flight
-    grass_dark 501, classical: three such 1.0-1.4 m pieces of 1.5-2.6 m crowns, 0.3-1.2 m
-    from their centres)."""
+    grass_dark 501, classical: three 1.0-1.4 m pieces of 1.5-2.6 m crowns, 0.3-1.2 m from
+    their centres, two of them at their crown's height)."""
     out = np.zeros(len(candidate), bool)
     if st is None:
         return out
