@@ -944,10 +944,7 @@ def _frames_in_view(
     hi_limit = len(C) if hi_limit is None else hi_limit
 
     def seen(lo: int, hi: int) -> np.ndarray:
-        pc = np.einsum("ni,nij->nj", X - C[lo:hi], R[lo:hi])  # world_to_camera, pose by pose
-        out = pc[:, 2] > 1e-9
-        out[out] = in_view(cam.project(pc[out]), cam.width, cam.height)
-        return out
+        return _in_view_of_poses(X, C[lo:hi], R[lo:hi], cam)
 
     n = int(seen(a, b).sum())
     lo = a
@@ -998,10 +995,17 @@ def views_of(tv: TrackedVideo, xy_enu: np.ndarray) -> list[np.ndarray]:
     out = []
     for x, y in np.asarray(xy_enu, float).reshape(-1, 2):
         X = np.column_stack([np.full(len(C), x), np.full(len(C), y), gz])
-        pc = np.einsum("ni,nij->nj", X - C, R)  # world_to_camera, pose by pose
-        ok = pc[:, 2] > 1e-9
-        ok[ok] = in_view(cam.project(pc[ok]), cam.width, cam.height)
-        out.append(pf[ok])
+        out.append(pf[_in_view_of_poses(X, C, R, cam)])
+    return out
+
+
+def _in_view_of_poses(X: np.ndarray, C: np.ndarray, R: np.ndarray, cam: Camera) -> np.ndarray:
+    """Whether the ENU point ``X`` (3,) m, or one per pose (F, 3), is in front of the camera
+    and well inside its image (``in_view``) at each pose (``C`` (F, 3) ENU m, ``R`` (F, 3, 3))
+    (F,) bool."""
+    pc = np.einsum("ni,nij->nj", X - C, R)  # world_to_camera, pose by pose
+    out = pc[:, 2] > 1e-9
+    out[out] = in_view(cam.project(pc[out]), cam.width, cam.height)
     return out
 
 
